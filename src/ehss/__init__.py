@@ -1,0 +1,54 @@
+"""ehss: high-precision position control of electrohydraulic servo systems.
+
+The public API; everything else lives in private modules.  See README.md and docs/api.md.
+"""
+
+from ._controllers import (
+    ALPHA2_DOT_METHODS,
+    OpenLoopInput,
+    PIController,
+    PpfDesoRiseController,
+    RiseController,
+)
+from ._expressions import Expression, ExpressionError, parse_expression
+from ._observers import eso_error_matrices
+from ._plant import PlantParameters
+from ._ppf import PrescribedPerformance
+from ._scenario import (
+    InitialState,
+    Scenario,
+    ScenarioError,
+    SimulationSettings,
+    bundled_scenarios,
+    load_scenario,
+    scenario_from_dict,
+)
+from ._simulate import SimulationInputs, SimulationResult, prepare, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ALPHA2_DOT_METHODS",
+    "Expression",
+    "ExpressionError",
+    "InitialState",
+    "OpenLoopInput",
+    "PIController",
+    "PlantParameters",
+    "PpfDesoRiseController",
+    "PrescribedPerformance",
+    "RiseController",
+    "Scenario",
+    "ScenarioError",
+    "SimulationInputs",
+    "SimulationResult",
+    "SimulationSettings",
+    "__version__",
+    "bundled_scenarios",
+    "eso_error_matrices",
+    "load_scenario",
+    "parse_expression",
+    "prepare",
+    "scenario_from_dict",
+    "simulate",
+]

@@ -1,0 +1,425 @@
+"""Controllers: PPF-DESOs-RISE (C1), RISE (C2), PI (C3) and an open-loop input.
+
+The contract (scipy ``OdeSolver.step`` in spirit): a controller is data — a kind, a packed
+parameter array and a state array — and one compiled function :func:`controller_step` maps a
+sample of the measurements to the valve input ``u`` (V), advancing the controller's own state
+(observers, RISE integrals, filters) by one sample period.  The simulator and the real-time
+:class:`ehss.RealTimeController` both call that one function, so they cannot disagree.
+
+C1 and C2 are one law, (34)–(43): C2 is C1 with the PPF replaced by the identity (z1 = e1,
+ħ = 1) and without observers (x̂e1 = x̂e2 = 0), fed with the plant's velocity as in classical
+RISE.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+from pydantic import Field, field_validator
+
+from . import _plant as pl
+from ._expressions import ExpressionError, parse_expression
+from ._observers import eso1_rhs, eso2_rhs
+from ._params import NonNegative, Positive, frozen
+from ._plant import force_dynamics_terms
+from ._ppf import PrescribedPerformance, mu_derivatives, transform
+
+__all__ = [
+    "ALPHA2_DOT_METHODS",
+    "ControllerConfig",
+    "OpenLoopInput",
+    "PIController",
+    "PpfDesoRiseController",
+    "RiseController",
+]
+
+#: the ways of obtaining α̇2 in (42); see docs/alpha2_dot.md
+ALPHA2_DOT_METHODS = ("analytic", "filtered_difference", "command_filter", "none")
+AlphaDotMethod = Literal["analytic", "filtered_difference", "command_filter", "none"]
+
+# controller kinds
+KIND_RISE, KIND_PI, KIND_OPEN_LOOP = 0, 1, 2
+
+# packed parameters of the RISE family
+(K1, K2, K3, KR1, KR2, KS, BETA1, BETA2, WE1, WE2, TU, TL, KMU, MU0, MUINF,
+ ADOT_METHOD, ADOT_TAU, ADOT_WN, USE_PPF, USE_ESO, OBS_INIT) = range(21)
+N_RISE_PARAMS = 21
+# packed parameters of PI
+KP, KI = range(2)
+
+# controller state (one layout for all kinds; each uses what it needs)
+XH1, XH2, XHE1, XH3, XHE2, I1, I2, APREV, ADF, CFA, CFAD, INIT = range(12)
+N_STATE = 12
+
+# diagnostics written by a step, for logging
+DG_X2H, DG_D1H, DG_D2H, DG_Z1, DG_Z2, DG_Z3, DG_ALPHA, DG_ALPHAD, DG_ZETA = range(9)
+N_DIAG = 9
+
+# step status
+STEP_OK, STEP_FUNNEL = 0, 1
+
+
+@frozen
+class _RiseGains:
+    """The gains shared by C1 and C2 (paper symbols, units for the PPF-transformed law)."""
+
+    k1: Positive = 60.0
+    k2: Positive = 200.0
+    k3: Positive = 10.0
+    kr1: Positive = 30.0
+    kr2: Positive = 10.0
+    ks: NonNegative = 10.0
+    beta1: NonNegative = 10.0
+    beta2: NonNegative = 10.0
+    alpha2_dot: AlphaDotMethod = "analytic"
+    alpha2_dot_tau: Positive = 1.0e-3
+    alpha2_dot_wn: Positive = 2000.0
+
+    def stability_conditions(self) -> dict[str, bool]:
+        """The gain conditions (57) of Theorem 2, kr1 one as derived from Λ1's minors."""
+        k1, k2, k3, kr1, kr2 = self.k1, self.k2, self.k3, self.kr1, self.kr2
+        return {
+            "k1 > 0": k1 > 0,
+            "k2 > 1/(4 k1)": k2 > 1.0 / (4.0 * k1),
+            "kr1 > k1/(4 k1 k2 - 1)": 4 * k1 * k2 > 1 and kr1 > k1 / (4.0 * k1 * k2 - 1.0),
+            "k3 > 0": k3 > 0,
+            "kr2 > 1/(4 k3)": kr2 > 1.0 / (4.0 * k3),
+        }
+
+    def _pack_rise(self, use_ppf: bool, use_eso: bool, we1: float, we2: float,
+                   ppf: PrescribedPerformance | None) -> npt.NDArray[np.float64]:
+        cp = np.zeros(N_RISE_PARAMS)
+        cp[K1], cp[K2], cp[K3] = self.k1, self.k2, self.k3
+        cp[KR1], cp[KR2], cp[KS] = self.kr1, self.kr2, self.ks
+        cp[BETA1], cp[BETA2] = self.beta1, self.beta2
+        cp[WE1], cp[WE2] = we1, we2
+        if ppf is not None:
+            cp[TU], cp[TL], cp[KMU] = ppf.theta_upper, ppf.theta_lower, ppf.k_mu
+            cp[MU0], cp[MUINF] = ppf.mu0, ppf.mu_inf
+        cp[ADOT_METHOD] = ALPHA2_DOT_METHODS.index(self.alpha2_dot)
+        cp[ADOT_TAU], cp[ADOT_WN] = self.alpha2_dot_tau, self.alpha2_dot_wn
+        cp[USE_PPF], cp[USE_ESO] = float(use_ppf), float(use_eso)
+        cp[OBS_INIT] = 1.0 if getattr(self, "observer_init", "zero") == "rest" else 0.0
+        return cp
+
+
+@frozen
+class PpfDesoRiseController(_RiseGains):
+    """C1, PPF-DESOs-RISE, (13)–(43).  Measures y, P1, P2 only.
+
+    Parameters
+    ----------
+    k1, k2, k3 : float
+        Backstepping gains of (35), 1/s.
+    kr1, ks : float
+        Linear RISE gains of (38) (kr1 + ks multiplies z2).
+    kr2 : float
+        Linear RISE gain of (42).
+    beta1, beta2 : float
+        Sign gains of the RISE integrals (38), (42).
+    we1, we2 : float
+        Bandwidths of ESO 1 and ESO 2, (26)–(27), rad/s.
+    theta_upper, theta_lower, k_mu, mu0, mu_inf : float
+        The prescribed performance funnel, see :class:`ehss.PrescribedPerformance`.
+    alpha2_dot : {"analytic", "filtered_difference", "command_filter", "none"}
+        How α̇2 of (42) is obtained (docs/alpha2_dot.md).
+    alpha2_dot_tau : float
+        Time constant of the first-order filter of the ``filtered_difference`` method, s.
+    alpha2_dot_wn : float
+        Natural frequency of the critically damped ``command_filter``, rad/s.
+    observer_init : {"zero", "rest"}
+        Initial estimates: ``"zero"`` starts x̂2 = x̂e1 = x̂e2 = 0 (x̂1 = y, x̂3 = x3 measured);
+        ``"rest"`` assumes the plant starts at rest and sets x̂e1 = −x3(0)/m, the value that
+        makes (10) hold with ẋ2 = x2 = 0.
+    """
+
+    type: Literal["ppf_deso_rise"] = "ppf_deso_rise"
+    we1: Positive = 5.0
+    we2: Positive = 3.0
+    theta_upper: Positive = 0.2
+    theta_lower: Positive = 0.2
+    k_mu: Positive = 5.0
+    mu0: Positive = 0.8
+    mu_inf: Positive = 0.05
+    observer_init: Literal["zero", "rest"] = "zero"
+
+    @property
+    def funnel(self) -> PrescribedPerformance:
+        return PrescribedPerformance(
+            theta_upper=self.theta_upper, theta_lower=self.theta_lower, k_mu=self.k_mu,
+            mu0=self.mu0, mu_inf=self.mu_inf,
+        )
+
+    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
+        return KIND_RISE, self._pack_rise(True, True, self.we1, self.we2, self.funnel)
+
+
+@frozen
+class RiseController(_RiseGains):
+    """C2, RISE backstepping: the law of C1 without PPF and DESOs.
+
+    As in the classical RISE papers the velocity is taken as measured (the plant's ẏ), and the
+    acceleration in the analytic α̇2 is the model's (x3 − B ẏ)/m.  Gains as in
+    :class:`PpfDesoRiseController`, here acting on e1 (m) directly.
+    """
+
+    type: Literal["rise"] = "rise"
+
+    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
+        return KIND_RISE, self._pack_rise(False, False, 1.0, 1.0, None)
+
+
+@frozen
+class PIController:
+    """C3, u = −(kp e1 + ki ∫ e1 dt), saturated at ±u_max; no derivative action.
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain, V/m.
+    ki : float
+        Integral gain, V/(m·s).
+    """
+
+    type: Literal["pi"] = "pi"
+    kp: NonNegative = 10.0
+    ki: NonNegative = 2.0
+
+    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
+        return KIND_PI, np.array([self.kp, self.ki])
+
+
+@frozen
+class OpenLoopInput:
+    """A prescribed valve input u(t), V: an expression of ``t`` (valve tests, identification).
+
+    Parameters
+    ----------
+    u : str
+        Expression of ``t`` (s), e.g. ``"2*sin(3*t)"``; parsed against a whitelist.
+    """
+
+    type: Literal["open_loop"] = "open_loop"
+    u: str = "0"
+
+    @field_validator("u")
+    @classmethod
+    def _parse(cls, value: str) -> str:
+        try:
+            parse_expression(value)
+        except ExpressionError as exc:
+            raise ValueError(str(exc)) from None
+        return value
+
+    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
+        return KIND_OPEN_LOOP, np.zeros(1)
+
+
+ControllerConfig = Annotated[
+    PpfDesoRiseController | RiseController | PIController | OpenLoopInput,
+    Field(discriminator="type"),
+]
+
+
+@njit(cache=True, nogil=True)
+def _sign(x: float) -> float:
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(cache=True, nogil=True)
+def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, use_ppf):
+    """The virtual control α2 of (38) and its analytic time derivative.
+
+    The inputs are the law's signals and their exact time derivatives: e1, ė1, ë1 (m, m/s,
+    m/s²), the velocity of (37) and its derivative ``acc``, x̂e1 and its derivative ``xe1d``
+    (m/s², m/s³), ẍ1d and the third derivative of x1d (m/s², m/s³), and α2s2 (``I1``).
+
+    Returns ``(ok, zeta, z1, z2, alpha2, alpha2_dot, dI1)``, ``dI1`` being the integrand of
+    α2s2; ``ok`` is False when e1 is on the funnel's edge (the rest is then 0).
+    """
+    k1, k2 = cp[K1], cp[K2]
+    krs = cp[KR1] + cp[KS]
+    if use_ppf:
+        mu, mud, mudd, muddd = mu_derivatives(t, cp[MU0], cp[MUINF], cp[KMU])  # (14)
+        ok, zeta, z1, z1d, z1dd, h, hd, hdd, Phi, Phid = transform(
+            e1, e1d, e1dd, mu, mud, mudd, muddd, cp[TU], cp[TL])  # (18)–(22)
+        if not ok:
+            return False, zeta, 0.0, 0.0, 0.0, 0.0, 0.0
+    else:  # C2: z1 = e1, ħ = 1, the μ terms vanish
+        zeta, z1, z1d, z1dd = math.nan, e1, e1d, e1dd
+        h, hd, Phi, Phid = 1.0, 0.0, 0.0, 0.0
+    z2 = z1d + k1 * z1  # (35)
+    z2d = z1dd + k1 * z1d
+    E = m * (k1 * z1d + k2 * z2) + m * Phi  # (36)
+    Ed = m * (k1 * z1dd + k2 * z2d) + m * Phid
+    Fn = h * (m * xd2 + B * vel)  # (37)
+    Fnd = hd * (m * xd2 + B * vel) + h * (m * xd3 + B * acc)
+    a2a = Fn - E - m * h * xe1  # (38)
+    a2s1 = -krs * z2  # (38)
+    a2s2 = I1  # (38), integral state
+    dI1 = -(krs * k2 * z2 + cp[BETA1] * _sign(z2))  # integrand of α2s2, (38)
+    num = a2a + a2s1 + a2s2
+    alpha2 = num / h  # (38)
+    numd = Fnd - Ed - m * (hd * xe1 + h * xe1d) - krs * z2d + dI1
+    alpha2d = (numd * h - num * hd) / (h * h)  # d/dt of (38)
+    return True, zeta, z1, z2, alpha2, alpha2d, dI1
+
+
+@njit(cache=True, nogil=True)
+def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
+    """One sample of the RISE backstepping law (34)–(43), with PPF and DESOs when enabled."""
+    use_ppf = cp[USE_PPF] > 0.5
+    use_eso = cp[USE_ESO] > 0.5
+    k3, kr2 = cp[K3], cp[KR2]
+    m, B = pm[pl.M], pm[pl.B]
+    x3 = pm[pl.A1] * P1 - pm[pl.A2] * P2  # (9), measured
+    if cs[INIT] == 0.0:
+        cs[XH1] = y
+        cs[XH3] = x3
+        if cp[OBS_INIT] > 0.5:  # plant at rest: ẍ1 = 0, so Δ1/m = −(x3 − B·0)/m
+            cs[XHE1] = -x3 / m
+    we1, we2 = cp[WE1], cp[WE2]
+    if use_eso:
+        xhe1, xhe2 = cs[XHE1], cs[XHE2]
+        dxh1, dxh2, dxhe1 = eso1_rhs(y, x3, cs[XH1], cs[XH2], xhe1, we1, m, B)  # (26)
+        vel = cs[XH2]  # x̂2 replaces x2 everywhere in C1
+        acc = dxh2  # d/dt of x̂2, exact from (26)
+        xe1d = dxhe1
+    else:
+        xhe1, xhe2 = 0.0, 0.0
+        dxh1, dxh2, dxhe1 = 0.0, 0.0, 0.0
+        vel = v  # classical RISE: measured velocity
+        acc = (x3 - B * v) / m  # model acceleration, Δ1 unknown
+        xe1d = 0.0
+    e1 = y - xd  # (13)
+    e1d = vel - xd1
+    e1dd = acc - xd2
+    ok, zeta, z1, z2, alpha2, alpha2d_an, dI1 = alpha2_law(
+        cp, m, B, t, e1, e1d, e1dd, vel, acc, xhe1, xe1d, xd2, xd3, cs[I1], use_ppf)
+    if not ok:
+        diag[DG_ZETA] = zeta
+        return 0.0, STEP_FUNNEL
+    # α̇2 of (42)
+    method = int(cp[ADOT_METHOD])
+    if cs[INIT] == 0.0:
+        cs[APREV] = alpha2
+        cs[CFA] = alpha2
+        cs[CFAD] = 0.0
+        cs[ADF] = 0.0
+    if method == 0:  # analytic derivative of the computable α2
+        alpha2d = alpha2d_an
+    elif method == 1:  # first-order filtered backward difference
+        raw = (alpha2 - cs[APREV]) / Ts
+        cs[ADF] += Ts / (cp[ADOT_TAU] + Ts) * (raw - cs[ADF])
+        alpha2d = cs[ADF]
+    elif method == 2:  # critically damped second-order command filter
+        alpha2d = cs[CFAD]
+        wn = cp[ADOT_WN]
+        cs[CFAD] += Ts * (wn * wn * (alpha2 - cs[CFA]) - 2.0 * wn * cs[CFAD])
+        cs[CFA] += Ts * cs[CFAD]
+    else:
+        alpha2d = 0.0
+    cs[APREV] = alpha2
+    z3 = x3 - alpha2  # (35)
+    f1p, f2, f3 = force_dynamics_terms(y, vel, P1, P2, True, pm)  # (11)
+    ua = f2 + f3 + alpha2d - k3 * z3 - xhe2  # (42)
+    us1 = -kr2 * z3  # (42)
+    us2 = cs[I2]  # (42), integral state
+    num_u = ua + us1 + us2
+    if num_u >= 0.0:
+        f1 = f1p
+    else:  # f1 > 0 for either sign; R1, R2 from the sign of the numerator
+        f1 = force_dynamics_terms(y, vel, P1, P2, False, pm)[0]
+    um = pm[pl.U_MAX]
+    if f1 > 0.0:
+        u = num_u / f1  # (42)
+    else:
+        u = um * _sign(num_u)
+    u = min(max(u, -um), um)
+    # advance the controller's state by one period, with the applied (saturated) u
+    if use_eso:
+        fu = f1 * u if u != 0.0 else 0.0
+        dxh3, dxhe2 = eso2_rhs(x3, fu, f2, f3, cs[XH3], xhe2, we2)  # (27)
+        cs[XH1] += Ts * dxh1
+        cs[XH2] += Ts * dxh2
+        cs[XHE1] += Ts * dxhe1
+        cs[XH3] += Ts * dxh3
+        cs[XHE2] += Ts * dxhe2
+    cs[I1] += Ts * dI1
+    cs[I2] += Ts * (-(kr2 * k3 * z3 + cp[BETA2] * _sign(z3)))  # integrand of us2, (42)
+    cs[INIT] = 1.0
+    if use_eso:
+        diag[DG_X2H] = vel
+        diag[DG_D1H] = m * xhe1
+        diag[DG_D2H] = xhe2
+    else:
+        diag[DG_X2H] = math.nan
+        diag[DG_D1H] = math.nan
+        diag[DG_D2H] = math.nan
+    diag[DG_Z1] = z1
+    diag[DG_Z2] = z2
+    diag[DG_Z3] = z3
+    diag[DG_ALPHA] = alpha2
+    diag[DG_ALPHAD] = alpha2d
+    diag[DG_ZETA] = zeta
+    return u, STEP_OK
+
+
+@njit(cache=True, nogil=True)
+def pi_step(cp, cs, pm, y, xd, Ts, diag):
+    """C3: u = −(kp e1 + ki ∫e1), forward-Euler integral."""
+    e1 = y - xd
+    u = -(cp[KP] * e1 + cp[KI] * cs[I1])
+    um = pm[pl.U_MAX]
+    u = min(max(u, -um), um)
+    cs[I1] += Ts * e1
+    cs[INIT] = 1.0
+    for i in range(N_DIAG):
+        diag[i] = math.nan
+    return u, STEP_OK
+
+
+@njit(cache=True, nogil=True)
+def controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
+    """The controller contract: one sample of measurements in, the valve input u (V) out.
+
+    Parameters
+    ----------
+    kind : int
+        Controller kind (``KIND_*``).
+    cp, cs : ndarray
+        Packed parameters and the controller's state (advanced in place).
+    pm : ndarray
+        The controller's nominal plant model (:meth:`PlantParameters.pack`).
+    t : float
+        Sample time, s.
+    y, v, P1, P2 : float
+        Measured position (m), velocity (m/s; used by C2 only) and pressures (Pa).
+    xd, xd1, xd2, xd3 : float
+        Reference and its first three derivatives (m, m/s, m/s², m/s³).
+    u_ol : float
+        The open-loop input at ``t`` (V; used by the open-loop kind only).
+    Ts : float
+        Sample period, s.
+    diag : ndarray
+        Filled with the step's diagnostics (``DG_*``).
+
+    Returns
+    -------
+    u : float
+        Valve input, V, within ±u_max.
+    status : int
+        ``STEP_OK`` or ``STEP_FUNNEL`` (e1 reached the PPF funnel edge; ``u`` is undefined).
+    """
+    if kind == KIND_RISE:
+        return rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag)
+    if kind == KIND_PI:
+        return pi_step(cp, cs, pm, y, xd, Ts, diag)
+    for i in range(N_DIAG):
+        diag[i] = math.nan
+    um = pm[pl.U_MAX]
+    return min(max(u_ol, -um), um), STEP_OK

@@ -1,0 +1,188 @@
+"""The compiled sampled-data closed loop: plant sub-steps, controller, logging and metrics.
+
+The driver knows the plant and the controller only through :func:`ehss._plant.rk4_step` and
+:func:`ehss._controllers.controller_step`.  Nothing is allocated inside the time loop: the time
+series go into a preallocated array (or nowhere, in metrics-only mode) and the metrics are
+accumulated on the fly (Welford's algorithm for the standard deviation).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from . import _plant as pl
+from ._controllers import (
+    DG_ALPHA,
+    DG_ALPHAD,
+    DG_D1H,
+    DG_D2H,
+    DG_X2H,
+    DG_Z1,
+    DG_Z2,
+    DG_Z3,
+    STEP_FUNNEL,
+    controller_step,
+)
+from ._plant import rk4_step
+from ._ppf import mu_derivatives
+
+#: the logged time series, in this order (columns of the CSV files)
+COLUMNS = (
+    "t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "x2_hat", "delta1", "delta1_hat",
+    "delta2", "delta2_hat", "ppf_lower", "ppf_upper", "z1", "z2", "z3", "alpha2", "alpha2_dot",
+)
+N_COLUMNS = len(COLUMNS)
+
+# run status
+STATUS_OK, STATUS_FUNNEL, STATUS_NONFINITE, STATUS_VOLUME, STATUS_CONTROLLER = range(5)
+STATUS_NAMES = ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
+                "controller_nonfinite")
+
+# metric accumulators
+(MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MAXABS_AFTER, MT_FINAL, MT_OUTSIDE, MT_UMAX,
+ MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT) = range(16)
+N_METRICS = 16
+
+
+@njit(cache=True, nogil=True)
+def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
+                n_sub, funnel, t_after, log_every, log, diag, met):
+    """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
+
+    Parameters
+    ----------
+    kind, cp, cs : int, ndarray, ndarray
+        The controller (see :func:`controller_step`); ``cs`` is advanced in place.
+    pt, pm : ndarray
+        The true plant's parameters and the controller's nominal model (packed).
+    x0 : ndarray
+        Initial ``(y, v, P1, P2)``.
+    ref : ndarray, shape (4, n_ctrl + 1)
+        x1d and its first three derivatives at the samples.
+    u_ol : ndarray, shape (n_ctrl + 1,)
+        The open-loop input at the samples (read by the open-loop kind only).
+    dist : ndarray, shape (2, 2·n_ctrl·n_sub + 1)
+        Δ1 (N) and Δ2 (N/s) on the grid of half plant steps, multiplied by ``scale1``, ``scale2``.
+    Ts, h : float
+        Control period and plant step, s; ``Ts = n_sub·h``.
+    funnel : ndarray
+        ``(ϑ̄, ϑ_, k, μ0, μ∞)`` of the funnel the metrics check (NaN: none).
+    t_after : float
+        Start of the window of ``max_abs_e1_after``, s.
+    log_every : int
+        Log every ``log_every``-th sample into ``log`` (shape (N_COLUMNS, n_log); n_log = 0 for a
+        metrics-only run).
+    diag, met : ndarray
+        Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, zeroed).
+
+    Returns
+    -------
+    status, k_end, t_event, value_event, n_logged
+        Run status (``STATUS_*``); the last sample computed; when the run stopped early, the time
+        (s) and the offending value (e1 in m for a funnel exit, y or V in SI otherwise).
+    """
+    y, v, P1, P2 = x0[0], x0[1], x0[2], x0[3]
+    have_funnel = not math.isnan(funnel[0])
+    n_log_max = log.shape[1]
+    n_logged = 0
+    status = STATUS_OK
+    t_event = math.nan
+    value_event = math.nan
+    k_end = -1
+    met[MT_MAXABS] = 0.0
+    met[MT_MAXABS_AFTER] = 0.0
+    met[MT_EXIT_T] = math.nan
+    met[MT_MARGIN] = math.inf
+    um = pt[pl.U_MAX]
+    for k in range(n_ctrl + 1):
+        t = k * Ts
+        xd = ref[0, k]
+        u, st = controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, ref[1, k], ref[2, k],
+                                ref[3, k], u_ol[k], Ts, diag)
+        e1 = y - xd
+        if st == STEP_FUNNEL:
+            status, t_event, value_event = STATUS_FUNNEL, t, e1
+            break
+        if not math.isfinite(u):
+            status, t_event, value_event = STATUS_CONTROLLER, t, u
+            break
+        k_end = k
+        # metrics (13)–(15) and the funnel check
+        if have_funnel:
+            mu = mu_derivatives(t, funnel[3], funnel[4], funnel[2])[0]
+            lo, hi = -funnel[1] * mu, funnel[0] * mu
+            margin = min(e1 - lo, hi - e1)
+            met[MT_MARGIN] = min(met[MT_MARGIN], margin)
+            if margin <= 0.0:
+                met[MT_NFUNNEL] += 1.0
+                if math.isnan(met[MT_EXIT_T]):
+                    met[MT_EXIT_T] = t
+        else:
+            lo, hi = math.nan, math.nan
+        n = met[MT_N] + 1.0
+        met[MT_N] = n
+        dlt = e1 - met[MT_MEAN]
+        met[MT_MEAN] += dlt / n
+        met[MT_M2] += dlt * (e1 - met[MT_MEAN])
+        met[MT_SUMSQ] += e1 * e1
+        ae = abs(e1)
+        met[MT_MAXABS] = max(met[MT_MAXABS], ae)
+        if t >= t_after:
+            met[MT_MAXABS_AFTER] = max(met[MT_MAXABS_AFTER], ae)
+        met[MT_FINAL] = ae
+        au = abs(u)
+        met[MT_UMAX] = max(met[MT_UMAX], au)
+        met[MT_USQ] += u * u
+        if au >= um * (1.0 - 1e-12):
+            met[MT_NSAT] += 1.0
+        if P1 < pt[pl.PR] or P1 > pt[pl.PS] or P2 < pt[pl.PR] or P2 > pt[pl.PS]:
+            met[MT_NPRESS] += 1.0
+        jd = 2 * k * n_sub
+        if n_logged < n_log_max and k % log_every == 0:
+            c = n_logged
+            log[0, c] = t
+            log[1, c] = xd
+            log[2, c] = y
+            log[3, c] = e1
+            log[4, c] = u
+            log[5, c] = P1
+            log[6, c] = P2
+            log[7, c] = pt[pl.A1] * P1 - pt[pl.A2] * P2
+            log[8, c] = v
+            log[9, c] = diag[DG_X2H]
+            log[10, c] = scale1 * dist[0, jd]
+            log[11, c] = diag[DG_D1H]
+            log[12, c] = scale2 * dist[1, jd]
+            log[13, c] = diag[DG_D2H]
+            log[14, c] = lo
+            log[15, c] = hi
+            log[16, c] = diag[DG_Z1]
+            log[17, c] = diag[DG_Z2]
+            log[18, c] = diag[DG_Z3]
+            log[19, c] = diag[DG_ALPHA]
+            log[20, c] = diag[DG_ALPHAD]
+            n_logged += 1
+        if k == n_ctrl:
+            break
+        # the plant between samples, input held (ZOH)
+        for i in range(n_sub):
+            j = jd + 2 * i
+            y, v, P1, P2 = rk4_step(
+                y, v, P1, P2, u, h,
+                scale1 * dist[0, j], scale2 * dist[1, j],
+                scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
+                scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt)
+            met[MT_N_PLANT] += 1.0
+            if not (math.isfinite(y) and math.isfinite(v) and math.isfinite(P1)
+                    and math.isfinite(P2)):
+                status, t_event, value_event = STATUS_NONFINITE, t + (i + 1) * h, y
+                break
+            V1, V2 = pl.volumes(y, pt)
+            if V1 <= 0.0 or V2 <= 0.0:
+                status, t_event, value_event = STATUS_VOLUME, t + (i + 1) * h, min(V1, V2)
+                break
+        if status != STATUS_OK:
+            break
+    return status, k_end, t_event, value_event, n_logged

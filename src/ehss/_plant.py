@@ -1,0 +1,195 @@
+"""The nonlinear single-rod valve-controlled cylinder, equations (1)–(12) of the spec.
+
+The physics lives in the compiled functions of this module (one implementation of each
+equation); :class:`PlantParameters` is the frozen, validated parameter object that feeds them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+from pydantic import model_validator
+
+from ._params import NonNegative, Positive, frozen
+
+__all__ = ["PlantParameters"]
+
+# Index of each parameter in the packed float64 array the kernels read (order of the fields).
+M, A1, A2, B, BETA_E, V01, V02, KT, CT, PS, PR, U_MAX = range(12)
+N_PLANT_PARAMS = 12
+
+
+@frozen
+class PlantParameters:
+    """Physical parameters of the servo valve and single-rod cylinder (SI units).
+
+    The defaults describe a small industrial axis (Ø40/Ø28 mm cylinder, 40 kg load, a 10 L/min
+    class servo valve at 7 MPa); ``docs/parameters.md`` gives the source or reasoning of each value
+    and the consistency checks.  Position ``y`` is measured from the retracted end.
+
+    Parameters
+    ----------
+    m : float
+        Moving mass (load plus piston and rod), kg.
+    A1 : float
+        Piston area of the rodless chamber 1, m².
+    A2 : float
+        Annulus area of the rod chamber 2, m².
+    B : float
+        Viscous friction coefficient, N·s/m.
+    beta_e : float
+        Effective bulk modulus of the oil, Pa.
+    V01, V02 : float
+        Volumes of chambers 1 and 2 at ``y = 0`` (including line volumes), m³.
+    kt : float
+        Total flow gain ``kq·ku`` of the valve, m³/(s·V·√Pa), equation (7).
+    Ct : float
+        Internal (cross-piston) leakage coefficient, m³/(s·Pa).
+    Ps, Pr : float
+        Supply and return pressure, Pa.
+    u_max : float
+        Valve input limit, V: the input saturates at ±``u_max``.
+    """
+
+    m: Positive = 40.0
+    A1: Positive = 1.257e-3
+    A2: Positive = 6.41e-4
+    B: NonNegative = 80.0
+    beta_e: Positive = 7.0e8
+    V01: Positive = 1.0e-4
+    V02: Positive = 3.0e-4
+    kt: Positive = 1.0e-8
+    Ct: NonNegative = 1.0e-12
+    Ps: Positive = 7.0e6
+    Pr: NonNegative = 0.0
+    u_max: Positive = 10.0
+
+    @model_validator(mode="after")
+    def _check(self) -> PlantParameters:
+        if self.Ps <= self.Pr:
+            raise ValueError(f"Ps must exceed Pr (got Ps={self.Ps:g} Pa, Pr={self.Pr:g} Pa)")
+        return self
+
+    def pack(self) -> npt.NDArray[np.float64]:
+        """The parameters as the float64 array read by the kernels (field order)."""
+        return np.array(
+            [self.m, self.A1, self.A2, self.B, self.beta_e, self.V01, self.V02, self.kt,
+             self.Ct, self.Ps, self.Pr, self.u_max],
+            dtype=np.float64,
+        )
+
+    def volumes(self, y: float) -> tuple[float, float]:
+        """Chamber volumes ``(V1, V2)`` in m³ at position ``y`` (m), equation (3)."""
+        return volumes(y, self.pack())
+
+    def stroke_limits(self) -> tuple[float, float]:
+        """The open interval of positions (m) where both chamber volumes are positive."""
+        return -self.V01 / self.A1, self.V02 / self.A2
+
+    def hydraulic_natural_frequency(self, y: float) -> float:
+        """ωh = √(βe/m·(A1²/V1 + A2²/V2)) in rad/s at position ``y`` (m)."""
+        V1, V2 = self.volumes(y)
+        return math.sqrt(self.beta_e / self.m * (self.A1**2 / V1 + self.A2**2 / V2))
+
+    def static_pressures(self, delta1: float) -> tuple[float, float]:
+        """Initial chamber pressures ``(P1, P2)`` in Pa at rest, ``u = 0``.
+
+        Static force balance ``A1 P1 − A2 P2 + Δ1(0) = 0`` (equation (1) with ÿ = ẏ = 0) together
+        with equal valve headroom ``Ps − P1 = P2 − Pr``, so that both lands of the symmetric valve
+        see the same pressure drop (R1 = R2 of (8) for u > 0).
+        """
+        return static_pressures(delta1, self.pack())
+
+
+@njit(cache=True, nogil=True)
+def volumes(y: float, p: npt.NDArray[np.float64]) -> tuple[float, float]:
+    V1 = p[V01] + p[A1] * y  # (3)
+    V2 = p[V02] - p[A2] * y  # (3)
+    return V1, V2
+
+
+@njit(cache=True, nogil=True)
+def static_pressures(delta1: float, p: npt.NDArray[np.float64]) -> tuple[float, float]:
+    s = p[PS] + p[PR]
+    P1 = (p[A2] * s - delta1) / (p[A1] + p[A2])  # A1 P1 − A2 P2 + Δ1 = 0, P1 + P2 = Ps + Pr
+    return P1, s - P1
+
+
+@njit(cache=True, nogil=True)
+def valve_roots(u_positive: bool, P1: float, P2: float, p: npt.NDArray[np.float64]):
+    """R1, R2 of (8) for the sign of ``u``; square-root arguments clamped at 0."""
+    if u_positive:  # s(u) = 1, (6)
+        R1 = math.sqrt(max(p[PS] - P1, 0.0))
+        R2 = math.sqrt(max(P2 - p[PR], 0.0))
+    else:
+        R1 = math.sqrt(max(P1 - p[PR], 0.0))
+        R2 = math.sqrt(max(p[PS] - P2, 0.0))
+    return R1, R2
+
+
+@njit(cache=True, nogil=True)
+def force_dynamics_terms(
+    y: float, x2: float, P1: float, P2: float, u_positive: bool, p: npt.NDArray[np.float64]
+) -> tuple[float, float, float]:
+    """f1, f2, f3 of (11) at position ``y``, velocity ``x2``, pressures and sign of ``u``."""
+    V1, V2 = volumes(y, p)
+    R1, R2 = valve_roots(u_positive, P1, P2, p)
+    be = p[BETA_E]
+    f1 = be * p[KT] * (p[A1] * R1 / V1 + p[A2] * R2 / V2)  # (11)
+    f2 = be * (p[A1] ** 2 / V1 + p[A2] ** 2 / V2) * x2  # (11)
+    f3 = be * p[CT] * (p[A1] / V1 + p[A2] / V2) * (P1 - P2)  # (11)
+    return f1, f2, f3
+
+
+@njit(cache=True, nogil=True)
+def plant_rhs(
+    y: float, v: float, P1: float, P2: float, u: float, delta1: float, delta2: float,
+    p: npt.NDArray[np.float64],
+) -> tuple[float, float, float, float]:
+    """Time derivatives of ``(y, v, P1, P2)``: equations (1), (2), (7), (8), (12).
+
+    ``delta1`` is Δ1 (N), a force on the load; ``delta2`` is Δ2 (N/s), turned into the chamber
+    flows d1, d2 by the symmetric split d1 = Δ2 V1/(2 βe A1), d2 = −Δ2 V2/(2 βe A2), which satisfies
+    (12): βe (A1 d1/V1 − A2 d2/V2) = Δ2.  ``u`` is clipped to ±u_max (valve saturation).
+    """
+    um = p[U_MAX]
+    u = min(max(u, -um), um)
+    V1, V2 = volumes(y, p)
+    R1, R2 = valve_roots(u >= 0.0, P1, P2, p)
+    be = p[BETA_E]
+    Q1 = p[KT] * R1 * u  # (7)
+    Q2 = p[KT] * R2 * u  # (7)
+    PL = P1 - P2
+    d1 = delta2 * V1 / (2.0 * be * p[A1])  # split of Δ2, (12)
+    d2 = -delta2 * V2 / (2.0 * be * p[A2])
+    dv = (p[A1] * P1 - p[A2] * P2 - p[B] * v + delta1) / p[M]  # (1)
+    dP1 = be / V1 * (Q1 - p[A1] * v - p[CT] * PL + d1)  # (2)
+    dP2 = be / V2 * (-Q2 + p[A2] * v + p[CT] * PL + d2)  # (2)
+    return v, dv, dP1, dP2
+
+
+@njit(cache=True, nogil=True)
+def rk4_step(
+    y: float, v: float, P1: float, P2: float, u: float, h: float,
+    d1a: float, d2a: float, d1m: float, d2m: float, d1b: float, d2b: float,
+    p: npt.NDArray[np.float64],
+) -> tuple[float, float, float, float]:
+    """One classical Runge–Kutta step of length ``h`` (s) with the input held (ZOH).
+
+    ``d1a, d2a``, ``d1m, d2m``, ``d1b, d2b`` are Δ1, Δ2 at the start, middle and end of the step.
+    """
+    k1 = plant_rhs(y, v, P1, P2, u, d1a, d2a, p)
+    hh = 0.5 * h
+    k2 = plant_rhs(y + hh * k1[0], v + hh * k1[1], P1 + hh * k1[2], P2 + hh * k1[3], u, d1m, d2m, p)
+    k3 = plant_rhs(y + hh * k2[0], v + hh * k2[1], P1 + hh * k2[2], P2 + hh * k2[3], u, d1m, d2m, p)
+    k4 = plant_rhs(y + h * k3[0], v + h * k3[1], P1 + h * k3[2], P2 + h * k3[3], u, d1b, d2b, p)
+    w = h / 6.0
+    return (
+        y + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        v + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        P1 + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        P2 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+    )

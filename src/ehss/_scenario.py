@@ -1,0 +1,300 @@
+"""Scenario files (TOML): strict validation at the file boundary.
+
+A scenario is a frozen, validated object.  Loading a file or a bundled name either gives a
+:class:`Scenario` or raises :class:`ScenarioError` with one line that names the key and the problem.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import Field, Strict, TypeAdapter, ValidationError, model_validator
+
+from ._controllers import ControllerConfig, PpfDesoRiseController
+from ._expressions import Expression, ExpressionError, parse_expression
+from ._params import Finite, Positive, frozen
+from ._plant import PlantParameters
+from ._ppf import PrescribedPerformance
+
+__all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "load_scenario"]
+
+#: converged defaults (docs/reproduction.md, "Convergence"): σ(e1) of every controller changes by
+#: less than 0.5 % when both are halved.
+DEFAULT_CONTROL_PERIOD = 1.0e-4
+DEFAULT_PLANT_STEP = 1.0e-4
+
+Text = Annotated[str, Strict()]
+ExprText = Annotated[str, Strict()] | Finite
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario: the message names the key and the problem in one line."""
+
+
+@frozen
+class SimulationSettings:
+    """Time settings of a sampled-data run.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time, s; a whole number of control periods.
+    control_period : float
+        Sample period Ts of the controller (zero-order hold on u), s.
+    plant_step : float
+        Fixed step of the plant's RK4 integration, s; must divide ``control_period``.
+    output_period : float
+        Period of the logged time series (CSV, figures), s; a multiple of ``control_period``.
+        Metrics always use every sample.
+    """
+
+    duration: Positive = 20.0
+    control_period: Positive = DEFAULT_CONTROL_PERIOD
+    plant_step: Positive = DEFAULT_PLANT_STEP
+    output_period: Positive = 1.0e-3
+
+    @model_validator(mode="after")
+    def _check(self) -> SimulationSettings:
+        _whole(self.control_period / self.plant_step, "plant_step",
+               f"plant_step {self.plant_step:g} s does not divide control_period "
+               f"{self.control_period:g} s")
+        _whole(self.duration / self.control_period, "duration",
+               f"duration {self.duration:g} s is not a whole number of control periods "
+               f"({self.control_period:g} s)")
+        _whole(self.output_period / self.control_period, "output_period",
+               f"output_period {self.output_period:g} s is not a multiple of control_period "
+               f"{self.control_period:g} s")
+        if self.duration / self.plant_step > 5e8:
+            raise ValueError("duration/plant_step exceeds 5e8 steps")
+        return self
+
+    @property
+    def n_control(self) -> int:
+        return round(self.duration / self.control_period)
+
+    @property
+    def n_sub(self) -> int:
+        return round(self.control_period / self.plant_step)
+
+    @property
+    def log_every(self) -> int:
+        return max(1, round(self.output_period / self.control_period))
+
+
+def _whole(ratio: float, key: str, message: str) -> None:
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+        raise ValueError(f"[{key}] {message}")
+
+
+@frozen
+class InitialState:
+    """Initial plant state.  ``P1``, ``P2`` default to the static force balance
+    (:meth:`PlantParameters.static_pressures`).
+
+    Parameters
+    ----------
+    y : float
+        Position, m.
+    v : float
+        Velocity, m/s.
+    P1, P2 : float, optional
+        Chamber pressures, Pa.
+    """
+
+    y: Finite = 0.0
+    v: Finite = 0.0
+    P1: Finite | None = None
+    P2: Finite | None = None
+
+
+@frozen
+class ReferenceSpec:
+    """The reference trajectory x1d(t), m: an expression of ``t``."""
+
+    expr: ExprText
+
+
+@frozen
+class DisturbanceSpec:
+    """Δ1 (N, force on the load) and Δ2 (N/s, matched), expressions of t, xd, xd_dot, xd_ddot."""
+
+    delta1: ExprText = "0"
+    delta2: ExprText = "0"
+
+
+@frozen
+class Scenario:
+    """A complete, validated simulation scenario (see docs/scenarios.md)."""
+
+    name: Text
+    reference: ReferenceSpec
+    description: Text = ""
+    simulation: SimulationSettings = Field(default_factory=SimulationSettings)
+    plant: PlantParameters = Field(default_factory=PlantParameters)
+    initial: InitialState = Field(default_factory=InitialState)
+    disturbance: DisturbanceSpec = Field(default_factory=DisturbanceSpec)
+    controllers: dict[str, ControllerConfig] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _check(self) -> Scenario:
+        try:
+            self.reference_expression  # noqa: B018 - parse now, fail early
+        except ExpressionError as exc:
+            raise ValueError(f"[reference.expr] {exc}") from None
+        try:
+            self.disturbance_expressions  # noqa: B018
+        except _DisturbanceError as exc:
+            raise ValueError(f"[disturbance.{exc.key}] {exc.error}") from None
+        x0 = self.initial_state()
+        lo_stroke, hi_stroke = self.plant.stroke_limits()
+        if not lo_stroke < x0[0] < hi_stroke:
+            raise ValueError(f"[initial.y] y = {x0[0]:g} m leaves a chamber volume non-positive "
+                             f"(stroke with V1, V2 > 0: {lo_stroke:g} .. {hi_stroke:g} m)")
+        for key, val in (("P1", x0[2]), ("P2", x0[3])):
+            if not self.plant.Pr <= val <= self.plant.Ps:
+                raise ValueError(f"[initial.{key}] {key} = {val:g} Pa is outside "
+                                 f"[Pr, Ps] = [{self.plant.Pr:g}, {self.plant.Ps:g}] Pa")
+        tt = np.linspace(0.0, self.simulation.duration, 2001)
+        xd = self.reference_expression(tt)
+        if not np.all(np.isfinite(xd)):
+            bad = float(tt[~np.isfinite(xd)][0])
+            raise ValueError(f"[reference.expr] the reference is not finite at t = {bad:g} s")
+        if xd.min() <= lo_stroke or xd.max() >= hi_stroke:
+            raise ValueError(f"[reference.expr] the reference spans {xd.min():g} .. "
+                             f"{xd.max():g} m, outside the stroke where both chamber volumes are "
+                             f"positive ({lo_stroke:g} .. {hi_stroke:g} m)")
+        e1_0 = x0[0] - float(xd[0])
+        for cname, ctrl in self.controllers.items():
+            if isinstance(ctrl, PpfDesoRiseController):
+                lo, hi = ctrl.funnel.bounds(0.0)
+                if not lo < e1_0 < hi:
+                    raise ValueError(
+                        f"[controllers.{cname}] initial error e1(0) = {e1_0:g} m is outside the "
+                        f"prescribed funnel ({lo:g}, {hi:g}) m of (15)")
+        return self
+
+    @cached_property
+    def reference_expression(self) -> Expression:
+        """x1d(t) (m) with exact derivatives."""
+        return parse_expression(self.reference.expr)
+
+    @cached_property
+    def disturbance_expressions(self) -> tuple[Expression, Expression]:
+        """Δ1(t) (N) and Δ2(t) (N/s), with xd, xd_dot, xd_ddot substituted."""
+        ref = self.reference_expression
+        names = {"xd": ref.expr, "xd_dot": ref.derivative_expr(1),
+                 "xd_ddot": ref.derivative_expr(2)}
+        out = []
+        for key in ("delta1", "delta2"):
+            try:
+                out.append(parse_expression(getattr(self.disturbance, key), names))
+            except ExpressionError as exc:
+                raise _DisturbanceError(key, exc) from None
+        return out[0], out[1]
+
+    def initial_state(self) -> tuple[float, float, float, float]:
+        """``(y, v, P1, P2)`` at t = 0 in SI units."""
+        d1 = float(self.disturbance_expressions[0](0.0)[0])
+        P1s, P2s = self.plant.static_pressures(d1)
+        P1 = self.initial.P1 if self.initial.P1 is not None else P1s
+        P2 = self.initial.P2 if self.initial.P2 is not None else P2s
+        return self.initial.y, self.initial.v, P1, P2
+
+    def funnel_for_metrics(self, controller: str) -> PrescribedPerformance | None:
+        """The funnel a controller's run is checked against: its own (C1) or else the first
+        PPF controller's of the scenario, so that C2 and C3 are judged by the same funnel."""
+        ctrl = self.controllers[controller]
+        if isinstance(ctrl, PpfDesoRiseController):
+            return ctrl.funnel
+        for other in self.controllers.values():
+            if isinstance(other, PpfDesoRiseController):
+                return other.funnel
+        return None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario as plain data (what a TOML file of it would hold)."""
+        return _ADAPTER.dump_python(self, mode="json")
+
+
+class _DisturbanceError(Exception):
+    def __init__(self, key: str, error: Exception) -> None:
+        self.key, self.error = key, error
+
+
+_ADAPTER = TypeAdapter(Scenario)
+
+
+def _format_error(exc: ValidationError) -> str:
+    err = exc.errors(include_url=False)[0]
+    loc = [str(x) for x in err["loc"]]
+    # drop the discriminator tag pydantic puts into the location of a tagged union
+    tags = {"ppf_deso_rise", "rise", "pi", "open_loop"}
+    loc = [x for i, x in enumerate(loc) if not (i == 2 and loc[0] == "controllers" and x in tags)]
+    msg = err["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    if msg.startswith("[") and "] " in msg:  # a cross-field check names its own key
+        sub, msg = msg[1:].split("] ", 1)
+        loc = [*loc, *sub.split(".")]
+    key = ".".join(loc) if loc else "(top level)"
+    typ = err["type"]
+    if typ == "missing":
+        return f"{key}: missing required value"
+    if typ in ("extra_forbidden", "unexpected_keyword_argument"):
+        return f"{key}: unknown key"
+    if typ == "union_tag_invalid":
+        return f"{key}.type: {msg}"
+    if typ == "union_tag_not_found":
+        return f"{key}: missing 'type' (one of ppf_deso_rise, rise, pi, open_loop)"
+    given = err.get("input")
+    if typ not in ("value_error", "assertion_error") and not isinstance(given, dict | list):
+        return f"{key}: {msg} (got {given!r})"
+    return f"{key}: {msg}"
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    """Validate plain data (as read from TOML) into a :class:`Scenario`."""
+    try:
+        return _ADAPTER.validate_python(data)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {_format_error(exc)}") from None
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the scenarios shipped with ehss."""
+    root = resources.files("ehss") / "scenarios"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(path_or_name: str | Path) -> Scenario:
+    """Load a scenario from a TOML file or by bundled name (``"paper"``, ``"paper-tuned"``).
+
+    Raises
+    ------
+    ScenarioError
+        With one line naming the key and the problem.
+    """
+    p = Path(path_or_name)
+    if p.suffix != ".toml" and not p.exists():
+        name = str(path_or_name)
+        if name not in bundled_scenarios():
+            raise ScenarioError(f"{name}: no such file and no bundled scenario of that name "
+                                f"(bundled: {', '.join(bundled_scenarios())})")
+        text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
+        source = f"{name} (bundled)"
+    else:
+        try:
+            text = p.read_text("utf-8")
+        except OSError as exc:
+            raise ScenarioError(f"{p}: cannot read ({exc.strerror})") from None
+        source = str(p)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: TOML syntax error: {exc}") from None
+    return scenario_from_dict(data, source)

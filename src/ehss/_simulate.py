@@ -1,0 +1,239 @@
+"""The sampled-data simulator: prepares the inputs of the compiled loop and wraps its results."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from . import _kernel as kn
+from ._controllers import N_DIAG, N_STATE, OpenLoopInput
+from ._expressions import parse_expression
+from ._plant import PlantParameters
+from ._scenario import Scenario
+
+__all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: window start of the metric ``max_abs_e1_after_1s``, s
+T_AFTER = 1.0
+
+#: the public vocabulary: result attribute ↔ CSV column (docs/api.md)
+VOCABULARY = {
+    "time": "t",
+    "reference": "x1d",
+    "position": "x1",
+    "error": "e1",
+    "input": "u",
+    "pressure1": "P1",
+    "pressure2": "P2",
+    "force": "x3",
+    "velocity": "x2",
+    "velocity_estimate": "x2_hat",
+    "delta1": "delta1",
+    "delta1_estimate": "delta1_hat",
+    "delta2": "delta2",
+    "delta2_estimate": "delta2_hat",
+    "funnel_lower": "ppf_lower",
+    "funnel_upper": "ppf_upper",
+}
+
+
+@dataclass(frozen=True)
+class SimulationInputs:
+    """Time-grid data shared by every controller of one scenario (computed once).
+
+    ``ref`` holds x1d and its first three derivatives at the samples; ``dist`` Δ1 and Δ2 on the
+    grid of half plant steps (the RK4 stage times).
+    """
+
+    ref: FloatArray
+    dist: FloatArray
+    t_samples: FloatArray
+
+
+def prepare(scenario: Scenario) -> SimulationInputs:
+    """Evaluate the reference and disturbances on the grids of ``scenario``."""
+    s = scenario.simulation
+    n, n_sub = s.n_control, s.n_sub
+    tk = np.arange(n + 1) * s.control_period
+    ref_e = scenario.reference_expression
+    ref = np.vstack([ref_e(tk, order) for order in range(4)])
+    th = np.arange(2 * n * n_sub + 1) * (0.5 * s.plant_step)
+    d1, d2 = scenario.disturbance_expressions
+    dist = np.vstack([d1(th), d2(th)])
+    for name, arr in (("reference.expr", ref), ("disturbance", dist)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: not finite everywhere on the simulation grid")
+    return SimulationInputs(ref=np.ascontiguousarray(ref), dist=np.ascontiguousarray(dist),
+                            t_samples=tk)
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """One closed-loop run.
+
+    Attributes
+    ----------
+    scenario, controller : str
+        Names of the scenario and of the controller in it.
+    status : str
+        ``"ok"``, ``"funnel_exit"`` (e1 reached the PPF funnel's edge, (20) undefined),
+        ``"diverged_nonfinite"``, ``"diverged_volume"`` or ``"controller_nonfinite"``.
+    message : str
+        What happened, with the time, in words.
+    data : dict of str to ndarray
+        The logged time series by CSV column name (``t``, ``x1d``, ``x1``, ``e1``, ``u``, …), SI.
+        Entries a controller does not have (estimates of C2/C3) are NaN.
+    metrics : dict
+        The metrics of ``metrics.json`` (finite numbers, booleans, strings or None).
+    """
+
+    scenario: str
+    controller: str
+    status: str
+    message: str
+    data: dict[str, FloatArray] = field(repr=False)
+    metrics: dict[str, Any]
+
+    def __getattr__(self, name: str) -> FloatArray:
+        col = VOCABULARY.get(name)
+        if col is None:
+            raise AttributeError(name)
+        return self.data[col]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def simulate(
+    scenario: Scenario,
+    controller: str = "C1",
+    *,
+    plant: PlantParameters | None = None,
+    inputs: SimulationInputs | None = None,
+    log: bool = True,
+    disturbance_scale: tuple[float, float] = (1.0, 1.0),
+) -> SimulationResult:
+    """Simulate one controller of a scenario in closed loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`ehss.load_scenario`.
+    controller : str
+        Name of a controller of the scenario (``"C1"``, ``"C2"``, ``"C3"``, …).
+    plant : PlantParameters, optional
+        The true plant, when it differs from the scenario's ``[plant]`` (the controllers keep the
+        scenario's ``[plant]`` as their nominal model): robustness studies.
+    inputs : SimulationInputs, optional
+        Reuse the grids of :func:`prepare` across controllers of the same scenario.
+    log : bool
+        Keep the time series (False: metrics only, for campaigns).
+    disturbance_scale : (float, float)
+        Factors on Δ1 and Δ2.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    if controller not in scenario.controllers:
+        names = ", ".join(scenario.controllers) or "none"
+        raise KeyError(f"scenario {scenario.name!r} has no controller {controller!r} "
+                       f"(it has: {names})")
+    cfg = scenario.controllers[controller]
+    inputs = inputs or prepare(scenario)
+    s = scenario.simulation
+    n, n_sub = s.n_control, s.n_sub
+    kind, cp = cfg.pack()
+    if isinstance(cfg, OpenLoopInput):
+        u_ol = parse_expression(cfg.u)(inputs.t_samples)
+    else:
+        u_ol = np.zeros(n + 1)
+    cs = np.zeros(N_STATE)
+    pm = scenario.plant.pack()
+    pt = (plant or scenario.plant).pack()
+    x0 = np.array(scenario.initial_state(), dtype=np.float64)
+    funnel_cfg = scenario.funnel_for_metrics(controller)
+    funnel = np.full(5, np.nan)
+    if funnel_cfg is not None:
+        funnel[:] = (funnel_cfg.theta_upper, funnel_cfg.theta_lower, funnel_cfg.k_mu,
+                     funnel_cfg.mu0, funnel_cfg.mu_inf)
+    n_log = n // s.log_every + 1 if log else 0
+    logbuf = np.empty((kn.N_COLUMNS, n_log))
+    met = np.zeros(kn.N_METRICS)
+    diag = np.zeros(N_DIAG)
+    status, k_end, t_event, v_event, n_logged = kn.closed_loop(
+        kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
+        float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
+        s.plant_step, n, n_sub, funnel, T_AFTER, s.log_every, logbuf, diag, met)
+    data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)}
+    status_name = kn.STATUS_NAMES[status]
+    message = _message(status_name, t_event, v_event, s.duration)
+    metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
+                       t_event)
+    return SimulationResult(scenario.name, controller, status_name, message, data, metrics)
+
+
+def _message(status: str, t: float, value: float, duration: float) -> str:
+    if status == "ok":
+        return f"completed {duration:g} s"
+    if status == "funnel_exit":
+        return (f"e1 = {value:.6g} m reached the prescribed funnel's edge at t = {t:.6g} s; "
+                f"the PPF transformation (20) is undefined there, the run stopped")
+    if status == "diverged_nonfinite":
+        return f"the plant state became non-finite at t = {t:.6g} s; the run stopped"
+    if status == "diverged_volume":
+        return (f"a chamber volume became non-positive (min V = {value:.3g} m^3) at "
+                f"t = {t:.6g} s; the run stopped")
+    return f"the controller produced a non-finite input at t = {t:.6g} s; the run stopped"
+
+
+def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
+             have_funnel: bool, t_event: float) -> dict[str, Any]:
+    n = met[kn.MT_N]
+    if n == 0:
+        stats = dict.fromkeys(("std_e1", "rms_e1", "mean_e1", "max_abs_e1",
+                               "max_abs_e1_after_1s", "final_abs_e1", "u_max_abs", "rms_u"))
+    else:
+        stats = {
+            "std_e1": _finite_or_none(math.sqrt(max(met[kn.MT_M2], 0.0) / n)),
+            "rms_e1": _finite_or_none(math.sqrt(met[kn.MT_SUMSQ] / n)),
+            "mean_e1": _finite_or_none(met[kn.MT_MEAN]),
+            "max_abs_e1": _finite_or_none(met[kn.MT_MAXABS]),
+            "max_abs_e1_after_1s": _finite_or_none(met[kn.MT_MAXABS_AFTER]),
+            "final_abs_e1": _finite_or_none(met[kn.MT_FINAL]),
+            "u_max_abs": _finite_or_none(met[kn.MT_UMAX]),
+            "rms_u": _finite_or_none(math.sqrt(met[kn.MT_USQ] / n)),
+        }
+    t_end = k_end * Ts if k_end >= 0 else 0.0
+    if t_end < T_AFTER:  # no sample in the window
+        stats["max_abs_e1_after_1s"] = None
+    if have_funnel:
+        inside: bool | None = bool(met[kn.MT_NFUNNEL] == 0 and status != "funnel_exit")
+        margin = _finite_or_none(met[kn.MT_MARGIN])
+        exit_t = _finite_or_none(t_event if status == "funnel_exit" else met[kn.MT_EXIT_T])
+    else:
+        inside, margin, exit_t = None, None, None
+    return {
+        **stats,
+        "ppf_inside": inside,
+        "funnel_margin_min": margin,
+        "funnel_exit_time": exit_t,
+        "status": status,
+        "message": message,
+        "t_end": t_end,
+        "samples": int(n),
+        "plant_steps": int(met[kn.MT_N_PLANT]),
+        "saturated_fraction": float(met[kn.MT_NSAT] / n) if n else 0.0,
+        "pressure_out_of_range_samples": int(met[kn.MT_NPRESS]),
+    }

@@ -1,0 +1,102 @@
+"""Closed-loop runs on the paper scenario, statuses, and the α̇2 derivative."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import ehss
+from conftest import with_controller
+
+
+def _all_finite_or_none(metrics):
+    for k, v in metrics.items():
+        if isinstance(v, float):
+            assert math.isfinite(v), k
+
+
+def test_each_controller_clean_or_reported(paper_results):
+    for name, r in paper_results.items():
+        assert r.status in ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
+                            "controller_nonfinite")
+        _all_finite_or_none(r.metrics)
+        for col in ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3"):
+            assert np.all(np.isfinite(r.data[col])), (name, col)
+        assert r.metrics["status"] == r.status
+
+
+def test_documented_c1_stays_in_funnel_for_20s(paper_results):
+    """paper.toml's C1 (paper gains, observers started consistent with rest)."""
+    r = paper_results["C1"]
+    assert r.ok and r.metrics["t_end"] == pytest.approx(20.0)
+    assert r.metrics["ppf_inside"] is True
+    assert np.all(r.funnel_lower < r.error) and np.all(r.error < r.funnel_upper)
+
+
+def test_zero_initialised_observers_leave_the_funnel_and_say_when(paper):
+    sc = with_controller(paper, "C1", observer_init="zero")
+    r = ehss.simulate(sc, "C1")
+    assert r.status == "funnel_exit"
+    assert r.metrics["ppf_inside"] is False
+    t_exit = r.metrics["funnel_exit_time"]
+    assert 0.3 < t_exit < 1.5
+    assert f"t = {t_exit:.6g} s" in r.message
+    assert np.all(np.isfinite(r.input)) and r.time[-1] <= t_exit
+
+
+def test_divergence_is_reported():
+    # a reference that drives the piston into the end of chamber 2 with an aggressive PI
+    sc = ehss.scenario_from_dict({
+        "name": "crash", "simulation": {"duration": 5.0},
+        "reference": {"expr": "0.2"},
+        "initial": {"y": 0.0},
+        "controllers": {"P": {"type": "pi", "kp": 1e4, "ki": 0.0},
+                        "OL": {"type": "open_loop", "u": "10"}},
+    })
+    r = ehss.simulate(sc, "OL")
+    assert r.status == "diverged_volume"
+    assert "chamber volume" in r.message and np.all(np.isfinite(r.position))
+
+
+def test_metrics_only_mode_gives_the_same_metrics(paper):
+    a = ehss.simulate(paper, "C2")
+    b = ehss.simulate(paper, "C2", log=False)
+    assert a.metrics == b.metrics and len(b.data["t"]) == 0
+
+
+def test_metrics_match_time_series(paper):
+    sc = ehss.scenario_from_dict({**paper.to_dict(), "simulation": {
+        "duration": 2.0, "control_period": 1e-4, "plant_step": 1e-4, "output_period": 1e-4}})
+    r = ehss.simulate(sc, "C2")
+    e = r.error
+    assert r.metrics["std_e1"] == pytest.approx(np.std(e), rel=1e-9)
+    assert r.metrics["rms_e1"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-9)
+    assert r.metrics["max_abs_e1_after_1s"] == pytest.approx(np.max(np.abs(e[r.time >= 1.0])))
+    assert r.metrics["u_max_abs"] == pytest.approx(np.max(np.abs(r.input)))
+
+
+def test_cli_run_end_to_end(tmp_path):
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "ehss", "run", "paper", "--out", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["scenario"] == "paper"
+    for name in ("C1", "C2", "C3"):
+        m = doc["controllers"][name]
+        for key in ("std_e1", "rms_e1", "max_abs_e1", "max_abs_e1_after_1s", "final_abs_e1",
+                    "ppf_inside", "u_max_abs", "status"):
+            assert key in m
+        text = (out / f"{name}.csv").read_text()
+        header = text.splitlines()[0].split(",")
+        for col in ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "x2_hat", "delta1",
+                    "delta1_hat", "delta2", "delta2_hat", "ppf_lower", "ppf_upper"):
+            assert col in header
+        assert "nan" not in text.lower()
+    assert "settings" in doc
+    q = subprocess.run([sys.executable, "-m", "ehss", "run", "paper", "--out", str(out),
+                        "--controller", "C9"], capture_output=True, text=True)
+    assert q.returncode == 2 and "C9" in q.stderr and "Traceback" not in q.stderr
