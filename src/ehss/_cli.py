@@ -67,6 +67,69 @@ def _print_metrics(metrics: dict) -> None:
 
 
 @app.command()
+def paper(
+    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path("out/paper"),
+    scenario: Annotated[str, typer.Option(help="scenario with C1, C2, C3")] = "paper",
+    tuned: Annotated[str, typer.Option(help="scenario with the tuned C1")] = "paper-tuned",
+    csv: Annotated[bool, typer.Option(help="write the C1/C2/C3 time series as CSV")] = True,
+) -> None:
+    """Reproduce Section 5 of the paper: metrics.json, table2.md, report.md, figures/, CSVs."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ._paper import run_paper
+    from ._scenario import ScenarioError
+
+    with Progress(TextColumn("[bold]ehss paper[/] {task.description}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                  console=err, transient=False) as bar:
+        task = bar.add_task("compiling and simulating", total=7)
+
+        def step(what: str) -> None:
+            bar.update(task, advance=1, description=what)
+
+        try:
+            doc = run_paper(out, scenario, tuned, step, csv=csv)
+        except ScenarioError as exc:
+            raise _fail(str(exc)) from None
+    _print_metrics(doc["controllers"])
+    imp, paper_ = doc["improvement_pct"], doc["paper"]
+    out_console.print(
+        f"improvement of σ(e1): C1 vs C2 {imp['C1_vs_C2']:.2f} % (paper {paper_['C1_vs_C2']} %), "
+        f"C1 vs C3 {imp['C1_vs_C3']:.2f} % (paper {paper_['C1_vs_C3']} %)", markup=False)
+    out_console.print(f"wrote {out}/report.md, table2.md, metrics.json, figures/", markup=False)
+
+
+@app.command()
+def study(
+    name: Annotated[str, typer.Argument(
+        help="convergence | observers | alpha2 | sensitivity | all")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path(
+        "out/study"),
+    scenario: Annotated[str, typer.Option(help="base scenario")] = "paper",
+) -> None:
+    """The studies of docs/reproduction.md: NAME.json, NAME.md and figures in OUT."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    from ._scenario import ScenarioError
+    from ._study import STUDIES, run_study
+
+    if name != "all" and name not in STUDIES:
+        raise _fail(f"study {name!r}: unknown (one of {', '.join(STUDIES)}, all)")
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+                  console=err) as bar:
+        task = bar.add_task(f"study {name}")
+        try:
+            docs = run_study(name, out, scenario,
+                             lambda s: bar.update(task, description=s))
+        except ScenarioError as exc:
+            raise _fail(str(exc)) from None
+    for n, res in docs.items():
+        out_console.print(f"\n[bold]{n}[/]")
+        out_console.print(res["table"], markup=False)
+    out_console.print(f"\nwrote {out}/", markup=False)
+
+
+@app.command()
 def scenarios() -> None:
     """List the bundled scenarios."""
     from ._scenario import bundled_scenarios, load_scenario

@@ -42,8 +42,9 @@ STATUS_NAMES = ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
 
 # metric accumulators
 (MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MAXABS_AFTER, MT_FINAL, MT_OUTSIDE, MT_UMAX,
- MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT) = range(16)
-N_METRICS = 16
+ MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT, MT_N_AFTER,
+ MT_MEAN_AFTER, MT_M2_AFTER) = range(19)
+N_METRICS = 19
 
 
 @njit(cache=True, nogil=True)
@@ -131,6 +132,11 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         met[MT_MAXABS] = max(met[MT_MAXABS], ae)
         if t >= t_after:
             met[MT_MAXABS_AFTER] = max(met[MT_MAXABS_AFTER], ae)
+            na = met[MT_N_AFTER] + 1.0
+            met[MT_N_AFTER] = na
+            dla = e1 - met[MT_MEAN_AFTER]
+            met[MT_MEAN_AFTER] += dla / na
+            met[MT_M2_AFTER] += dla * (e1 - met[MT_MEAN_AFTER])
         met[MT_FINAL] = ae
         au = abs(u)
         met[MT_UMAX] = max(met[MT_UMAX], au)

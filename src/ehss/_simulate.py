@@ -203,7 +203,8 @@ def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
     n = met[kn.MT_N]
     if n == 0:
         stats = dict.fromkeys(("std_e1", "rms_e1", "mean_e1", "max_abs_e1",
-                               "max_abs_e1_after_1s", "final_abs_e1", "u_max_abs", "rms_u"))
+                               "max_abs_e1_after_1s", "std_e1_after_1s", "final_abs_e1",
+                               "u_max_abs", "rms_u"))
     else:
         stats = {
             "std_e1": _finite_or_none(math.sqrt(max(met[kn.MT_M2], 0.0) / n)),
@@ -211,6 +212,9 @@ def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
             "mean_e1": _finite_or_none(met[kn.MT_MEAN]),
             "max_abs_e1": _finite_or_none(met[kn.MT_MAXABS]),
             "max_abs_e1_after_1s": _finite_or_none(met[kn.MT_MAXABS_AFTER]),
+            "std_e1_after_1s": _finite_or_none(
+                math.sqrt(max(met[kn.MT_M2_AFTER], 0.0) / met[kn.MT_N_AFTER])
+                if met[kn.MT_N_AFTER] else math.nan),
             "final_abs_e1": _finite_or_none(met[kn.MT_FINAL]),
             "u_max_abs": _finite_or_none(met[kn.MT_UMAX]),
             "rms_u": _finite_or_none(math.sqrt(met[kn.MT_USQ] / n)),
@@ -218,6 +222,7 @@ def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
     t_end = k_end * Ts if k_end >= 0 else 0.0
     if t_end < T_AFTER:  # no sample in the window
         stats["max_abs_e1_after_1s"] = None
+        stats["std_e1_after_1s"] = None
     if have_funnel:
         inside: bool | None = bool(met[kn.MT_NFUNNEL] == 0 and status != "funnel_exit")
         margin = _finite_or_none(met[kn.MT_MARGIN])

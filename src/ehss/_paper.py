@@ -1,0 +1,252 @@
+"""``ehss paper``: the simulation study of Section 5, side by side with the paper's claims."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ._io import write_csv, write_json
+from ._plots import paper_figures
+from ._run import settings_of
+from ._scenario import Scenario, load_scenario
+from ._simulate import SimulationResult, prepare, simulate
+
+__all__ = ["PAPER_CLAIMS", "improvement", "run_paper"]
+
+#: what the paper's text reports (Table 2 itself is lost): improvement of σ(e1), percent
+PAPER_CLAIMS = {"C1_vs_C2": 52.74, "C1_vs_C3": 96.97}
+
+
+def improvement(sigma_other: float | None, sigma_c1: float | None) -> float | None:
+    """(σ_other − σ_C1)/σ_other · 100, the paper's criterion; None when undefined."""
+    if sigma_other is None or sigma_c1 is None or sigma_other == 0:
+        return None
+    return (sigma_other - sigma_c1) / sigma_other * 100.0
+
+
+def _variant(scenario: Scenario, **changes: Any) -> Scenario:
+    c1 = dataclasses.replace(scenario.controllers["C1"], **changes)
+    return dataclasses.replace(scenario, controllers={"C1": c1})
+
+
+def run_paper(
+    out: Path,
+    scenario: str = "paper",
+    tuned: str = "paper-tuned",
+    step: Callable[[str], None] | None = None,
+    csv: bool = True,
+) -> dict[str, Any]:
+    """Run the study and write metrics.json, table2.md, report.md, figures/ and CSVs to ``out``.
+
+    ``step`` is called with a short description after each unit of work (progress bars).
+    """
+    tick = step or (lambda _s: None)
+    sc = load_scenario(scenario)
+    out.mkdir(parents=True, exist_ok=True)
+    inputs = prepare(sc)
+    results: dict[str, SimulationResult] = {}
+    for name in ("C1", "C2", "C3"):
+        results[name] = simulate(sc, name, inputs=inputs)
+        if csv:
+            write_csv(results[name], out / f"{name}.csv")
+        tick(f"simulated {name}")
+    # the open choice that decides whether C1 works with the paper's gains
+    zero = simulate(_variant(sc, observer_init="zero"), "C1", inputs=inputs)
+    tick("simulated C1 with zero-initialised observers")
+    tsc = load_scenario(tuned)
+    tinputs = prepare(tsc)
+    tuned_res = {n: simulate(tsc, n, inputs=tinputs, log=False) for n in ("C1", "C2")}
+    tick("simulated the tuned configuration")
+    sig = {n: r.metrics["std_e1"] for n, r in results.items()}
+    sig1 = {n: r.metrics["std_e1_after_1s"] for n, r in results.items()}
+    doc: dict[str, Any] = {
+        "scenario": sc.name,
+        "controllers": {n: r.metrics for n, r in results.items()},
+        "settings": settings_of(sc),
+        "improvement_pct": {"C1_vs_C2": improvement(sig["C2"], sig["C1"]),
+                            "C1_vs_C3": improvement(sig["C3"], sig["C1"])},
+        "paper": dict(PAPER_CLAIMS),
+        "improvement_pct_after_1s": {"C1_vs_C2": improvement(sig1["C2"], sig1["C1"]),
+                                     "C1_vs_C3": improvement(sig1["C3"], sig1["C1"])},
+        "variants": {
+            "C1_observers_zero_init": zero.metrics,
+            "C1_tuned": tuned_res["C1"].metrics,
+            "C2_tuned_gains": tuned_res["C2"].metrics,
+        },
+        "tuned_scenario": tsc.name,
+        "zero_init_min_delta2_hat": float(min(zero.delta2_estimate, default=0.0)),
+        "pi_crossover_rad_s": _pi_crossover(sc),
+    }
+    write_json(doc, out / "metrics.json")
+    figs = paper_figures(results, out / "figures")
+    tick("figures")
+    (out / "table2.md").write_text(table2(doc), encoding="utf-8")
+    (out / "report.md").write_text(report(doc, sc, figs, out), encoding="utf-8")
+    tick("table and report")
+    return doc
+
+
+def _pi_crossover(sc: Scenario) -> float:
+    """kp·kv, kv = kt √(Ps − P1(0)) / A1 the valve-to-velocity gain of the plant, m/(s·V)/m."""
+    c3 = sc.controllers["C3"]
+    p = sc.plant
+    P1 = sc.initial_state()[2]
+    kv = p.kt * (p.Ps - P1) ** 0.5 / p.A1
+    return float(getattr(c3, "kp", 0.0) * kv)
+
+
+def _f(x: float | None, fmt: str = "{:.4e}") -> str:
+    return "—" if x is None else fmt.format(x)
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f} %"
+
+
+def table2(doc: dict[str, Any]) -> str:
+    """Table 2's counterpart: σ(e1) per controller and the other metrics, in Markdown."""
+    rows = [
+        ("C1 PPF-DESOs-RISE", doc["controllers"]["C1"]),
+        ("C2 RISE", doc["controllers"]["C2"]),
+        ("C3 PI", doc["controllers"]["C3"]),
+    ]
+    var = doc["variants"]
+    extra = [
+        ("C1, observers started at zero", var["C1_observers_zero_init"]),
+        (f"C1 tuned ({doc['tuned_scenario']})", var["C1_tuned"]),
+        (f"C2 with the tuned k3, kr2 ({doc['tuned_scenario']})", var["C2_tuned_gains"]),
+    ]
+    head = ("| controller | status | σ(e1) [m] | σ(e1), t ≥ 1 s [m] | RMS e1 [m] | max abs e1 [m] "
+            "| max abs e1, t ≥ 1 s [m] | abs e1(T) [m] | in funnel | max abs u [V] |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")
+
+    def line(label: str, m: dict[str, Any]) -> str:
+        return (f"| {label} | {m['status']} | {_f(m['std_e1'])} | {_f(m['std_e1_after_1s'])} | "
+                f"{_f(m['rms_e1'])} | {_f(m['max_abs_e1'])} | {_f(m['max_abs_e1_after_1s'])} | "
+                f"{_f(m['final_abs_e1'])} | {m['ppf_inside']} | {_f(m['u_max_abs'], '{:.3g}')} |")
+
+    imp, imp1, paper = doc["improvement_pct"], doc["improvement_pct_after_1s"], doc["paper"]
+    text = ["# Table 2 — standard deviation of the tracking error e1", "",
+            f"Scenario `{doc['scenario']}`; σ over every control sample of the run "
+            f"(Ts = {doc['settings']['simulation']['control_period']:g} s, "
+            f"{doc['settings']['simulation']['duration']:g} s).  The paper's Table 2 values "
+            "are lost; its text gives only the two improvements.", "",
+            head + "\n".join(line(lbl, m) for lbl, m in rows), "",
+            "Variants (not in the paper):", "",
+            head + "\n".join(line(lbl, m) for lbl, m in extra), "",
+            "## Improvement of σ(e1), (σ_other − σ_C1)/σ_other", "",
+            "| | ours, whole run | ours, t ≥ 1 s | paper |", "|---|---|---|---|",
+            f"| C1 vs C2 | {_pct(imp['C1_vs_C2'])} | {_pct(imp1['C1_vs_C2'])} | "
+            f"{paper['C1_vs_C2']:.2f} % |",
+            f"| C1 vs C3 | {_pct(imp['C1_vs_C3'])} | {_pct(imp1['C1_vs_C3'])} | "
+            f"{paper['C1_vs_C3']:.2f} % |", ""]
+    return "\n".join(text)
+
+
+def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> str:
+    """One page for a researcher: scenario, parameters, table, figures, agreement and differences."""
+    c = doc["controllers"]
+    imp, imp1, paper = doc["improvement_pct"], doc["improvement_pct_after_1s"], doc["paper"]
+    zero = doc["variants"]["C1_observers_zero_init"]
+    tuned = doc["variants"]["C1_tuned"]
+    s = doc["settings"]
+    p = s["plant"]
+    c1 = sc.controllers["C1"]
+    pngs = [f.relative_to(out).as_posix() for f in figs if f.suffix == ".png"]
+    fig_md = "\n".join(f"![{Path(x).stem}]({x})" for x in pngs)
+    params = ", ".join(f"{k} = {v:g}" for k, v in p.items())
+    c3_ss = c["C3"]["std_e1_after_1s"]
+    agree, differ = _claims(doc)
+    lines = [
+        "# Reproduction of the simulation study (Section 5) of PPF-DESOs-RISE",
+        "",
+        "Made by `ehss paper`.  Every number below comes from this run; see "
+        "`docs/reproduction.md` for the sensitivity studies behind the conclusions.",
+        "",
+        "## Scenario",
+        "",
+        f"- Reference (59): x1d = `{s['reference']}` m; disturbances (58): "
+        f"Δ1 = `{s['disturbance']['delta1']}` N, Δ2 = `{s['disturbance']['delta2']}` N/s.",
+        f"- Initial state: y = {s['initial_state']['y']:g} m, v = 0, P1 = "
+        f"{s['initial_state']['P1']:.4g} Pa, P2 = {s['initial_state']['P2']:.4g} Pa (static "
+        "force balance with equal valve headroom, `docs/parameters.md`).",
+        f"- Plant (Table 1 is lost; ehss defaults, `docs/parameters.md`): {params}.",
+        f"- Sampled-data loop: Ts = {s['simulation']['control_period']:g} s (ZOH), RK4 plant step "
+        f"{s['simulation']['plant_step']:g} s, {s['simulation']['duration']:g} s simulated "
+        "(converged: halving Ts changes σ(e1) by < 0.5 %).",
+        f"- C1 gains as in the paper; α̇2 `{c1.alpha2_dot}`; observers start consistent with "
+        f"rest (`observer_init = \"{getattr(c1, 'observer_init', 'zero')}\"`, an open choice: the "
+        "paper does not say).  C2: the same law and gains without PPF and DESOs, with the plant's "
+        "velocity (classical RISE).  C3: PI, kp = 10 V/m, ki = 2 V/(m·s).",
+        "",
+        "## Table 2",
+        "",
+        table2(doc).split("\n", 2)[2],
+        "",
+        "## Figures",
+        "",
+        fig_md,
+        "",
+        "## What agrees with the paper",
+        "",
+        *agree,
+        "",
+        "## What differs, and why",
+        "",
+        *differ,
+        f"- **C1 vs C2 is {_pct(imp['C1_vs_C2'])}, not {paper['C1_vs_C2']:.2f} %.** σ over the "
+        "run is dominated by the first ~0.3 s, where both controllers remove the initial error "
+        "of 0.02 m with the same backstepping gains; near ζ = 0 the PPF's ħ cancels in α2 (38), "
+        "so the PPF changes the transient little.  After the transient the two differ more, but "
+        "C2 uses the plant's true velocity.  The plant parameters behind the paper's number "
+        "(Table 1) are lost; `docs/reproduction.md` shows the improvement stays far from 53 % "
+        "over plausible kt, βe, m, B.",
+        f"- **C1 vs C3 is {_pct(imp['C1_vs_C3'])}, above the paper's {paper['C1_vs_C3']:.2f} %.** "
+        f"With kp = 10 V/m the PI loop on our plant crosses over near kp·kv = {doc['pi_crossover_rad_s']:.2g} "
+        "rad/s (kv = kt·√(Ps − P1)/A1, the valve-to-velocity gain), well below the reference's "
+        "0.5 rad/s, so it lags by centimetres; the paper's plant or units (kp per mm?) must differ.",
+        f"- **With zero initial estimates C1 fails**: status `{zero['status']}` — "
+        f"{zero['message']}.  Δ1(0) = 50 N, unknown to ESO 1, integrates into a velocity-estimate "
+        f"error; through f2 it corrupts ESO 2 (x̂e2 reaches {_f(doc['zero_init_min_delta2_hat'], '{:.3g}')} "
+        "N/s against |Δ2| ≤ 5e3 N/s) and the law drives the valve the wrong way.  Starting ESO 1 "
+        "consistent with the plant at rest removes this; so do faster observers "
+        "(`docs/reproduction.md`, observer bandwidths).",
+        f"- **A tuned C1** (`{doc['tuned_scenario']}`: k3 = kr2 = 30, we1 = 20, we2 = 30) lowers "
+        f"σ(e1) after 1 s to {_f(tuned['std_e1_after_1s'])} m (paper gains: "
+        f"{_f(c['C1']['std_e1_after_1s'])} m): the paper's z3 loop (double pole at −10 rad/s) "
+        "is the bottleneck after the transient.  C2 with the same k3, kr2 reaches "
+        f"{_f(doc['variants']['C2_tuned_gains']['std_e1_after_1s'])} m: with the true velocity, "
+        "RISE alone is better still once the transient is over.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _claims(doc: dict[str, Any]) -> tuple[list[str], list[str]]:
+    """The paper's claims, each checked against this run: (holds, does not hold)."""
+    c = doc["controllers"]
+    imp, imp1, paper = doc["improvement_pct"], doc["improvement_pct_after_1s"], doc["paper"]
+    holds: list[str] = []
+    fails: list[str] = []
+    inside = c["C1"]["ppf_inside"] is True and c["C1"]["status"] == "ok"
+    (holds if inside else fails).append(
+        f"- e1 of C1 stays inside the prescribed funnel for the whole run: {inside} (status "
+        f"{c['C1']['status']}, smallest margin {_f(c['C1']['funnel_margin_min'], '{:.3g}')} m; "
+        "Fig. 3).")
+    better2 = (imp["C1_vs_C2"] or 0) > 0
+    (holds if better2 else fails).append(
+        f"- C1 has a smaller σ(e1) than C2: {better2} ({_pct(imp['C1_vs_C2'])} over the run, "
+        f"{_pct(imp1['C1_vs_C2'])} after the first second).")
+    better3 = (imp["C1_vs_C3"] or 0) > 0
+    (holds if better3 else fails).append(
+        f"- C1 has a much smaller σ(e1) than C3: {better3} ({_pct(imp['C1_vs_C3'])}; paper "
+        f"{paper['C1_vs_C3']:.2f} %).")
+    c3 = c["C3"]
+    stuck = (c3["max_abs_e1_after_1s"] or 0) > 10 * (c["C1"]["max_abs_e1_after_1s"] or 0)
+    (holds if stuck else fails).append(
+        f"- C3 cannot remove the tracking error: {stuck} (after 1 s its |e1| reaches "
+        f"{_f(c3['max_abs_e1_after_1s'])} m, C1's {_f(c['C1']['max_abs_e1_after_1s'])} m; "
+        "Fig. 5).")
+    return holds, fails

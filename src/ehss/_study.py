@@ -1,0 +1,279 @@
+"""``ehss study``: how much the paper's open choices matter (docs/reproduction.md).
+
+Each study writes ``NAME.json`` (all numbers), ``NAME.md`` (a table) and figures to a directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._io import write_json
+from ._paper import improvement
+from ._plots import plt, save
+from ._scenario import Scenario, load_scenario
+from ._simulate import prepare, simulate
+
+__all__ = ["STUDIES", "run_study"]
+
+Progress = Callable[[str], None]
+
+
+def _with_c1(sc: Scenario, **changes: Any) -> Scenario:
+    c1 = dataclasses.replace(sc.controllers["C1"], **changes)
+    return dataclasses.replace(sc, controllers={**sc.controllers, "C1": c1})
+
+
+def _sigmas(sc: Scenario, names: tuple[str, ...] = ("C1", "C2", "C3")) -> dict[str, Any]:
+    inputs = prepare(sc)
+    return {n: simulate(sc, n, inputs=inputs, log=False).metrics for n in names}
+
+
+def convergence(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """σ(e1) of each controller as Ts and the plant step are halved."""
+    rows = []
+    for Ts, n_sub in ((4e-4, 1), (2e-4, 1), (1e-4, 1), (1e-4, 2), (5e-5, 1), (2.5e-5, 1)):
+        sim = dataclasses.replace(sc.simulation, control_period=Ts, plant_step=Ts / n_sub,
+                                  output_period=2e-3)  # a multiple of every Ts here
+        m = _sigmas(dataclasses.replace(sc, simulation=sim))
+        rows.append({"control_period": Ts, "plant_step": Ts / n_sub,
+                     **{f"std_e1_{n}": m[n]["std_e1"] for n in m},
+                     **{f"status_{n}": m[n]["status"] for n in m}})
+        tick(f"convergence Ts={Ts:g} h={Ts / n_sub:g}")
+    ref = rows[-1]
+    for r in rows:
+        for n in ("C1", "C2", "C3"):
+            r[f"rel_change_vs_finest_{n}"] = abs(r[f"std_e1_{n}"] / ref[f"std_e1_{n}"] - 1)
+    # the change when halving, per controller, on the h = Ts rows
+    halving = [r for r in rows if r["plant_step"] == r["control_period"]]
+    for a, b in zip(halving[:-1], halving[1:], strict=True):
+        a["rel_change_when_halved"] = max(abs(b[f"std_e1_{n}"] / a[f"std_e1_{n}"] - 1)
+                                         for n in ("C1", "C2", "C3"))
+    lines = ["| Ts [s] | plant step [s] | σ C1 [m] | σ C2 [m] | σ C3 [m] | max change when Ts "
+             "is halved |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        ch = r.get("rel_change_when_halved")
+        lines.append(f"| {r['control_period']:g} | {r['plant_step']:g} | {r['std_e1_C1']:.6e} | "
+                     f"{r['std_e1_C2']:.6e} | {r['std_e1_C3']:.6e} | "
+                     f"{'—' if ch is None else f'{100 * ch:.3f} %'} |")
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for n in ("C1", "C2", "C3"):
+        ts = [r["control_period"] for r in halving]
+        ax.loglog(ts, [max(r[f"rel_change_vs_finest_{n}"], 1e-12) for r in halving], "o-",
+                  label=n)
+    ax.set_xlabel("control period Ts [s] (plant step = Ts)")
+    ax.set_ylabel("|σ(e1)/σ(e1, finest) − 1|")
+    ax.set_title("Convergence of σ(e1) in the sample period")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    save(fig, out, "convergence")
+    return {"rows": rows, "table": "\n".join(lines)}
+
+
+def observers(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """σ(e1) of C1 over a grid of (we1, we2) around the paper's (5, 3), both initialisations."""
+    we1s = [2.0, 3.0, 5.0, 8.0, 12.0, 20.0, 35.0, 50.0, 100.0]
+    we2s = [1.0, 2.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0, 100.0]
+    inputs = prepare(sc)
+    c2 = simulate(sc, "C2", inputs=inputs, log=False).metrics["std_e1"]
+    result: dict[str, Any] = {"we1": we1s, "we2": we2s, "std_e1_C2": c2}
+    for init in ("zero", "rest"):
+        grid = np.full((len(we1s), len(we2s)), np.nan)
+        status = [["" for _ in we2s] for _ in we1s]
+        for i, a in enumerate(we1s):
+            for j, b in enumerate(we2s):
+                m = simulate(_with_c1(sc, we1=a, we2=b, observer_init=init), "C1",
+                             inputs=inputs, log=False).metrics
+                status[i][j] = m["status"]
+                if m["status"] == "ok":
+                    grid[i, j] = m["std_e1"]
+            tick(f"observers {init} we1={a:g}")
+        result[init] = {"std_e1": grid, "status": status,
+                        "beats_C2": (np.nan_to_num(grid, nan=np.inf) < c2).tolist()}
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    for ax, init in zip(axes, ("zero", "rest"), strict=True):
+        g = result[init]["std_e1"]
+        im = ax.imshow(np.log10(g), origin="lower", cmap="viridis", aspect="auto")
+        for i in range(len(we1s)):
+            for j in range(len(we2s)):
+                st = result[init]["status"][i][j]
+                txt = "exit" if st != "ok" else f"{(c2 - g[i, j]) / c2 * 100:+.1f}"
+                ax.text(j, i, txt, ha="center", va="center", fontsize=7,
+                        color="red" if st != "ok" else "white")
+        ax.set_xticks(range(len(we2s)), [f"{x:g}" for x in we2s])
+        ax.set_yticks(range(len(we1s)), [f"{x:g}" for x in we1s])
+        ax.set_xlabel("we2 [rad/s]")
+        ax.set_ylabel("we1 [rad/s]")
+        ax.set_title(f"C1, observers start '{init}': log10 σ(e1) [m]\n"
+                     "cells: improvement over C2 [%]; 'exit' = left the funnel")
+        i5, j3 = we1s.index(5.0), we2s.index(3.0)
+        ax.add_patch(plt.Rectangle((j3 - 0.5, i5 - 0.5), 1, 1, fill=False, ec="red", lw=2))
+        fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    save(fig, out, "observers")
+    lines = []
+    for init in ("zero", "rest"):
+        g = result[init]["std_e1"]
+        n_exit = sum(st != "ok" for row in result[init]["status"] for st in row)
+        n_beat = int(np.sum(np.nan_to_num(g, nan=np.inf) < c2))
+        i5, j3 = we1s.index(5.0), we2s.index(3.0)
+        paper_cell = result[init]["status"][i5][j3]
+        lines.append(f"| {init} | {paper_cell} | {n_exit} of {g.size} | {n_beat} of {g.size} | "
+                     f"{_min_we1_ok(result[init]['status'], we1s)} |")
+    table = ("| observer start | paper's (5, 3) | runs leaving the funnel | runs beating C2 | "
+             "smallest we1 with every we2 ok |\n|---|---|---|---|---|\n" + "\n".join(lines))
+    result["table"] = table
+    return result
+
+
+def _min_we1_ok(status: list[list[str]], we1s: list[float]) -> str:
+    for i, row in enumerate(status):
+        if all(st == "ok" for st in row) and all(
+                all(st == "ok" for st in r) for r in status[i:]):
+            return f"{we1s[i]:g} rad/s"
+    return "none"
+
+
+ALPHA_METHODS: list[tuple[str, dict[str, Any]]] = [
+    ("analytic", {"alpha2_dot": "analytic"}),
+    ("filtered_difference τ=1 ms", {"alpha2_dot": "filtered_difference", "alpha2_dot_tau": 1e-3}),
+    ("filtered_difference τ=5 ms", {"alpha2_dot": "filtered_difference", "alpha2_dot_tau": 5e-3}),
+    ("command_filter ωn=2000", {"alpha2_dot": "command_filter", "alpha2_dot_wn": 2000.0}),
+    ("command_filter ωn=300", {"alpha2_dot": "command_filter", "alpha2_dot_wn": 300.0}),
+    ("none (α̇2 = 0)", {"alpha2_dot": "none"}),
+]
+
+
+def alpha2(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """The α̇2 options: effect on σ(e1) and on the input u."""
+    rows = []
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(12, 4))
+    inputs = prepare(sc)
+    for label, kw in ALPHA_METHODS:
+        for tuned_label, sce in (("paper gains", sc),):
+            r = simulate(_with_c1(sce, **kw), "C1", inputs=inputs)
+            u = r.input
+            rows.append({
+                "method": label, **kw, "gains": tuned_label, "status": r.status,
+                "std_e1": r.metrics["std_e1"], "std_e1_after_1s": r.metrics["std_e1_after_1s"],
+                "max_abs_e1_after_1s": r.metrics["max_abs_e1_after_1s"],
+                "rms_u": r.metrics["rms_u"], "saturated_fraction": r.metrics["saturated_fraction"],
+                "u_total_variation_per_s": float(np.sum(np.abs(np.diff(u))) / max(r.time[-1], 1e-9))
+                if len(u) > 1 else None,
+            })
+            sl = r.time <= 1.0
+            ax.plot(r.time[sl], u[sl], lw=1.0, label=label)
+            after = r.time >= 1.0
+            az.plot(r.time[after], r.error[after] * 1e6, lw=1.0, label=label)
+        tick(f"alpha2 {label}")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("valve input u [V]")
+    ax.set_title("C1 input in the first 1 s, per α̇2 method")
+    az.set_xlabel("time t [s]")
+    az.set_ylabel("e1 [µm]")
+    az.set_title("C1 tracking error after 1 s")
+    for a in (ax, az):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, out, "alpha2_methods")
+    lines = ["| α̇2 method | status | σ(e1) [m] | σ(e1), t ≥ 1 s [m] | max abs e1, t ≥ 1 s [m] | "
+             "RMS u [V] | total variation of u [V/s] | saturated |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['method']} | {r['status']} | {_g(r['std_e1'])} | "
+                     f"{_g(r['std_e1_after_1s'])} | {_g(r['max_abs_e1_after_1s'])} | "
+                     f"{_g(r['rms_u'], '{:.3f}')} | {_g(r['u_total_variation_per_s'], '{:.3g}')} | "
+                     f"{100 * r['saturated_fraction']:.2f} % |")
+    return {"rows": rows, "table": "\n".join(lines)}
+
+
+def _g(x: float | None, fmt: str = "{:.4e}") -> str:
+    return "—" if x is None else fmt.format(x)
+
+
+SENSITIVITY: dict[str, list[float]] = {
+    "kt": [0.5e-8, 0.75e-8, 1.0e-8, 1.5e-8, 2.0e-8],
+    "beta_e": [3e8, 5e8, 7e8, 1.0e9, 1.4e9],
+    "m": [20.0, 40.0, 80.0, 160.0, 300.0],
+    "B": [40.0, 80.0, 200.0, 500.0, 1000.0],
+}
+
+
+def sensitivity(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """σ's and improvements as one plant parameter at a time moves over a plausible range.
+
+    The plant and the controllers' model change together: this is the question "what if Table 1
+    had held other values", not a robustness test (see ``ehss campaign`` for that).
+    """
+    rows = []
+    for key, values in SENSITIVITY.items():
+        for val in values:
+            plant = dataclasses.replace(sc.plant, **{key: val})
+            m = _sigmas(dataclasses.replace(sc, plant=plant))
+            s = {n: m[n]["std_e1"] if m[n]["status"] == "ok" else None for n in m}
+            rows.append({"parameter": key, "value": val,
+                         **{f"status_{n}": m[n]["status"] for n in m},
+                         **{f"std_e1_{n}": s[n] for n in m},
+                         "C1_vs_C2": improvement(s["C2"], s["C1"]),
+                         "C1_vs_C3": improvement(s["C3"], s["C1"])})
+        tick(f"sensitivity {key}")
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.6), sharey=True)
+    for ax, key in zip(axes, SENSITIVITY, strict=True):
+        rs = [r for r in rows if r["parameter"] == key]
+        x = [r["value"] for r in rs]
+        ax.semilogx(x, [np.nan if r["C1_vs_C2"] is None else r["C1_vs_C2"] for r in rs], "o-",
+                    label="C1 vs C2")
+        ax.semilogx(x, [np.nan if r["C1_vs_C3"] is None else r["C1_vs_C3"] for r in rs], "s-",
+                    label="C1 vs C3")
+        ax.axhline(52.74, color="tab:blue", ls=":", lw=1)
+        ax.axhline(96.97, color="tab:orange", ls=":", lw=1)
+        ax.axvline(getattr(sc.plant, key), color="0.5", lw=0.8)
+        ax.set_xlabel({"kt": "kt [m³/(s·V·√Pa)]", "beta_e": "βe [Pa]", "m": "m [kg]",
+                       "B": "B [N·s/m]"}[key])
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("improvement of σ(e1) [%]")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Sensitivity of the improvements to the lost plant parameters "
+                 "(dotted: the paper's 52.74 % and 96.97 %; grey: default)")
+    fig.tight_layout()
+    save(fig, out, "sensitivity")
+    lines = ["| parameter | value | σ C1 [m] | σ C2 [m] | σ C3 [m] | C1 vs C2 | C1 vs C3 |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        def cell(n: str, r: dict[str, Any] = r) -> str:
+            return _g(r[f"std_e1_{n}"]) if r[f"status_{n}"] == "ok" else r[f"status_{n}"]
+        lines.append(f"| {r['parameter']} | {r['value']:g} | {cell('C1')} | {cell('C2')} | "
+                     f"{cell('C3')} | {_pct(r['C1_vs_C2'])} | {_pct(r['C1_vs_C3'])} |")
+    return {"rows": rows, "table": "\n".join(lines)}
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f} %"
+
+
+STUDIES: dict[str, Callable[[Scenario, Path, Progress], dict[str, Any]]] = {
+    "convergence": convergence,
+    "observers": observers,
+    "alpha2": alpha2,
+    "sensitivity": sensitivity,
+}
+
+
+def run_study(name: str, out: Path, scenario: str = "paper",
+              tick: Progress | None = None) -> dict[str, Any]:
+    """Run study ``name`` (or ``"all"``) on ``scenario``; writes NAME.json, NAME.md, figures."""
+    sc = load_scenario(scenario)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(STUDIES) if name == "all" else [name]
+    docs = {}
+    for n in names:
+        res = STUDIES[n](sc, out, tick or (lambda _s: None))
+        write_json({"study": n, "scenario": sc.name, **res}, out / f"{n}.json")
+        (out / f"{n}.md").write_text(
+            f"<!-- made by: ehss study {n} --out {out} -->\n{res['table']}\n", encoding="utf-8")
+        docs[n] = res
+    return docs
