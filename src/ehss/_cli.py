@@ -130,6 +130,23 @@ def study(
 
 
 @app.command()
+def plant(
+    scenario: Annotated[str, typer.Argument(help="scenario file or bundled name")] = "paper",
+) -> None:
+    """Check a scenario's plant: volumes over the stroke, valve flow margin, ωh."""
+    import json
+
+    from ._io import clean_json
+    from ._scenario import ScenarioError, load_scenario
+
+    try:
+        sc = load_scenario(scenario)
+    except ScenarioError as exc:
+        raise _fail(str(exc)) from None
+    out_console.print(json.dumps(clean_json(sc.plant_checks()), indent=2), markup=False)
+
+
+@app.command()
 def scenarios() -> None:
     """List the bundled scenarios."""
     from ._scenario import bundled_scenarios, load_scenario

@@ -20,11 +20,12 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 from pydantic import Field, field_validator
+from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
 from ._expressions import ExpressionError, parse_expression
 from ._observers import eso1_rhs, eso2_rhs
-from ._params import NonNegative, Positive, frozen
+from ._params import CONFIG, NonNegative, Positive
 from ._plant import force_dynamics_terms
 from ._ppf import PrescribedPerformance, mu_derivatives, transform
 
@@ -63,7 +64,7 @@ N_DIAG = 9
 STEP_OK, STEP_FUNNEL = 0, 1
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class _RiseGains:
     """The gains shared by C1 and C2 (paper symbols, units for the PPF-transformed law)."""
 
@@ -107,7 +108,7 @@ class _RiseGains:
         return cp
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class PpfDesoRiseController(_RiseGains):
     """C1, PPF-DESOs-RISE, (13)–(43).  Measures y, P1, P2 only.
 
@@ -158,7 +159,7 @@ class PpfDesoRiseController(_RiseGains):
         return KIND_RISE, self._pack_rise(True, True, self.we1, self.we2, self.funnel)
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class RiseController(_RiseGains):
     """C2, RISE backstepping: the law of C1 without PPF and DESOs.
 
@@ -173,7 +174,7 @@ class RiseController(_RiseGains):
         return KIND_RISE, self._pack_rise(False, False, 1.0, 1.0, None)
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class PIController:
     """C3, u = −(kp e1 + ki ∫ e1 dt), saturated at ±u_max; no derivative action.
 
@@ -193,7 +194,7 @@ class PIController:
         return KIND_PI, np.array([self.kp, self.ki])
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class OpenLoopInput:
     """A prescribed valve input u(t), V: an expression of ``t`` (valve tests, identification).
 

@@ -146,9 +146,9 @@ def table2(doc: dict[str, Any]) -> str:
 
 
 def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> str:
-    """One page for a researcher: scenario, parameters, table, figures, agreement and differences."""
+    """One page for a researcher: scenario, parameters, table, figures, what agrees, what not."""
     c = doc["controllers"]
-    imp, imp1, paper = doc["improvement_pct"], doc["improvement_pct_after_1s"], doc["paper"]
+    imp, paper = doc["improvement_pct"], doc["paper"]
     zero = doc["variants"]["C1_observers_zero_init"]
     tuned = doc["variants"]["C1_tuned"]
     s = doc["settings"]
@@ -157,7 +157,6 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> st
     pngs = [f.relative_to(out).as_posix() for f in figs if f.suffix == ".png"]
     fig_md = "\n".join(f"![{Path(x).stem}]({x})" for x in pngs)
     params = ", ".join(f"{k} = {v:g}" for k, v in p.items())
-    c3_ss = c["C3"]["std_e1_after_1s"]
     agree, differ = _claims(doc)
     lines = [
         "# Reproduction of the simulation study (Section 5) of PPF-DESOs-RISE",
@@ -176,7 +175,8 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> st
         f"- Sampled-data loop: Ts = {s['simulation']['control_period']:g} s (ZOH), RK4 plant step "
         f"{s['simulation']['plant_step']:g} s, {s['simulation']['duration']:g} s simulated "
         "(converged: halving Ts changes σ(e1) by < 0.5 %).",
-        f"- C1 gains as in the paper; α̇2 `{c1.alpha2_dot}`; observers start consistent with "
+        f"- C1 gains as in the paper; α̇2 `{getattr(c1, 'alpha2_dot', '—')}`; observers start "
+        "consistent with "
         f"rest (`observer_init = \"{getattr(c1, 'observer_init', 'zero')}\"`, an open choice: the "
         "paper does not say).  C2: the same law and gains without PPF and DESOs, with the plant's "
         "velocity (classical RISE).  C3: PI, kp = 10 V/m, ki = 2 V/(m·s).",
@@ -204,12 +204,15 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> st
         "(Table 1) are lost; `docs/reproduction.md` shows the improvement stays far from 53 % "
         "over plausible kt, βe, m, B.",
         f"- **C1 vs C3 is {_pct(imp['C1_vs_C3'])}, above the paper's {paper['C1_vs_C3']:.2f} %.** "
-        f"With kp = 10 V/m the PI loop on our plant crosses over near kp·kv = {doc['pi_crossover_rad_s']:.2g} "
+        "With kp = 10 V/m the PI loop on our plant crosses over near kp·kv = "
+        f"{doc['pi_crossover_rad_s']:.2g} "
         "rad/s (kv = kt·√(Ps − P1)/A1, the valve-to-velocity gain), well below the reference's "
-        "0.5 rad/s, so it lags by centimetres; the paper's plant or units (kp per mm?) must differ.",
+        "0.5 rad/s, so it lags by centimetres; the paper's plant or units (kp per mm?) must "
+        "differ.",
         f"- **With zero initial estimates C1 fails**: status `{zero['status']}` — "
         f"{zero['message']}.  Δ1(0) = 50 N, unknown to ESO 1, integrates into a velocity-estimate "
-        f"error; through f2 it corrupts ESO 2 (x̂e2 reaches {_f(doc['zero_init_min_delta2_hat'], '{:.3g}')} "
+        "error; through f2 it corrupts ESO 2 (x̂e2 reaches "
+        f"{_f(doc['zero_init_min_delta2_hat'], '{:.3g}')} "
         "N/s against |Δ2| ≤ 5e3 N/s) and the law drives the valve the wrong way.  Starting ESO 1 "
         "consistent with the plant at rest removes this; so do faster observers "
         "(`docs/reproduction.md`, observer bandwidths).",

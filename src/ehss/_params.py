@@ -10,9 +10,8 @@ from __future__ import annotations
 from typing import Annotated
 
 from pydantic import AllowInfNan, ConfigDict, Field, Strict
-from pydantic.dataclasses import dataclass
 
-__all__ = ["CONFIG", "Finite", "NonNegative", "Positive", "frozen"]
+__all__ = ["CONFIG", "Finite", "NonNegative", "Positive"]
 
 #: strict, closed, immutable
 CONFIG = ConfigDict(extra="forbid", validate_default=True)
@@ -21,7 +20,3 @@ Finite = Annotated[float, Strict(), AllowInfNan(False)]
 Positive = Annotated[float, Strict(), AllowInfNan(False), Field(gt=0)]
 NonNegative = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0)]
 
-
-def frozen(cls):  # type: ignore[no-untyped-def]
-    """Decorator: a frozen, strictly validated pydantic dataclass with unknown keys rejected."""
-    return dataclass(frozen=True, config=CONFIG)(cls)

@@ -12,8 +12,9 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 from pydantic import model_validator
+from pydantic.dataclasses import dataclass
 
-from ._params import NonNegative, Positive, frozen
+from ._params import CONFIG, NonNegative, Positive
 
 __all__ = ["PlantParameters"]
 
@@ -22,7 +23,7 @@ M, A1, A2, B, BETA_E, V01, V02, KT, CT, PS, PR, U_MAX = range(12)
 N_PLANT_PARAMS = 12
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class PlantParameters:
     """Physical parameters of the servo valve and single-rod cylinder (SI units).
 

@@ -6,13 +6,14 @@ import math
 
 from numba import njit
 from pydantic import model_validator
+from pydantic.dataclasses import dataclass
 
-from ._params import Positive, frozen
+from ._params import CONFIG, Positive
 
 __all__ = ["PrescribedPerformance"]
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class PrescribedPerformance:
     """The funnel −ϑ_ μ(t) < e1(t) < ϑ̄ μ(t) with μ(t) = (μ0 − μ∞) e^(−k t) + μ∞, (14)–(15).
 

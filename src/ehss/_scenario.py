@@ -14,10 +14,11 @@ from typing import Annotated, Any
 
 import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError, model_validator
+from pydantic.dataclasses import dataclass
 
 from ._controllers import ControllerConfig, PpfDesoRiseController
 from ._expressions import Expression, ExpressionError, parse_expression
-from ._params import Finite, Positive, frozen
+from ._params import CONFIG, Finite, Positive
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
 
@@ -36,7 +37,7 @@ class ScenarioError(ValueError):
     """Invalid scenario: the message names the key and the problem in one line."""
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class SimulationSettings:
     """Time settings of a sampled-data run.
 
@@ -91,7 +92,7 @@ def _whole(ratio: float, key: str, message: str) -> None:
         raise ValueError(f"[{key}] {message}")
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class InitialState:
     """Initial plant state.  ``P1``, ``P2`` default to the static force balance
     (:meth:`PlantParameters.static_pressures`).
@@ -112,14 +113,14 @@ class InitialState:
     P2: Finite | None = None
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class ReferenceSpec:
     """The reference trajectory x1d(t), m: an expression of ``t``."""
 
     expr: ExprText
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class DisturbanceSpec:
     """Δ1 (N, force on the load) and Δ2 (N/s, matched), expressions of t, xd, xd_dot, xd_ddot."""
 
@@ -127,7 +128,7 @@ class DisturbanceSpec:
     delta2: ExprText = "0"
 
 
-@frozen
+@dataclass(frozen=True, config=CONFIG)
 class Scenario:
     """A complete, validated simulation scenario (see docs/scenarios.md)."""
 
@@ -215,6 +216,42 @@ class Scenario:
             if isinstance(other, PpfDesoRiseController):
                 return other.funnel
         return None
+
+    def plant_checks(self) -> dict[str, Any]:
+        """Consistency checks of the plant against this scenario (docs/parameters.md).
+
+        Chamber volumes over the reference's range; the peak flow the reference needs against
+        what the valve delivers at full input with the initial pressure drop; ωh at mid-range.
+        """
+        p = self.plant
+        tt = np.linspace(0.0, self.simulation.duration, 20001)
+        xd = self.reference_expression(tt)
+        vd = self.reference_expression(tt, 1)
+        y_lo, y_hi = float(xd.min()), float(xd.max())
+        _, _, P1, P2 = self.initial_state()
+        # extending: flow into chamber 1 across Ps − P1; retracting: into chamber 2, Ps − P2
+        q_ext = p.kt * p.u_max * np.sqrt(max(p.Ps - P1, 0.0))
+        q_ret = p.kt * p.u_max * np.sqrt(max(p.Ps - P2, 0.0))
+        need_ext = float(p.A1 * max(vd.max(), 0.0))
+        need_ret = float(p.A2 * max(-vd.min(), 0.0))
+        y_mid = 0.5 * (y_lo + y_hi)
+        return {
+            "reference_range_m": [y_lo, y_hi],
+            "stroke_with_positive_volumes_m": list(p.stroke_limits()),
+            "min_V1_m3": float(p.volumes(y_lo)[0]),
+            "min_V2_m3": float(p.volumes(y_hi)[1]),
+            "peak_reference_speed_m_s": [float(vd.min()), float(vd.max())],
+            "valve_flow_full_input_m3_s": {"extend": float(q_ext), "retract": float(q_ret)},
+            "flow_needed_m3_s": {"extend": need_ext, "retract": need_ret},
+            "flow_margin": {"extend": float(q_ext / need_ext) if need_ext else None,
+                            "retract": float(q_ret / need_ret) if need_ret else None},
+            "omega_h_mid_rad_s": p.hydraulic_natural_frequency(y_mid),
+            "omega_h_range_rad_s": [min(p.hydraulic_natural_frequency(y) for y in
+                                        np.linspace(y_lo, y_hi, 21)),
+                                    max(p.hydraulic_natural_frequency(y) for y in
+                                        np.linspace(y_lo, y_hi, 21))],
+            "y_mid_m": y_mid,
+        }
 
     def to_dict(self) -> dict[str, Any]:
         """The scenario as plain data (what a TOML file of it would hold)."""

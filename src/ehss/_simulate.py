@@ -60,10 +60,10 @@ def prepare(scenario: Scenario) -> SimulationInputs:
     """Evaluate the reference and disturbances on the grids of ``scenario``."""
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
-    tk = np.arange(n + 1) * s.control_period
+    tk = np.arange(n + 1, dtype=np.float64) * s.control_period
     ref_e = scenario.reference_expression
     ref = np.vstack([ref_e(tk, order) for order in range(4)])
-    th = np.arange(2 * n * n_sub + 1) * (0.5 * s.plant_step)
+    th = np.arange(2 * n * n_sub + 1, dtype=np.float64) * (0.5 * s.plant_step)
     d1, d2 = scenario.disturbance_expressions
     dist = np.vstack([d1(th), d2(th)])
     for name, arr in (("reference.expr", ref), ("disturbance", dist)):

@@ -162,8 +162,7 @@ def alpha2(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
                 "std_e1": r.metrics["std_e1"], "std_e1_after_1s": r.metrics["std_e1_after_1s"],
                 "max_abs_e1_after_1s": r.metrics["max_abs_e1_after_1s"],
                 "rms_u": r.metrics["rms_u"], "saturated_fraction": r.metrics["saturated_fraction"],
-                "u_total_variation_per_s": float(np.sum(np.abs(np.diff(u))) / max(r.time[-1], 1e-9))
-                if len(u) > 1 else None,
+                "u_total_variation_per_s": _total_variation(r.time, u),
             })
             sl = r.time <= 1.0
             ax.plot(r.time[sl], u[sl], lw=1.0, label=label)
@@ -182,13 +181,22 @@ def alpha2(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
     fig.tight_layout()
     save(fig, out, "alpha2_methods")
     lines = ["| α̇2 method | status | σ(e1) [m] | σ(e1), t ≥ 1 s [m] | max abs e1, t ≥ 1 s [m] | "
-             "RMS u [V] | total variation of u [V/s] | saturated |", "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['method']} | {r['status']} | {_g(r['std_e1'])} | "
-                     f"{_g(r['std_e1_after_1s'])} | {_g(r['max_abs_e1_after_1s'])} | "
-                     f"{_g(r['rms_u'], '{:.3f}')} | {_g(r['u_total_variation_per_s'], '{:.3g}')} | "
-                     f"{100 * r['saturated_fraction']:.2f} % |")
+             "RMS u [V] | total variation of u [V/s] | saturated |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        lines.append(f"| {row['method']} | {row['status']} | {_g(row['std_e1'])} | "
+                     f"{_g(row['std_e1_after_1s'])} | {_g(row['max_abs_e1_after_1s'])} | "
+                     f"{_g(row['rms_u'], '{:.3f}')} | "
+                     f"{_g(row['u_total_variation_per_s'], '{:.3g}')} | "
+                     f"{100 * row['saturated_fraction']:.2f} % |")
     return {"rows": rows, "table": "\n".join(lines)}
+
+
+def _total_variation(t: np.ndarray, u: np.ndarray) -> float | None:
+    """Σ|Δu| per second of the logged input, V/s: a measure of chattering."""
+    if len(u) < 2:
+        return None
+    return float(np.sum(np.abs(np.diff(u))) / max(float(t[-1]), 1e-9))
 
 
 def _g(x: float | None, fmt: str = "{:.4e}") -> str:
