@@ -3,6 +3,7 @@
 The public API; everything else lives in private modules.  See README.md and docs/api.md.
 """
 
+from ._batch import Variant, simulate_batch
 from ._controllers import (
     ALPHA2_DOT_METHODS,
     OpenLoopInput,
@@ -14,6 +15,7 @@ from ._expressions import Expression, ExpressionError, parse_expression
 from ._observers import eso_error_matrices
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
+from ._realtime import RealTimeController
 from ._scenario import (
     InitialState,
     Scenario,
@@ -37,12 +39,14 @@ __all__ = [
     "PlantParameters",
     "PpfDesoRiseController",
     "PrescribedPerformance",
+    "RealTimeController",
     "RiseController",
     "Scenario",
     "ScenarioError",
     "SimulationInputs",
     "SimulationResult",
     "SimulationSettings",
+    "Variant",
     "__version__",
     "bundled_scenarios",
     "eso_error_matrices",
@@ -51,4 +55,5 @@ __all__ = [
     "prepare",
     "scenario_from_dict",
     "simulate",
+    "simulate_batch",
 ]

@@ -147,6 +147,24 @@ def plant(
 
 
 @app.command()
+def bench(
+    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path(
+        "out/bench"),
+    quick: Annotated[bool, typer.Option(help="a shorter benchmark (under a minute)")] = False,
+) -> None:
+    """Benchmarks against scipy solve_ivp and python-control: OUT/bench.json, OUT/bench.md."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    from ._bench import run_bench
+
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+                  console=err) as bar:
+        task = bar.add_task("benchmark: start-up (compiling in a fresh process)")
+        run_bench(out, quick, lambda s: bar.update(task, description=f"benchmark: {s} done"))
+    out_console.print((out / "bench.md").read_text(), markup=False)
+
+
+@app.command()
 def scenarios() -> None:
     """List the bundled scenarios."""
     from ._scenario import bundled_scenarios, load_scenario

@@ -26,7 +26,7 @@ from . import _plant as pl
 from ._expressions import ExpressionError, parse_expression
 from ._observers import eso1_rhs, eso2_rhs
 from ._params import CONFIG, NonNegative, Positive
-from ._plant import force_dynamics_terms
+from ._plant import force_term_f1, force_terms_f2_f3
 from ._ppf import PrescribedPerformance, mu_derivatives, transform
 
 __all__ = [
@@ -326,15 +326,13 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
         alpha2d = 0.0
     cs[APREV] = alpha2
     z3 = x3 - alpha2  # (35)
-    f1p, f2, f3 = force_dynamics_terms(y, vel, P1, P2, True, pm)  # (11)
+    f2, f3 = force_terms_f2_f3(y, vel, P1, P2, pm)  # (11)
     ua = f2 + f3 + alpha2d - k3 * z3 - xhe2  # (42)
     us1 = -kr2 * z3  # (42)
     us2 = cs[I2]  # (42), integral state
     num_u = ua + us1 + us2
-    if num_u >= 0.0:
-        f1 = f1p
-    else:  # f1 > 0 for either sign; R1, R2 from the sign of the numerator
-        f1 = force_dynamics_terms(y, vel, P1, P2, False, pm)[0]
+    # f1 > 0 for either sign of u, so sign(u) = sign(num_u): R1, R2 from that sign
+    f1 = force_term_f1(y, P1, P2, num_u >= 0.0, pm)  # (11)
     um = pm[pl.U_MAX]
     if f1 > 0.0:
         u = num_u / f1  # (42)
@@ -424,3 +422,11 @@ def controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, 
         diag[i] = math.nan
     um = pm[pl.U_MAX]
     return min(max(u_ol, -um), um), STEP_OK
+
+
+@njit(cache=True, nogil=True)
+def controller_step_at(kind, cp, cs, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag):
+    """:func:`controller_step` at sample ``k`` of a tabulated reference ``ref`` (4 × n) and
+    open-loop input ``u_ol``: one call from Python per sample, for real-time loops."""
+    return controller_step(kind, cp, cs, pm, t, y, v, P1, P2, ref[0, k], ref[1, k], ref[2, k],
+                           ref[3, k], u_ol[k], Ts, diag)

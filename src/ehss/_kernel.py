@@ -26,7 +26,6 @@ from ._controllers import (
     controller_step,
 )
 from ._plant import rk4_step
-from ._ppf import mu_derivatives
 
 #: the logged time series, in this order (columns of the CSV files)
 COLUMNS = (
@@ -49,7 +48,7 @@ N_METRICS = 19
 
 @njit(cache=True, nogil=True)
 def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
-                n_sub, funnel, t_after, log_every, log, diag, met):
+                n_sub, funnel_grid, t_after, log_every, log, diag, met):
     """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
 
     Parameters
@@ -68,8 +67,9 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         Δ1 (N) and Δ2 (N/s) on the grid of half plant steps, multiplied by ``scale1``, ``scale2``.
     Ts, h : float
         Control period and plant step, s; ``Ts = n_sub·h``.
-    funnel : ndarray
-        ``(ϑ̄, ϑ_, k, μ0, μ∞)`` of the funnel the metrics check (NaN: none).
+    funnel_grid : ndarray, shape (2, n_ctrl + 1) or (2, 0)
+        The lower and upper funnel bounds −ϑ_μ(t), ϑ̄μ(t) (m) at the samples that the metrics
+        check (no columns: no funnel).
     t_after : float
         Start of the window of ``max_abs_e1_after``, s.
     log_every : int
@@ -85,7 +85,7 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         (s) and the offending value (e1 in m for a funnel exit, y or V in SI otherwise).
     """
     y, v, P1, P2 = x0[0], x0[1], x0[2], x0[3]
-    have_funnel = not math.isnan(funnel[0])
+    have_funnel = funnel_grid.shape[1] > 0
     n_log_max = log.shape[1]
     n_logged = 0
     status = STATUS_OK
@@ -112,8 +112,7 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         k_end = k
         # metrics (13)–(15) and the funnel check
         if have_funnel:
-            mu = mu_derivatives(t, funnel[3], funnel[4], funnel[2])[0]
-            lo, hi = -funnel[1] * mu, funnel[0] * mu
+            lo, hi = funnel_grid[0, k], funnel_grid[1, k]
             margin = min(e1 - lo, hi - e1)
             met[MT_MARGIN] = min(met[MT_MARGIN], margin)
             if margin <= 0.0:

@@ -132,17 +132,23 @@ def valve_roots(u_positive: bool, P1: float, P2: float, p: npt.NDArray[np.float6
 
 
 @njit(cache=True, nogil=True)
-def force_dynamics_terms(
-    y: float, x2: float, P1: float, P2: float, u_positive: bool, p: npt.NDArray[np.float64]
-) -> tuple[float, float, float]:
-    """f1, f2, f3 of (11) at position ``y``, velocity ``x2``, pressures and sign of ``u``."""
+def force_term_f1(y: float, P1: float, P2: float, u_positive: bool,
+                  p: npt.NDArray[np.float64]) -> float:
+    """f1 of (11), the input gain of ẋ3 (N/(s·V)), for the sign of ``u``."""
     V1, V2 = volumes(y, p)
     R1, R2 = valve_roots(u_positive, P1, P2, p)
+    return p[BETA_E] * p[KT] * (p[A1] * R1 / V1 + p[A2] * R2 / V2)  # (11)
+
+
+@njit(cache=True, nogil=True)
+def force_terms_f2_f3(y: float, x2: float, P1: float, P2: float,
+                      p: npt.NDArray[np.float64]) -> tuple[float, float]:
+    """f2 and f3 of (11) (N/s) at position ``y``, velocity ``x2`` and the pressures."""
+    V1, V2 = volumes(y, p)
     be = p[BETA_E]
-    f1 = be * p[KT] * (p[A1] * R1 / V1 + p[A2] * R2 / V2)  # (11)
     f2 = be * (p[A1] ** 2 / V1 + p[A2] ** 2 / V2) * x2  # (11)
     f3 = be * p[CT] * (p[A1] / V1 + p[A2] / V2) * (P1 - P2)  # (11)
-    return f1, f2, f3
+    return f2, f3
 
 
 @njit(cache=True, nogil=True)
@@ -160,15 +166,14 @@ def plant_rhs(
     u = min(max(u, -um), um)
     V1, V2 = volumes(y, p)
     R1, R2 = valve_roots(u >= 0.0, P1, P2, p)
-    be = p[BETA_E]
     Q1 = p[KT] * R1 * u  # (7)
     Q2 = p[KT] * R2 * u  # (7)
-    PL = P1 - P2
-    d1 = delta2 * V1 / (2.0 * be * p[A1])  # split of Δ2, (12)
-    d2 = -delta2 * V2 / (2.0 * be * p[A2])
+    leak = p[CT] * (P1 - P2)  # Ct·PL
     dv = (p[A1] * P1 - p[A2] * P2 - p[B] * v + delta1) / p[M]  # (1)
-    dP1 = be / V1 * (Q1 - p[A1] * v - p[CT] * PL + d1)  # (2)
-    dP2 = be / V2 * (-Q2 + p[A2] * v + p[CT] * PL + d2)  # (2)
+    # (2) with d1 = Δ2 V1/(2 βe A1), d2 = −Δ2 V2/(2 βe A2), so that
+    # βe d1/V1 = Δ2/(2 A1) and βe d2/V2 = −Δ2/(2 A2)
+    dP1 = p[BETA_E] / V1 * (Q1 - p[A1] * v - leak) + delta2 / (2.0 * p[A1])  # (2)
+    dP2 = p[BETA_E] / V2 * (-Q2 + p[A2] * v + leak) - delta2 / (2.0 * p[A2])  # (2)
     return v, dv, dP1, dP2
 
 

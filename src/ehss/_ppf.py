@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numpy as np
+import numpy.typing as npt
 from numba import njit
 from pydantic import model_validator
 from pydantic.dataclasses import dataclass
@@ -40,14 +43,16 @@ class PrescribedPerformance:
             raise ValueError(f"mu_inf must not exceed mu0 (got {self.mu_inf:g} > {self.mu0:g})")
         return self
 
-    def bounds(self, t: float) -> tuple[float, float]:
-        """The funnel ``(lower, upper)`` on e1 in m at time ``t`` (s)."""
-        mu = mu_derivatives(t, self.mu0, self.mu_inf, self.k_mu)[0]
-        return -self.theta_lower * mu, self.theta_upper * mu
+    def bounds(self, t: npt.ArrayLike) -> tuple[Any, Any]:
+        """The funnel ``(lower, upper)`` on e1 in m at time(s) ``t`` (s), (14)–(15)."""
+        tt = np.asarray(t, dtype=np.float64)
+        mu = (self.mu0 - self.mu_inf) * np.exp(-self.k_mu * tt) + self.mu_inf  # (14)
+        lo, hi = -self.theta_lower * mu, self.theta_upper * mu
+        return (float(lo), float(hi)) if lo.ndim == 0 else (lo, hi)
 
     def contains(self, t: float, e1: float) -> bool:
         lo, hi = self.bounds(t)
-        return lo < e1 < hi
+        return bool(lo < e1 < hi)
 
 
 @njit(cache=True, nogil=True)
@@ -85,24 +90,27 @@ def transform(
     hi = tu - zeta
     if not (lo > 0.0 and hi > 0.0):
         return False, zeta, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    a = mud / mu
-    ad = mudd / mu - a * a
-    add = muddd / mu - mudd * mud / (mu * mu) - 2.0 * a * ad
+    imu = 1.0 / mu
+    a = mud * imu
+    ad = mudd * imu - a * a
+    add = muddd * imu - mudd * mud * imu * imu - 2.0 * a * ad
     w = e1d - e1 * a  # ė1 − e1 μ̇/μ
     q = e1d * a + e1 * ad  # ė1 μ̇/μ + e1 μ̈/μ − e1 μ̇²/μ²
     wd = e1dd - q
     qd = e1dd * a + 2.0 * e1d * ad + e1 * add
-    zd = w / mu  # ζ̇
-    zdd = (wd - a * w) / mu  # ζ̈
-    g = 1.0 / lo + 1.0 / hi
-    g1 = -1.0 / (lo * lo) + 1.0 / (hi * hi)
-    g2 = 2.0 / (lo * lo * lo) + 2.0 / (hi * hi * hi)
-    z1 = 0.5 * math.log(lo / hi)  # (20)
-    h = g / (2.0 * mu)  # (22)
+    zd = w * imu  # ζ̇
+    zdd = (wd - a * w) * imu  # ζ̈
+    il = 1.0 / lo
+    ih = 1.0 / hi
+    g = il + ih
+    g1 = ih * ih - il * il
+    g2 = 2.0 * (il * il * il + ih * ih * ih)
+    z1 = 0.5 * math.log(lo * ih)  # (20)
+    h = 0.5 * g * imu  # (22)
     n = g1 * zd - a * g
-    hd = n / (2.0 * mu)
+    hd = 0.5 * n * imu
     nd = g2 * zd * zd + g1 * zdd - ad * g - a * g1 * zd
-    hdd = (nd - a * n) / (2.0 * mu)
+    hdd = 0.5 * (nd - a * n) * imu
     z1d = h * w  # (21)
     z1dd = hd * w + h * wd
     Phi = hd * w - h * q  # bracket of (34), (36)

@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _kernel as kn
-from ._controllers import N_DIAG, N_STATE, OpenLoopInput
+from ._controllers import N_DIAG, N_STATE, ControllerConfig, OpenLoopInput, PpfDesoRiseController
 from ._expressions import parse_expression
 from ._plant import PlantParameters
 from ._scenario import Scenario
@@ -123,6 +123,8 @@ def simulate(
     inputs: SimulationInputs | None = None,
     log: bool = True,
     disturbance_scale: tuple[float, float] = (1.0, 1.0),
+    controller_config: ControllerConfig | None = None,
+    initial: tuple[float, float, float, float] | None = None,
 ) -> SimulationResult:
     """Simulate one controller of a scenario in closed loop.
 
@@ -141,6 +143,10 @@ def simulate(
         Keep the time series (False: metrics only, for campaigns).
     disturbance_scale : (float, float)
         Factors on Δ1 and Δ2.
+    controller_config : controller parameters, optional
+        Replaces the configuration of ``controller`` (gain studies, campaigns).
+    initial : (y, v, P1, P2), optional
+        Replaces the initial plant state (m, m/s, Pa, Pa).
 
     Returns
     -------
@@ -150,7 +156,7 @@ def simulate(
         names = ", ".join(scenario.controllers) or "none"
         raise KeyError(f"scenario {scenario.name!r} has no controller {controller!r} "
                        f"(it has: {names})")
-    cfg = scenario.controllers[controller]
+    cfg = controller_config or scenario.controllers[controller]
     inputs = inputs or prepare(scenario)
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
@@ -162,12 +168,11 @@ def simulate(
     cs = np.zeros(N_STATE)
     pm = scenario.plant.pack()
     pt = (plant or scenario.plant).pack()
-    x0 = np.array(scenario.initial_state(), dtype=np.float64)
-    funnel_cfg = scenario.funnel_for_metrics(controller)
-    funnel = np.full(5, np.nan)
-    if funnel_cfg is not None:
-        funnel[:] = (funnel_cfg.theta_upper, funnel_cfg.theta_lower, funnel_cfg.k_mu,
-                     funnel_cfg.mu0, funnel_cfg.mu_inf)
+    x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
+    funnel_cfg = cfg.funnel if isinstance(cfg, PpfDesoRiseController) else \
+        scenario.funnel_for_metrics(controller)
+    funnel = (np.vstack(funnel_cfg.bounds(inputs.t_samples)) if funnel_cfg is not None
+              else np.empty((2, 0)))
     n_log = n // s.log_every + 1 if log else 0
     logbuf = np.empty((kn.N_COLUMNS, n_log))
     met = np.zeros(kn.N_METRICS)
