@@ -27,14 +27,14 @@ class Variant:
         Replaces the controller's configuration (gains, bandwidths, funnel).
     initial : (y, v, P1, P2), optional
         Initial plant state, m, m/s, Pa, Pa.
-    disturbance_scale : (float, float)
-        Factors on Δ1 and Δ2.
+    disturbance_scale : (float, float), optional
+        Factors on Δ1 and Δ2 (default: the scenario's).
     """
 
     plant: PlantParameters | None = None
     controller: ControllerConfig | None = None
     initial: tuple[float, float, float, float] | None = None
-    disturbance_scale: tuple[float, float] = (1.0, 1.0)
+    disturbance_scale: tuple[float, float] | None = None
 
 
 def simulate_batch(

@@ -165,6 +165,56 @@ def bench(
 
 
 @app.command()
+def campaign(
+    file: Annotated[Path, typer.Argument(help="campaign file (docs/campaigns.md)")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="results directory")],
+    workers: Annotated[int | None, typer.Option(
+        help="local Dask worker processes (default: the cores; 0: in this process)")] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        help="address of an existing Dask scheduler, e.g. tcp://host:8786")] = None,
+    samples: Annotated[int | None, typer.Option(help="override the file's sample count")] = None,
+) -> None:
+    """Run or resume a robustness campaign: results.parquet, summary.json, figures, report.md.
+
+    Interrupted campaigns keep every finished case; the same command resumes."""
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    from ._campaign import CampaignError, run_campaign
+
+    with Progress(TextColumn("[bold]campaign[/]"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("cases"), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+                  TextColumn("ETA"), TimeRemainingColumn(), console=err) as bar:
+        task = bar.add_task("campaign", total=None, rate="")
+        state = {"t0": None, "first": 0}
+
+        def progress(done: int, total: int) -> None:
+            import time
+
+            now = time.perf_counter()
+            if state["t0"] is None:
+                state["t0"], state["first"] = now, done
+            dt = now - state["t0"]
+            rate = (done - state["first"]) / dt if dt > 0 else 0.0
+            bar.update(task, completed=done, total=total,
+                       rate=f"{rate:.1f} cases/s" if rate else "")
+
+        try:
+            summary = run_campaign(file, out, workers=workers, scheduler=scheduler,
+                                   samples=samples, progress=progress)
+        except CampaignError as exc:
+            raise _fail(str(exc)) from None
+        except KeyboardInterrupt:
+            err.print(f"interrupted: every finished case is kept in {out}; run the same "
+                      "command again to resume", markup=False)
+            raise typer.Exit(130) from None
+    out_console.print(f"{summary['cases_done']} of {summary['cases']} cases done "
+                      f"({summary['cases_computed_this_run']} computed now, "
+                      f"{summary['cases_reused']} reused); wrote {out}/results.parquet, "
+                      "summary.json, report.md, figures/", markup=False)
+
+
+@app.command()
 def scenarios() -> None:
     """List the bundled scenarios."""
     from ._scenario import bundled_scenarios, load_scenario

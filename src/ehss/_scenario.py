@@ -122,10 +122,15 @@ class ReferenceSpec:
 
 @dataclass(frozen=True, config=CONFIG)
 class DisturbanceSpec:
-    """Δ1 (N, force on the load) and Δ2 (N/s, matched), expressions of t, xd, xd_dot, xd_ddot."""
+    """Δ1 (N, force on the load) and Δ2 (N/s, matched), expressions of t, xd, xd_dot, xd_ddot.
+
+    ``delta1_scale`` and ``delta2_scale`` multiply them (amplitude studies, campaigns).
+    """
 
     delta1: ExprText = "0"
     delta2: ExprText = "0"
+    delta1_scale: Finite = 1.0
+    delta2_scale: Finite = 1.0
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -137,6 +142,7 @@ class Scenario:
     description: Text = ""
     simulation: SimulationSettings = Field(default_factory=SimulationSettings)
     plant: PlantParameters = Field(default_factory=PlantParameters)
+    true_plant: PlantParameters | None = None
     initial: InitialState = Field(default_factory=InitialState)
     disturbance: DisturbanceSpec = Field(default_factory=DisturbanceSpec)
     controllers: dict[str, ControllerConfig] = Field(default_factory=dict)
@@ -152,7 +158,7 @@ class Scenario:
         except _DisturbanceError as exc:
             raise ValueError(f"[disturbance.{exc.key}] {exc.error}") from None
         x0 = self.initial_state()
-        lo_stroke, hi_stroke = self.plant.stroke_limits()
+        lo_stroke, hi_stroke = self.simulated_plant.stroke_limits()
         if not lo_stroke < x0[0] < hi_stroke:
             raise ValueError(f"[initial.y] y = {x0[0]:g} m leaves a chamber volume non-positive "
                              f"(stroke with V1, V2 > 0: {lo_stroke:g} .. {hi_stroke:g} m)")
@@ -198,10 +204,16 @@ class Scenario:
                 raise _DisturbanceError(key, exc) from None
         return out[0], out[1]
 
+    @property
+    def simulated_plant(self) -> PlantParameters:
+        """The plant that is simulated: ``[true_plant]`` when given, else ``[plant]``, which is
+        always the controllers' model."""
+        return self.true_plant if self.true_plant is not None else self.plant
+
     def initial_state(self) -> tuple[float, float, float, float]:
-        """``(y, v, P1, P2)`` at t = 0 in SI units."""
-        d1 = float(self.disturbance_expressions[0](0.0)[0])
-        P1s, P2s = self.plant.static_pressures(d1)
+        """``(y, v, P1, P2)`` at t = 0 in SI units (static balance of the simulated plant)."""
+        d1 = float(self.disturbance_expressions[0](0.0)[0]) * self.disturbance.delta1_scale
+        P1s, P2s = self.simulated_plant.static_pressures(d1)
         P1 = self.initial.P1 if self.initial.P1 is not None else P1s
         P2 = self.initial.P2 if self.initial.P2 is not None else P2s
         return self.initial.y, self.initial.v, P1, P2
@@ -270,8 +282,9 @@ def _format_error(exc: ValidationError) -> str:
     err = exc.errors(include_url=False)[0]
     loc = [str(x) for x in err["loc"]]
     # drop the discriminator tag pydantic puts into the location of a tagged union
-    tags = {"ppf_deso_rise", "rise", "pi", "open_loop"}
-    loc = [x for i, x in enumerate(loc) if not (i == 2 and loc[0] == "controllers" and x in tags)]
+    tags = {"ppf_deso_rise", "rise", "pi", "open_loop", "uniform", "normal", "loguniform"}
+    loc = [x for i, x in enumerate(loc)
+           if not (i == 2 and loc[0] in ("controllers", "uncertain") and x in tags)]
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
@@ -284,10 +297,11 @@ def _format_error(exc: ValidationError) -> str:
         return f"{key}: missing required value"
     if typ in ("extra_forbidden", "unexpected_keyword_argument"):
         return f"{key}: unknown key"
+    tag = str((err.get("ctx") or {}).get("discriminator", "type")).strip("'")
     if typ == "union_tag_invalid":
-        return f"{key}.type: {msg}"
+        return f"{key}.{tag}: {msg}"
     if typ == "union_tag_not_found":
-        return f"{key}: missing 'type' (one of ppf_deso_rise, rise, pi, open_loop)"
+        return f"{key}: missing '{tag}'"
     given = err.get("input")
     if typ not in ("value_error", "assertion_error") and not isinstance(given, dict | list):
         return f"{key}: {msg} (got {given!r})"

@@ -122,7 +122,7 @@ def simulate(
     plant: PlantParameters | None = None,
     inputs: SimulationInputs | None = None,
     log: bool = True,
-    disturbance_scale: tuple[float, float] = (1.0, 1.0),
+    disturbance_scale: tuple[float, float] | None = None,
     controller_config: ControllerConfig | None = None,
     initial: tuple[float, float, float, float] | None = None,
 ) -> SimulationResult:
@@ -135,14 +135,14 @@ def simulate(
     controller : str
         Name of a controller of the scenario (``"C1"``, ``"C2"``, ``"C3"``, …).
     plant : PlantParameters, optional
-        The true plant, when it differs from the scenario's ``[plant]`` (the controllers keep the
-        scenario's ``[plant]`` as their nominal model): robustness studies.
+        The true plant (default: the scenario's ``[true_plant]``, else ``[plant]``); the
+        controllers always keep the scenario's ``[plant]`` as their nominal model.
     inputs : SimulationInputs, optional
         Reuse the grids of :func:`prepare` across controllers of the same scenario.
     log : bool
         Keep the time series (False: metrics only, for campaigns).
-    disturbance_scale : (float, float)
-        Factors on Δ1 and Δ2.
+    disturbance_scale : (float, float), optional
+        Factors on Δ1 and Δ2 (default: the scenario's ``delta1_scale``, ``delta2_scale``).
     controller_config : controller parameters, optional
         Replaces the configuration of ``controller`` (gain studies, campaigns).
     initial : (y, v, P1, P2), optional
@@ -167,7 +167,9 @@ def simulate(
         u_ol = np.zeros(n + 1)
     cs = np.zeros(N_STATE)
     pm = scenario.plant.pack()
-    pt = (plant or scenario.plant).pack()
+    pt = (plant or scenario.simulated_plant).pack()
+    if disturbance_scale is None:
+        disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
     x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
     funnel_cfg = cfg.funnel if isinstance(cfg, PpfDesoRiseController) else \
         scenario.funnel_for_metrics(controller)
