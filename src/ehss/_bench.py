@@ -386,8 +386,9 @@ def bench_markdown(r: dict[str, Any]) -> str:
         f"## Against scipy and python-control ({T:g} s simulated)", "",
         "Same plant and C1 law as a continuous-time system, right-hand side in plain Python "
         "(the law of ehss run with NUMBA_DISABLE_JIT=1).  Accuracy = max |Δe1| on the 1 ms grid "
-        f"against the continuous-time reference ({r['reference']}; its own error ≈ "
-        f"{g('reference_self_check_m')} m).", "",
+        f"against the continuous-time reference ({r['reference']}; the 1.25 µs run alone is "
+        f"off by {g('reference_self_check_m')} m, the solvers agree with the extrapolation to "
+        "the digits below).", "",
         "| solver | wall [s] | ehss (Ts = 1e-4) faster by | ehss at matched accuracy faster by "
         "| max abs Δe1 [m] | with the compiled law in the RHS [s] |",
         "|---|---|---|---|---|---|",

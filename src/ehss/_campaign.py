@@ -71,6 +71,7 @@ class Uniform:
     def draw(self, nominal: float, rng: np.random.Generator) -> float:
         if self.pct is not None:
             return float(nominal * (1.0 + rng.uniform(-1.0, 1.0) * self.pct / 100.0))
+        assert self.low is not None and self.high is not None
         return float(rng.uniform(self.low, self.high))
 
 
@@ -90,7 +91,11 @@ class Normal:
         return self
 
     def draw(self, nominal: float, rng: np.random.Generator) -> float:
-        sd = self.sigma if self.sigma is not None else abs(nominal) * self.sigma_pct / 100.0
+        if self.sigma is not None:
+            sd = self.sigma
+        else:
+            assert self.sigma_pct is not None
+            sd = abs(nominal) * self.sigma_pct / 100.0
         return float(rng.normal(nominal, sd))
 
 
@@ -277,7 +282,7 @@ def case_scenario(sc: Scenario, values: dict[str, float]) -> Scenario:
     for k, v in values.items():
         if k.startswith("controllers."):
             _, name, key = k.split(".")
-            ctrls[name] = dataclasses.replace(ctrls[name], **{key: v})
+            ctrls[name] = dataclasses.replace(ctrls[name], **{key: v})  # type: ignore[arg-type]
     true_plant = dataclasses.replace(sc.simulated_plant, **plant) if plant else sc.true_plant
     init = sc.initial
     if initial:

@@ -83,7 +83,7 @@ def _figures(out: Path, camp: Any, table: Any) -> list[Path]:
     x_all = ok["std_e1"].astype(float)
     if len(x_all):
         lo, hi = float(x_all.min()), float(x_all.max())
-        bins = np.geomspace(lo * 0.95, hi * 1.05, 40) if hi > lo > 0 else 30
+        bins: Any = np.geomspace(lo * 0.95, hi * 1.05, 40) if hi > lo > 0 else 30
         for name in camp.controllers:
             x = ok.loc[ok["controller"] == name, "std_e1"].astype(float)
             if len(x):
@@ -145,13 +145,18 @@ def _report(camp: Any, sc: Scenario, summary: dict[str, Any], figs: list[Path], 
             if k not in ("param", "dist") and v is not None))
     for s in camp.sweep:
         lines.append(f"- `{s.param}`: sweep over {', '.join(f'{v:g}' for v in s.values)}")
-    lines += ["", "## Summary (status ok rows)", "",
-              "| controller | σ(e1) mean [m] | median | p95 | max | max abs e1 p95 [m] | "
-              "funnel violations | divergences |", "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "## Summary", "",
+              "σ(e1) and max abs e1 over the runs that completed (status ok); the rates over all "
+              "runs.  A controller that stops at the funnel's edge is not in its σ statistics.",
+              "",
+              "| controller | runs ok | σ(e1) mean [m] | median | p95 | max | max abs e1 p95 [m] | "
+              "funnel violations | divergences |", "|---|---|---|---|---|---|---|---|---|"]
     for name, e in summary["controllers"].items():
         s1, m1 = e["std_e1"] or {}, e["max_abs_e1"] or {}
         fv, dv = e["funnel_violation_rate"], e["divergence_rate"]
-        lines.append(f"| {name} | {g(s1.get('mean'))} | {g(s1.get('median'))} | "
+        n_ok = e["status_counts"].get("ok", 0)
+        lines.append(f"| {name} | {n_ok} of {e['rows']} | {g(s1.get('mean'))} | "
+                     f"{g(s1.get('median'))} | "
                      f"{g(s1.get('p95'))} | {g(s1.get('max'))} | {g(m1.get('p95'))} | "
                      f"{'—' if fv is None else f'{100 * fv:.1f} %'} | "
                      f"{'—' if dv is None else f'{100 * dv:.1f} %'} |")

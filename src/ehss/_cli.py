@@ -177,8 +177,14 @@ def campaign(
     """Run or resume a robustness campaign: results.parquet, summary.json, figures, report.md.
 
     Interrupted campaigns keep every finished case; the same command resumes."""
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                               TimeElapsedColumn, TimeRemainingColumn)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from ._campaign import CampaignError, run_campaign
 
@@ -186,14 +192,14 @@ def campaign(
                   TextColumn("cases"), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
                   TextColumn("ETA"), TimeRemainingColumn(), console=err) as bar:
         task = bar.add_task("campaign", total=None, rate="")
-        state = {"t0": None, "first": 0}
+        state: dict[str, float] = {}
 
         def progress(done: int, total: int) -> None:
             import time
 
             now = time.perf_counter()
-            if state["t0"] is None:
-                state["t0"], state["first"] = now, done
+            if not state:
+                state.update(t0=now, first=done)
             dt = now - state["t0"]
             rate = (done - state["first"]) / dt if dt > 0 else 0.0
             bar.update(task, completed=done, total=total,

@@ -95,6 +95,22 @@ class PlantParameters:
         V1, V2 = self.volumes(y)
         return math.sqrt(self.beta_e / self.m * (self.A1**2 / V1 + self.A2**2 / V2))
 
+    def rk4_step(
+        self, state: tuple[float, float, float, float], u: float, h: float,
+        delta1: float | tuple[float, float, float] = 0.0,
+        delta2: float | tuple[float, float, float] = 0.0,
+    ) -> tuple[float, float, float, float]:
+        """Advance ``(y, v, P1, P2)`` by one RK4 step of ``h`` s with the input ``u`` (V) held.
+
+        ``delta1`` (N) and ``delta2`` (N/s) are constants over the step or their values at its
+        start, middle and end.  The compiled step of the simulator (offline stand-in of a rig).
+        """
+        d1 = delta1 if isinstance(delta1, tuple) else (delta1, delta1, delta1)
+        d2 = delta2 if isinstance(delta2, tuple) else (delta2, delta2, delta2)
+        y, v, P1, P2 = state
+        return rk4_step(y, v, P1, P2, u, h, d1[0], d2[0], d1[1], d2[1], d1[2], d2[2],
+                        self.pack())  # type: ignore[no-any-return]
+
     def static_pressures(self, delta1: float) -> tuple[float, float]:
         """Initial chamber pressures ``(P1, P2)`` in Pa at rest, ``u = 0``.
 
