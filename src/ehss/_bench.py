@@ -66,25 +66,32 @@ def _with_duration(sc: Scenario, duration: float, Ts: float | None = None) -> Sc
     return dataclasses.replace(sc, simulation=sim)
 
 
+def _scalar_functions(sc: Scenario):  # type: ignore[no-untyped-def]
+    """x1d and its first three derivatives, Δ1 and Δ2 as scalar functions of t, the way a scipy
+    user would code them (sympy's ``lambdify`` to ``math``, from the parsed trees)."""
+    import sympy as sp
+
+    from ._expressions import T
+
+    ref = sc.reference_expression
+    fr = [sp.lambdify(T, ref.derivative_expr(k), "math") for k in range(4)]
+    d1e, d2e = sc.disturbance_expressions
+    return fr, sp.lambdify(T, d1e.expr, "math"), sp.lambdify(T, d2e.expr, "math")
+
+
 def continuous_closed_loop(sc: Scenario, controller: str = "C1"):  # type: ignore[no-untyped-def]
     """The closed loop as an ODE ``rhs(t, x)`` with ``x0``: plant (y, v, P1, P2), ESO 1, ESO 2,
     the two RISE integrals.  The law is ehss's ``rise_step`` evaluated with a unit step on a
     scratch state, which returns exactly the state's time derivatives (analytic α̇2)."""
-    import sympy as sp
 
     from . import _controllers as C
-    from ._expressions import T
     from ._plant import plant_rhs
 
     cfg = sc.controllers[controller]
     cfg = dataclasses.replace(cfg, alpha2_dot="analytic")  # type: ignore[type-var,arg-type]
     kind, cp = cfg.pack()
     pm = sc.plant.pack()
-    ref = sc.reference_expression
-    fr = [sp.lambdify(T, ref.derivative_expr(k), "math") for k in range(4)]
-    d1e, d2e = sc.disturbance_expressions
-    fd1 = sp.lambdify(T, d1e.expr, "math")
-    fd2 = sp.lambdify(T, d2e.expr, "math")
+    fr, fd1, fd2 = _scalar_functions(sc)
     idx = [C.XH1, C.XH2, C.XHE1, C.XH3, C.XHE2, C.I1, C.I2]
     scratch = np.zeros(C.N_STATE)
     diag = np.zeros(C.N_DIAG)
@@ -143,22 +150,16 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
     """The same sampled-data loop as ehss (C1 every Ts, input held) with the plant integrated
     by solve_ivp (RK45, rtol 1e-8) over each sample interval: how a scipy user simulates a
     digital controller.  Returns the wall time and e1 at the samples."""
-    import sympy as sp
     from scipy.integrate import solve_ivp
 
     from . import _controllers as C
-    from ._expressions import T
     from ._plant import plant_rhs
 
     sc = _with_duration(load_scenario(scenario), duration)
     Ts = sc.simulation.control_period
     kind, cp = sc.controllers["C1"].pack()
     pm = sc.plant.pack()
-    ref = sc.reference_expression
-    fr = [sp.lambdify(T, ref.derivative_expr(k), "math") for k in range(4)]
-    d1e, d2e = sc.disturbance_expressions
-    fd1 = sp.lambdify(T, d1e.expr, "math")
-    fd2 = sp.lambdify(T, d2e.expr, "math")
+    fr, fd1, fd2 = _scalar_functions(sc)
     cs = np.zeros(C.N_STATE)
     diag = np.zeros(C.N_DIAG)
     x = np.array(sc.initial_state(), dtype=float)

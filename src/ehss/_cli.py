@@ -19,7 +19,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 err = Console(stderr=True, highlight=False)
-out_console = Console(highlight=False)
+# wide enough for the metrics table when the output is a pipe or a file
+out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
 
 
 def _fail(message: str) -> typer.Exit:
@@ -57,7 +58,7 @@ def _print_metrics(metrics: dict) -> None:
     for name, m in metrics.items():
         def f(key: str, m: dict = m) -> str:
             v = m.get(key)
-            return "—" if v is None else f"{v:.4g}"
+            return "—" if v is None else f"{v:.3e}"
         table.add_row(name, m["status"], f("std_e1"), f("max_abs_e1"), f("max_abs_e1_after_1s"),
                       f("final_abs_e1"), str(m["ppf_inside"]), f("u_max_abs"))
     out_console.print(table)
