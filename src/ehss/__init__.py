@@ -3,6 +3,10 @@
 The public API; everything else lives in private modules.  See README.md and docs/api.md.
 """
 
+from . import _jit
+
+_jit.install()  # before any kernel module is imported: caches keyed by the kernels' source
+
 from ._batch import Variant, simulate_batch
 from ._controllers import (
     ALPHA2_DOT_METHODS,

@@ -1,0 +1,76 @@
+"""Where numba caches ehss's compiled kernels: a directory keyed by their combined source.
+
+numba checks a cached function against its own source file only.  ehss's closed loop inlines
+functions from several modules (plant, PPF, observers, controllers), so after an edit of one
+of them a cache keyed per file could serve a kernel compiled from the old law.  This locator
+keys the whole cache by a digest of every kernel module and the numba version: any change
+compiles afresh, and nothing stale can be loaded.
+
+The cache lives in ``$NUMBA_CACHE_DIR/ehss-<digest>`` when ``NUMBA_CACHE_DIR`` is set, else in
+``$XDG_CACHE_HOME/ehss/numba-<digest>`` (default ``~/.cache``).  Only functions defined in the
+ehss package use it; other numba code in the same process keeps numba's own locators.  If the
+directory cannot be created, numba's default locators take over.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+__all__ = ["cache_dir", "install"]
+
+_PKG = Path(__file__).resolve().parent
+_KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_kernel.py",
+                   "_bench.py")
+
+
+def _digest() -> str:
+    import numba
+
+    h = hashlib.sha256(numba.__version__.encode())
+    for name in _KERNEL_MODULES:
+        h.update(name.encode())
+        h.update((_PKG / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> str:
+    """The directory of ehss's compiled-kernel cache for the installed sources."""
+    from numba.core import config
+
+    digest = _digest()
+    user_dir = getattr(config, "CACHE_DIR", "")
+    if user_dir:
+        return os.path.join(user_dir, f"ehss-{digest}")
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "ehss", f"numba-{digest}")
+
+
+def install() -> None:
+    """Register the locator (idempotent); must run before the kernel modules are imported."""
+    try:
+        from numba.core import caching
+    except ImportError:  # pragma: no cover - numba's internal layout changed
+        return
+    base_cls = getattr(caching, "UserProvidedCacheLocator", None)
+    impl = getattr(caching, "CacheImpl", None)
+    if base_cls is None or impl is None:  # pragma: no cover
+        return
+    if any(c.__name__ == "EhssCacheLocator" for c in impl._locator_classes):
+        return
+    root = cache_dir()
+
+    class EhssCacheLocator(base_cls):  # type: ignore[misc, valid-type]
+        def __init__(self, py_func, py_file):  # type: ignore[no-untyped-def]
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = os.path.join(root, self.get_suitable_cache_subpath(py_file))
+
+        @classmethod
+        def from_function(cls, py_func, py_file):  # type: ignore[no-untyped-def]
+            if Path(py_file).resolve().parent != _PKG:
+                return None
+            return super(base_cls, cls).from_function(py_func, py_file)
+
+    impl._locator_classes.insert(0, EhssCacheLocator)

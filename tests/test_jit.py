@@ -1,0 +1,31 @@
+"""The compiled-kernel cache is keyed by the source of every kernel module."""
+
+import shutil
+
+from numba import njit
+
+from ehss import _jit
+from ehss._kernel import closed_loop
+
+
+def test_kernels_use_the_digest_keyed_cache():
+    assert closed_loop._cache._cache_path.startswith(_jit.cache_dir())
+
+
+def test_other_numba_code_keeps_numbas_locators():
+    @njit(cache=True)
+    def user_function(x):
+        return x + 1
+
+    assert user_function(1) == 2
+    assert not user_function._cache._cache_path.startswith(_jit.cache_dir())
+
+
+def test_digest_changes_with_any_kernel_module(tmp_path, monkeypatch):
+    for name in _jit._KERNEL_MODULES:
+        shutil.copy(_jit._PKG / name, tmp_path / name)
+    monkeypatch.setattr(_jit, "_PKG", tmp_path)
+    before = _jit._digest()
+    path = tmp_path / "_controllers.py"  # a module the closed loop inlines
+    path.write_text(path.read_text() + "\n# edited\n")
+    assert _jit._digest() != before
