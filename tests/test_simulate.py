@@ -100,3 +100,20 @@ def test_cli_run_end_to_end(tmp_path):
     q = subprocess.run([sys.executable, "-m", "ehss", "run", "paper", "--out", str(out),
                         "--controller", "C9"], capture_output=True, text=True)
     assert q.returncode == 2 and "C9" in q.stderr and "Traceback" not in q.stderr
+
+
+def test_stability_conditions_of_theorem_2():
+    ok = ehss.PpfDesoRiseController().stability_conditions()
+    assert all(ok.values())  # the paper's gains satisfy (57)
+    bad = ehss.RiseController(k1=1.0, k2=0.2, kr1=1.0, k3=1.0, kr2=0.2).stability_conditions()
+    # k2 > 1/(4 k1) = 0.25 fails; kr1 > k1/(4 k1 k2 - 1) needs 4 k1 k2 > 1, fails; kr2 > 0.25 fails
+    assert bad == {"k1 > 0": True, "k2 > 1/(4 k1)": False, "kr1 > k1/(4 k1 k2 - 1)": False,
+                   "k3 > 0": True, "kr2 > 1/(4 k3)": False}
+    # the kr1 condition is the third leading minor of Λ1 (spec §5), checked numerically
+    import numpy as np
+
+    for k1, k2, kr1 in ((60.0, 200.0, 30.0), (1.0, 0.3, 6.0), (1.0, 0.3, 4.0), (1.0, 0.3, 0.5)):
+        L = np.array([[k1, -0.5, 0.0], [-0.5, k2, -0.5], [0.0, -0.5, kr1]])
+        pd = bool(np.all(np.linalg.eigvalsh(L) > 0))
+        c = ehss.RiseController(k1=k1, k2=k2, kr1=kr1).stability_conditions()
+        assert pd == (c["k2 > 1/(4 k1)"] and c["kr1 > k1/(4 k1 k2 - 1)"])

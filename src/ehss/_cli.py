@@ -44,12 +44,25 @@ def run(
         sc = load_scenario(scenario)
     except ScenarioError as exc:
         raise _fail(str(exc)) from None
+    _warn_gains(sc, controller)
     try:
         doc, _ = run_scenario(sc, controller, out)
     except KeyError as exc:
         raise _fail(str(exc.args[0])) from None
     _print_metrics(doc["controllers"])
     out_console.print(f"wrote {out}/metrics.json and {len(doc['controllers'])} CSV file(s)")
+
+
+def _warn_gains(sc: object, names: list[str] | None) -> None:
+    """Say when RISE gains violate the sufficient stability conditions (57) of Theorem 2."""
+    for name, ctrl in sc.controllers.items():  # type: ignore[attr-defined]
+        check = getattr(ctrl, "stability_conditions", None)
+        if check is None or (names and name not in names):
+            continue
+        failed = [cond for cond, ok in check().items() if not ok]
+        if failed:
+            print(f"note: controllers.{name}: the gains violate the stability condition(s) "
+                  f"{', '.join(failed)} of Theorem 2 (57)", file=sys.stderr)
 
 
 def _print_metrics(metrics: dict) -> None:

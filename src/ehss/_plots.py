@@ -43,8 +43,10 @@ def _error_figure(r: SimulationResult, label: str, funnel: bool) -> plt.Figure:
             a.plot(t[sl], r.funnel_lower[sl] * MM, "k:", lw=0.9, label="PPF lower  −ϑ_·μ(t)")
         a.set_ylabel("tracking error e1 [mm]")
     after = t >= 1.0
-    axes[2].plot(t[after], e[after] * 1e3, color=color, lw=1.2)
-    axes[2].set_ylabel("tracking error e1 [µm]")
+    big = bool(np.any(after)) and float(np.max(np.abs(e[after]))) > 1.0  # above 1 mm
+    scale, unit = (1.0, "mm") if big else (1e3, "µm")
+    axes[2].plot(t[after], e[after] * scale, color=color, lw=1.2)
+    axes[2].set_ylabel(f"tracking error e1 [{unit}]")
     axes[0].set_title(f"{label}: e1 over the run")
     axes[1].set_title("zoom: first 1 s")
     axes[2].set_title("after the transient (t ≥ 1 s)")
