@@ -341,8 +341,7 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     u = min(max(u, -um), um)
     # advance the controller's state by one period, with the applied (saturated) u
     if use_eso:
-        fu = f1 * u if u != 0.0 else 0.0
-        dxh3, dxhe2 = eso2_rhs(x3, fu, f2, f3, cs[XH3], xhe2, we2)  # (27)
+        dxh3, dxhe2 = eso2_rhs(x3, f1 * u, f2, f3, cs[XH3], xhe2, we2)  # (27)
         cs[XH1] += Ts * dxh1
         cs[XH2] += Ts * dxh2
         cs[XHE1] += Ts * dxhe1

@@ -44,6 +44,9 @@ def run_paper(
     """
     tick = step or (lambda _s: None)
     sc = load_scenario(scenario)
+    sc.require(("C1", "C2", "C3"), "ehss paper")
+    tsc = load_scenario(tuned)
+    tsc.require(("C1", "C2"), "the tuned scenario of ehss paper")
     out.mkdir(parents=True, exist_ok=True)
     inputs = prepare(sc)
     results: dict[str, SimulationResult] = {}
@@ -55,7 +58,6 @@ def run_paper(
     # the open choice that decides whether C1 works with the paper's gains
     zero = simulate(_variant(sc, observer_init="zero"), "C1", inputs=inputs)
     tick("simulated C1 with zero-initialised observers")
-    tsc = load_scenario(tuned)
     tinputs = prepare(tsc)
     tuned_res = {n: simulate(tsc, n, inputs=tinputs, log=False) for n in ("C1", "C2")}
     tick("simulated the tuned configuration")

@@ -229,6 +229,13 @@ class Scenario:
                 return other.funnel
         return None
 
+    def require(self, names: tuple[str, ...], what: str) -> None:
+        """Raise :class:`ScenarioError` unless the scenario has the controllers ``names``."""
+        missing = [n for n in names if n not in self.controllers]
+        if missing:
+            raise ScenarioError(f"{self.name}: controllers: {what} needs {', '.join(names)}; "
+                                f"missing {', '.join(missing)}")
+
     def plant_checks(self) -> dict[str, Any]:
         """Consistency checks of the plant against this scenario (docs/parameters.md).
 

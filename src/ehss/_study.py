@@ -275,6 +275,7 @@ def run_study(name: str, out: Path, scenario: str = "paper",
               tick: Progress | None = None) -> dict[str, Any]:
     """Run study ``name`` (or ``"all"``) on ``scenario``; writes NAME.json, NAME.md, figures."""
     sc = load_scenario(scenario)
+    sc.require(("C1", "C2", "C3"), "ehss study")
     out.mkdir(parents=True, exist_ok=True)
     names = list(STUDIES) if name == "all" else [name]
     docs = {}
