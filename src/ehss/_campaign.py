@@ -498,7 +498,10 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
                                processes=True, dashboard_address=None, silence_logs=40)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout="15s")
+        except (OSError, TimeoutError) as exc:
+            raise CampaignError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     computed = 0
     try:
         spec_f = client.scatter(spec, broadcast=True)

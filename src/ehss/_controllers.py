@@ -382,6 +382,15 @@ def pi_step(cp, cs, pm, y, xd, Ts, diag):
 
 
 @njit(cache=True, nogil=True)
+def open_loop_step(pm, u_ol, diag):
+    """The open-loop input, saturated at ±u_max."""
+    for i in range(N_DIAG):
+        diag[i] = math.nan
+    um = pm[pl.U_MAX]
+    return min(max(u_ol, -um), um), STEP_OK
+
+
+@njit(cache=True, nogil=True, inline="always")  # callers get the dispatch, not a call
 def controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """The controller contract: one sample of measurements in, the valve input u (V) out.
 
@@ -417,10 +426,7 @@ def controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, 
         return rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag)
     if kind == KIND_PI:
         return pi_step(cp, cs, pm, y, xd, Ts, diag)
-    for i in range(N_DIAG):
-        diag[i] = math.nan
-    um = pm[pl.U_MAX]
-    return min(max(u_ol, -um), um), STEP_OK
+    return open_loop_step(pm, u_ol, diag)
 
 
 @njit(cache=True, nogil=True)

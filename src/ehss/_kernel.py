@@ -40,10 +40,10 @@ STATUS_NAMES = ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
                 "controller_nonfinite")
 
 # metric accumulators
-(MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MAXABS_AFTER, MT_FINAL, MT_OUTSIDE, MT_UMAX,
- MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT, MT_N_AFTER,
- MT_MEAN_AFTER, MT_M2_AFTER) = range(19)
-N_METRICS = 19
+(MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MAXABS_AFTER, MT_FINAL, MT_UMAX, MT_USQ,
+ MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT, MT_N_AFTER, MT_MEAN_AFTER,
+ MT_M2_AFTER) = range(18)
+N_METRICS = 18
 
 
 @njit(cache=True, nogil=True)
@@ -92,11 +92,27 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     t_event = math.nan
     value_event = math.nan
     k_end = -1
-    met[MT_MAXABS] = 0.0
-    met[MT_MAXABS_AFTER] = 0.0
-    met[MT_EXIT_T] = math.nan
-    met[MT_MARGIN] = math.inf
+    # the accumulators live in registers during the loop and go to ``met`` at the end
+    n = 0.0
+    mean = 0.0
+    m2 = 0.0
+    sumsq = 0.0
+    maxabs = 0.0
+    final = 0.0
+    n_after = 0.0
+    mean_after = 0.0
+    m2_after = 0.0
+    maxabs_after = 0.0
+    umax = 0.0
+    usq = 0.0
+    n_sat = 0.0
+    n_press = 0.0
+    n_funnel = 0.0
+    exit_t = math.nan
+    margin_min = math.inf
+    n_plant = 0.0
     um = pt[pl.U_MAX]
+    p_lo, p_hi = pt[pl.PR], pt[pl.PS]
     for k in range(n_ctrl + 1):
         t = k * Ts
         xd = ref[0, k]
@@ -114,36 +130,34 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         if have_funnel:
             lo, hi = funnel_grid[0, k], funnel_grid[1, k]
             margin = min(e1 - lo, hi - e1)
-            met[MT_MARGIN] = min(met[MT_MARGIN], margin)
+            margin_min = min(margin_min, margin)
             if margin <= 0.0:
-                met[MT_NFUNNEL] += 1.0
-                if math.isnan(met[MT_EXIT_T]):
-                    met[MT_EXIT_T] = t
+                n_funnel += 1.0
+                if math.isnan(exit_t):
+                    exit_t = t
         else:
             lo, hi = math.nan, math.nan
-        n = met[MT_N] + 1.0
-        met[MT_N] = n
-        dlt = e1 - met[MT_MEAN]
-        met[MT_MEAN] += dlt / n
-        met[MT_M2] += dlt * (e1 - met[MT_MEAN])
-        met[MT_SUMSQ] += e1 * e1
+        n += 1.0
+        dlt = e1 - mean  # Welford's running mean and sum of squared deviations
+        mean += dlt / n
+        m2 += dlt * (e1 - mean)
+        sumsq += e1 * e1
         ae = abs(e1)
-        met[MT_MAXABS] = max(met[MT_MAXABS], ae)
+        maxabs = max(maxabs, ae)
         if t >= t_after:
-            met[MT_MAXABS_AFTER] = max(met[MT_MAXABS_AFTER], ae)
-            na = met[MT_N_AFTER] + 1.0
-            met[MT_N_AFTER] = na
-            dla = e1 - met[MT_MEAN_AFTER]
-            met[MT_MEAN_AFTER] += dla / na
-            met[MT_M2_AFTER] += dla * (e1 - met[MT_MEAN_AFTER])
-        met[MT_FINAL] = ae
+            maxabs_after = max(maxabs_after, ae)
+            n_after += 1.0
+            dla = e1 - mean_after
+            mean_after += dla / n_after
+            m2_after += dla * (e1 - mean_after)
+        final = ae
         au = abs(u)
-        met[MT_UMAX] = max(met[MT_UMAX], au)
-        met[MT_USQ] += u * u
+        umax = max(umax, au)
+        usq += u * u
         if au >= um * (1.0 - 1e-12):
-            met[MT_NSAT] += 1.0
-        if P1 < pt[pl.PR] or P1 > pt[pl.PS] or P2 < pt[pl.PR] or P2 > pt[pl.PS]:
-            met[MT_NPRESS] += 1.0
+            n_sat += 1.0
+        if P1 < p_lo or P1 > p_hi or P2 < p_lo or P2 > p_hi:
+            n_press += 1.0
         jd = 2 * k * n_sub
         if n_logged < n_log_max and k % log_every == 0:
             c = n_logged
@@ -179,7 +193,7 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
                 scale1 * dist[0, j], scale2 * dist[1, j],
                 scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
                 scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt)
-            met[MT_N_PLANT] += 1.0
+            n_plant += 1.0
             if not (math.isfinite(y) and math.isfinite(v) and math.isfinite(P1)
                     and math.isfinite(P2)):
                 status, t_event, value_event = STATUS_NONFINITE, t + (i + 1) * h, y
@@ -190,4 +204,22 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
                 break
         if status != STATUS_OK:
             break
+    met[MT_N] = n
+    met[MT_MEAN] = mean
+    met[MT_M2] = m2
+    met[MT_SUMSQ] = sumsq
+    met[MT_MAXABS] = maxabs
+    met[MT_MAXABS_AFTER] = maxabs_after
+    met[MT_FINAL] = final
+    met[MT_UMAX] = umax
+    met[MT_USQ] = usq
+    met[MT_NSAT] = n_sat
+    met[MT_NPRESS] = n_press
+    met[MT_EXIT_T] = exit_t
+    met[MT_MARGIN] = margin_min
+    met[MT_NFUNNEL] = n_funnel
+    met[MT_N_PLANT] = n_plant
+    met[MT_N_AFTER] = n_after
+    met[MT_MEAN_AFTER] = mean_after
+    met[MT_M2_AFTER] = m2_after
     return status, k_end, t_event, value_event, n_logged
