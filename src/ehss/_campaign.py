@@ -7,7 +7,8 @@ number of workers or order computes it.  Each case runs every controller of the 
 gives one row per controller.
 
 Rows are written as they finish to ``DIR/parts/`` (one Parquet file per finished batch, written
-atomically), and ``DIR/results.parquet`` is rewritten from the parts after each batch.  A case
+atomically), and ``DIR/results.parquet`` is rewritten from the parts every 10 s and at the end
+(also when interrupted).  A case
 is done when its rows are in a part; running the same command again computes only the missing
 cases.  A worker that dies costs its in-flight cases (Dask reschedules them); every case is
 written once.
@@ -347,7 +348,11 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int]) -> list[dict[str, Any]
 class Store:
     """The results directory: parts written atomically, consolidated table, resume."""
 
+    #: rewrite results.parquet from the parts at most this often during a run, s
+    CONSOLIDATE_EVERY = 10.0
+
     def __init__(self, out: Path, fingerprint: str) -> None:
+        self._last_consolidated = time.monotonic()
         self.out = out
         self.parts = out / "parts"
         self.parts.mkdir(parents=True, exist_ok=True)
@@ -376,6 +381,8 @@ class Store:
         tmp = self.parts / f".{name}.tmp"
         df.to_parquet(tmp, index=False)
         os.replace(tmp, self.parts / name)
+        if time.monotonic() - self._last_consolidated > self.CONSOLIDATE_EVERY:
+            self.consolidate()
 
     def table(self) -> Any:
         import pandas as pd
@@ -388,6 +395,7 @@ class Store:
         return df.sort_values(["case", "controller"], kind="stable").reset_index(drop=True)
 
     def consolidate(self) -> Any:
+        self._last_consolidated = time.monotonic()
         df = self.table()
         if len(df):
             tmp = self.out / ".results.parquet.tmp"
@@ -450,17 +458,20 @@ def run_campaign(
     computed = 0
     t0 = time.perf_counter()
     batches = list(_batches(todo, camp.batch))
+    compute_s = 0.0
     try:
         if scheduler is None and workers == 0:
+            t_start = time.perf_counter()
             for b in batches:
                 rows = run_cases(spec, b)
                 store.write(rows)
                 computed += len(b)
                 n_done += len(b)
                 report(n_done, camp.n_cases)
+            compute_s = time.perf_counter() - t_start
         else:
-            computed, n_done = _run_dask(spec, batches, store, scheduler, workers, n_done,
-                                         camp.n_cases, report)
+            computed, n_done, compute_s = _run_dask(spec, batches, store, scheduler, workers,
+                                                    n_done, camp.n_cases, report)
     finally:
         table = store.consolidate()
     elapsed = time.perf_counter() - t0
@@ -471,6 +482,8 @@ def run_campaign(
         "cases_computed_this_run": computed, "cases_reused": len(done),
         "seconds_this_run": elapsed,
         "cases_per_s_this_run": computed / elapsed if elapsed > 0 and computed else None,
+        "seconds_computing": compute_s,
+        "cases_per_s_computing": computed / compute_s if compute_s > 0 and computed else None,
         "engine": _engine_name(scheduler, workers),
     })
     from ._campaign_report import write_outputs
@@ -489,7 +502,9 @@ def _engine_name(scheduler: str | None, workers: int | None) -> str:
 
 def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
               scheduler: str | None, workers: int | None, n_done: int, n_all: int,
-              report: Callable[[int, int], None]) -> tuple[int, int]:
+              report: Callable[[int, int], None]) -> tuple[int, int, float]:
+    """Run the batches on Dask; returns (cases computed, cases done, seconds from the cluster
+    being ready to the last result)."""
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -503,7 +518,11 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
         except (OSError, TimeoutError) as exc:
             raise CampaignError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     computed = 0
+    t_ready = t_done = time.perf_counter()
     try:
+        if scheduler is None:
+            client.wait_for_workers(workers or os.cpu_count() or 1)
+            t_ready = time.perf_counter()
         spec_f = client.scatter(spec, broadcast=True)
         futures = [client.submit(run_cases, spec_f, b, pure=False, retries=3) for b in batches]
         for fut in as_completed(futures):
@@ -513,11 +532,12 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
             computed += k
             n_done += k
             report(n_done, n_all)
+        t_done = time.perf_counter()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
-    return computed, n_done
+    return computed, n_done, t_done - t_ready
 
 
 def summarize(table: Any, camp: Campaign) -> dict[str, Any]:
