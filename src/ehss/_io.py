@@ -16,14 +16,15 @@ from ._simulate import SimulationResult
 
 __all__ = ["clean_json", "write_csv", "write_json"]
 
-_NAN = re.compile(r"(?<=^)nan(?=,|$)|(?<=,)nan(?=,|$)", re.MULTILINE)
+#: a non-finite cell (nan, inf, -inf) of np.savetxt's output, to be left empty
+_NAN = re.compile(r"(?:(?<=^)|(?<=,))-?(?:nan|inf)(?=,|$)", re.MULTILINE)
 
 
 def write_csv(result: SimulationResult, path: str | Path) -> Path:
     """Write the logged time series of ``result`` as CSV (SI units).
 
     Columns a controller does not have (the estimates of C2 and C3, the funnel of a scenario
-    without one) are left empty, never written as NaN.
+    without one) are left empty, never written as NaN (nor any other non-finite value).
     """
     path = Path(path)
     data = np.column_stack([result.data[c] for c in COLUMNS]) if len(result.data["t"]) else \

@@ -23,6 +23,7 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
         "ehss_version": __version__,
         "simulation": asdict(scenario.simulation),
         "plant": asdict(scenario.plant),
+        "true_plant": asdict(scenario.true_plant) if scenario.true_plant is not None else None,
         "initial_state": {"y": y, "v": v, "P1": P1, "P2": P2},
         "reference": scenario.reference.expr,
         "disturbance": asdict(scenario.disturbance),
