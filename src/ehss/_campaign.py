@@ -186,7 +186,7 @@ INITIAL_KEYS = ("y", "v", "P1", "P2")
 DISTURBANCE_KEYS = ("delta1_scale", "delta2_scale")
 
 
-def _check_param(path: str, sc: Scenario, controllers: Sequence[str]) -> str | None:
+def _check_param(path: str, sc: Scenario) -> str | None:
     """Why ``path`` is not a parameter of the campaign's scenario (None if it is)."""
     parts = path.split(".")
     if parts[0] == "plant" and len(parts) == 2:
@@ -239,7 +239,7 @@ def load_campaign(path: str | Path, samples: int | None = None) -> tuple[Campaig
                                 f"(it has: {', '.join(sc.controllers)})")
     for kind, items in (("uncertain", camp.uncertain), ("sweep", camp.sweep)):
         for i, item in enumerate(items):
-            why = _check_param(item.param, sc, camp.controllers)
+            why = _check_param(item.param, sc)
             if why:
                 raise CampaignError(f"{p}: {kind}[{i}].param: {item.param!r}: {why}")
     dup = [x for x in camp.parameters() if camp.parameters().count(x) > 1]

@@ -57,8 +57,8 @@ XH1, XH2, XHE1, XH3, XHE2, I1, I2, APREV, ADF, CFA, CFAD, INIT = range(12)
 N_STATE = 12
 
 # diagnostics written by a step, for logging
-DG_X2H, DG_D1H, DG_D2H, DG_Z1, DG_Z2, DG_Z3, DG_ALPHA, DG_ALPHAD, DG_ZETA = range(9)
-N_DIAG = 9
+DG_X2H, DG_D1H, DG_D2H, DG_Z1, DG_Z2, DG_Z3, DG_ALPHA, DG_ALPHAD = range(8)
+N_DIAG = 8
 
 # step status
 STEP_OK, STEP_FUNNEL = 0, 1
@@ -299,10 +299,9 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     e1 = y - xd  # (13)
     e1d = vel - xd1
     e1dd = acc - xd2
-    ok, zeta, z1, z2, alpha2, alpha2d_an, dI1 = alpha2_law(
+    ok, _zeta, z1, z2, alpha2, alpha2d_an, dI1 = alpha2_law(
         cp, m, B, t, e1, e1d, e1dd, vel, acc, xhe1, xe1d, xd2, xd3, cs[I1], use_ppf)
     if not ok:
-        diag[DG_ZETA] = zeta
         return 0.0, STEP_FUNNEL
     # α̇2 of (42)
     method = int(cp[ADOT_METHOD])
@@ -363,7 +362,6 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     diag[DG_Z3] = z3
     diag[DG_ALPHA] = alpha2
     diag[DG_ALPHAD] = alpha2d
-    diag[DG_ZETA] = zeta
     return u, STEP_OK
 
 

@@ -154,20 +154,19 @@ def alpha2(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
     fig, (ax, az) = plt.subplots(1, 2, figsize=(12, 4))
     inputs = prepare(sc)
     for label, kw in ALPHA_METHODS:
-        for tuned_label, sce in (("paper gains", sc),):
-            r = simulate(_with_c1(sce, **kw), "C1", inputs=inputs)
-            u = r.input
-            rows.append({
-                "method": label, **kw, "gains": tuned_label, "status": r.status,
-                "std_e1": r.metrics["std_e1"], "std_e1_after_1s": r.metrics["std_e1_after_1s"],
-                "max_abs_e1_after_1s": r.metrics["max_abs_e1_after_1s"],
-                "rms_u": r.metrics["rms_u"], "saturated_fraction": r.metrics["saturated_fraction"],
-                "u_total_variation_per_s": _total_variation(r.time, u),
-            })
-            sl = r.time <= 1.0
-            ax.plot(r.time[sl], u[sl], lw=1.0, label=label)
-            after = r.time >= 1.0
-            az.plot(r.time[after], r.error[after] * 1e6, lw=1.0, label=label)
+        r = simulate(_with_c1(sc, **kw), "C1", inputs=inputs)
+        u = r.input
+        rows.append({
+            "method": label, **kw, "status": r.status,
+            "std_e1": r.metrics["std_e1"], "std_e1_after_1s": r.metrics["std_e1_after_1s"],
+            "max_abs_e1_after_1s": r.metrics["max_abs_e1_after_1s"],
+            "rms_u": r.metrics["rms_u"], "saturated_fraction": r.metrics["saturated_fraction"],
+            "u_total_variation_per_s": _total_variation(r.time, u),
+        })
+        sl = r.time <= 1.0
+        ax.plot(r.time[sl], u[sl], lw=1.0, label=label)
+        after = r.time >= 1.0
+        az.plot(r.time[after], r.error[after] * 1e6, lw=1.0, label=label)
         tick(f"alpha2 {label}")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("valve input u [V]")
