@@ -63,10 +63,7 @@ class Uniform:
 
     @model_validator(mode="after")
     def _check(self) -> Uniform:
-        _one_of(self.pct is not None, self.low is not None and self.high is not None,
-                "give pct, or low and high")
-        if self.low is not None and self.high is not None and not self.low < self.high:
-            raise ValueError("low must be below high")
+        _relative_or_range(self.pct is not None, self.low, self.high, "pct")
         return self
 
     def draw(self, nominal: float, rng: np.random.Generator) -> float:
@@ -113,10 +110,7 @@ class LogUniform:
 
     @model_validator(mode="after")
     def _check(self) -> LogUniform:
-        _one_of(self.factor is not None, self.low is not None and self.high is not None,
-                "give factor, or low and high")
-        if self.low is not None and self.high is not None and not self.low < self.high:
-            raise ValueError("low must be below high")
+        _relative_or_range(self.factor is not None, self.low, self.high, "factor")
         return self
 
     def draw(self, nominal: float, rng: np.random.Generator) -> float:
@@ -130,6 +124,13 @@ class LogUniform:
 def _one_of(a: bool, b: bool, message: str) -> None:
     if a == b:
         raise ValueError(message)
+
+
+def _relative_or_range(relative: bool, low: float | None, high: float | None, name: str) -> None:
+    """Exactly one of: the relative width ``name``, or the range [low, high] with low < high."""
+    _one_of(relative, low is not None and high is not None, f"give {name}, or low and high")
+    if low is not None and high is not None and not low < high:
+        raise ValueError("low must be below high")
 
 
 Distribution = Annotated[Uniform | Normal | LogUniform, Field(discriminator="dist")]

@@ -14,6 +14,7 @@ RISE.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import Annotated, Literal
 
 import numpy as np
@@ -23,7 +24,7 @@ from pydantic import Field, field_validator
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
-from ._expressions import ExpressionError, parse_expression
+from ._expressions import Expression, ExpressionError, parse_expression
 from ._observers import eso1_rhs, eso2_rhs
 from ._params import CONFIG, NonNegative, Positive
 from ._plant import force_term_f1, force_terms_f2_f3
@@ -215,6 +216,11 @@ class OpenLoopInput:
         except ExpressionError as exc:
             raise ValueError(str(exc)) from None
         return value
+
+    @cached_property
+    def expression(self) -> Expression:
+        """u(t) (V) as a parsed expression (parsed once)."""
+        return parse_expression(self.u)
 
     def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
         return KIND_OPEN_LOOP, np.zeros(1)

@@ -18,7 +18,6 @@ from ._controllers import (
     controller_step,
     controller_step_at,
 )
-from ._expressions import parse_expression
 from ._scenario import Scenario
 
 __all__ = ["RealTimeController"]
@@ -60,7 +59,7 @@ class RealTimeController:
         tk = np.arange(n, dtype=np.float64) * self.Ts
         ref = scenario.reference_expression
         self._ref = np.ascontiguousarray(np.vstack([ref(tk, k) for k in range(4)]))
-        self._u_ol = (parse_expression(cfg.u)(tk) if isinstance(cfg, OpenLoopInput)
+        self._u_ol = (cfg.expression(tk) if isinstance(cfg, OpenLoopInput)
                       else np.zeros(n))
         self._n = n
         self.status = "ok"

@@ -11,7 +11,6 @@ import numpy.typing as npt
 
 from . import _kernel as kn
 from ._controllers import N_DIAG, N_STATE, ControllerConfig, OpenLoopInput, PpfDesoRiseController
-from ._expressions import parse_expression
 from ._plant import PlantParameters
 from ._scenario import Scenario
 
@@ -162,7 +161,7 @@ def simulate(
     n, n_sub = s.n_control, s.n_sub
     kind, cp = cfg.pack()
     if isinstance(cfg, OpenLoopInput):
-        u_ol = parse_expression(cfg.u)(inputs.t_samples)
+        u_ol = cfg.expression(inputs.t_samples)
     else:
         u_ol = np.zeros(n + 1)
     cs = np.zeros(N_STATE)
