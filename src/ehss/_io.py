@@ -27,10 +27,11 @@ def write_csv(result: SimulationResult, path: str | Path) -> Path:
     without one) are left empty, never written as NaN (nor any other non-finite value).
     """
     path = Path(path)
-    data = np.column_stack([result.data[c] for c in COLUMNS]) if len(result.data["t"]) else \
-        np.empty((0, len(COLUMNS)))
+    cols = [c for c in COLUMNS if c in result.data]  # the rig's columns only when present
+    data = np.column_stack([result.data[c] for c in cols]) if len(result.data["t"]) else \
+        np.empty((0, len(cols)))
     buf = io.StringIO()
-    np.savetxt(buf, data, fmt="%.12g", delimiter=",", header=",".join(COLUMNS), comments="")
+    np.savetxt(buf, data, fmt="%.12g", delimiter=",", header=",".join(cols), comments="")
     text = _NAN.sub("", buf.getvalue())
     path.write_text(text, encoding="utf-8")
     return path

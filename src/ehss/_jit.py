@@ -22,7 +22,7 @@ __all__ = ["cache_dir", "install"]
 
 _PKG = Path(__file__).resolve().parent
 _KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_kernel.py",
-                   "_bench.py")
+                   "_bench.py", "_rig.py")
 
 
 def _digest() -> str:

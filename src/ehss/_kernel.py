@@ -13,6 +13,7 @@ import math
 from numba import njit
 
 from . import _plant as pl
+from . import _rig as rg
 from ._controllers import (
     DG_ALPHA,
     DG_ALPHAD,
@@ -31,7 +32,11 @@ from ._plant import rk4_step
 COLUMNS = (
     "t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "x2_hat", "delta1", "delta1_hat",
     "delta2", "delta2_hat", "ppf_lower", "ppf_upper", "z1", "z2", "z3", "alpha2", "alpha2_dot",
+    "xv", "friction", "y_meas", "P1_meas", "P2_meas",
 )
+#: the columns of the rig, kept only when the scenario has the section that makes them
+RIG_COLUMNS = {"xv": "valve", "friction": "friction", "y_meas": "sensors",
+               "P1_meas": "sensors", "P2_meas": "sensors"}
 N_COLUMNS = len(COLUMNS)
 
 # run status
@@ -42,13 +47,13 @@ STATUS_NAMES = ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
 # metric accumulators
 (MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MAXABS_AFTER, MT_FINAL, MT_UMAX, MT_USQ,
  MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT, MT_N_AFTER, MT_MEAN_AFTER,
- MT_M2_AFTER) = range(18)
-N_METRICS = 18
+ MT_M2_AFTER, MT_NCAV, MT_TVU) = range(20)
+N_METRICS = 20
 
 
 @njit(cache=True, nogil=True)
 def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
-                n_sub, funnel_grid, t_after, log_every, log, diag, met):
+                n_sub, funnel_grid, t_after, log_every, log, diag, met, rig, noise, ubuf):
     """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
 
     Parameters
@@ -77,6 +82,12 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         metrics-only run).
     diag, met : ndarray
         Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, zeroed).
+    rig : ndarray of :data:`ehss._rig.RIG_DTYPE`, shape (1,)
+        The rig's effects, sensors and delay (all off: the paper's ideal plant and sensors).
+    noise : ndarray, shape (4, n_ctrl + 1) or (4, 0)
+        Unit normal draws of the sensor noise of y, P1, P2, v (no columns: no noise).
+    ubuf : ndarray, shape (max(delay, 1),)
+        Scratch: the commanded inputs still in flight when ``rig.delay`` > 0.
 
     Returns
     -------
@@ -113,10 +124,19 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     n_plant = 0.0
     um = pt[pl.U_MAX]
     p_lo, p_hi = pt[pl.PR], pt[pl.PS]
+    r = rig[0]
+    effects = r.plant_effects != 0
+    delay = r.delay
+    p_cav = r.p_cav
+    xv, xvd, zf = 0.0, 0.0, 0.0  # spool state and LuGre bristle deflection of the true plant
+    n_cav = 0.0
+    tv_u = 0.0
+    u_prev = 0.0
     for k in range(n_ctrl + 1):
         t = k * Ts
         xd = ref[0, k]
-        u, st = controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, ref[1, k], ref[2, k],
+        ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, k, noise, r)
+        u, st = controller_step(kind, cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],
                                 ref[3, k], u_ol[k], Ts, diag)
         e1 = y - xd
         if st == STEP_FUNNEL:
@@ -154,6 +174,17 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         au = abs(u)
         umax = max(umax, au)
         usq += u * u
+        if k > 0:
+            tv_u += abs(u - u_prev)
+        u_prev = u
+        # the input that reaches the valve: u of ``delay`` samples ago, 0 V before
+        if delay > 0:
+            jb = k % delay
+            ua = ubuf[jb] if k >= delay else 0.0
+            ubuf[jb] = u
+        else:
+            ua = u
+        ui = rg.valve_input(ua, r, um) if effects else ua
         if au >= um * (1.0 - 1e-12):
             n_sat += 1.0
         if P1 < p_lo or P1 > p_hi or P2 < p_lo or P2 > p_hi:
@@ -182,17 +213,33 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
             log[18, c] = diag[DG_Z3]
             log[19, c] = diag[DG_ALPHA]
             log[20, c] = diag[DG_ALPHAD]
+            log[21, c] = ui if r.valve_model == 0 else xv
+            log[22, c] = rg.lugre(v, zf, r)[1] if r.friction != 0 else 0.0
+            log[23, c] = ym
+            log[24, c] = P1m
+            log[25, c] = P2m
             n_logged += 1
         if k == n_ctrl:
             break
         # the plant between samples, input held (ZOH)
         for i in range(n_sub):
             j = jd + 2 * i
-            y, v, P1, P2 = rk4_step(
-                y, v, P1, P2, u, h,
-                scale1 * dist[0, j], scale2 * dist[1, j],
-                scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
-                scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt)
+            if effects:
+                y, v, P1, P2, xv, xvd, zf = rg.rig_rk4_step(
+                    y, v, P1, P2, xv, xvd, zf, ui, h,
+                    scale1 * dist[0, j], scale2 * dist[1, j],
+                    scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
+                    scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt, r)
+                if P1 < p_cav or P2 < p_cav:  # cavitation bound (docs/rig.md)
+                    n_cav += 1.0
+                    P1 = max(P1, p_cav)
+                    P2 = max(P2, p_cav)
+            else:
+                y, v, P1, P2 = rk4_step(
+                    y, v, P1, P2, ua, h,
+                    scale1 * dist[0, j], scale2 * dist[1, j],
+                    scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
+                    scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt)
             n_plant += 1.0
             if not (math.isfinite(y) and math.isfinite(v) and math.isfinite(P1)
                     and math.isfinite(P2)):
@@ -222,4 +269,6 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     met[MT_N_AFTER] = n_after
     met[MT_MEAN_AFTER] = mean_after
     met[MT_M2_AFTER] = m2_after
+    met[MT_NCAV] = n_cav
+    met[MT_TVU] = tv_u
     return status, k_end, t_event, value_event, n_logged

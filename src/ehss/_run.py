@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ._io import write_csv, write_json
+from ._rig import P_CAVITATION
 from ._scenario import Scenario
 from ._simulate import SimulationResult, prepare, simulate
 
@@ -27,6 +28,12 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
         "initial_state": {"y": y, "v": v, "P1": P1, "P2": P2},
         "reference": scenario.reference.expr,
         "disturbance": asdict(scenario.disturbance),
+        # the rig (docs/rig.md): every effect, None where the section is absent (paper's ideal)
+        **{key: asdict(sec) if sec is not None else None
+           for key, sec in scenario.rig_sections.items()},
+        "cavitation_bound_Pa": P_CAVITATION if any(
+            sec is not None for key, sec in scenario.rig_sections.items()
+            if key in ("valve", "friction", "end_stops")) else None,
         "integrator": "classical RK4, fixed step, input held between samples (ZOH)",
         "metrics_over": "every control sample from t = 0 to duration",
     }

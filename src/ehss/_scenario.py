@@ -6,6 +6,7 @@ A scenario is a frozen, validated object.  Loading a file or a bundled name eith
 
 from __future__ import annotations
 
+import math
 import tomllib
 from functools import cached_property
 from importlib import resources
@@ -21,6 +22,7 @@ from ._expressions import Expression, ExpressionError, parse_expression
 from ._params import CONFIG, Finite, Positive
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
+from ._rig import LUGRE_SIGMA0, Computation, EndStops, Friction, Sensors, Valve
 
 __all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "load_scenario"]
 
@@ -28,6 +30,8 @@ __all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "load_scenario"]
 #: less than 0.5 % when both are halved.
 DEFAULT_CONTROL_PERIOD = 1.0e-4
 DEFAULT_PLANT_STEP = 1.0e-4
+#: the largest λ·h of a rig effect's mode accepted (see Scenario._check_rig_resolved)
+MAX_LAMBDA_H = 0.5
 
 Text = Annotated[str, Strict()]
 ExprText = Annotated[str, Strict()] | Finite
@@ -146,6 +150,11 @@ class Scenario:
     initial: InitialState = Field(default_factory=InitialState)
     disturbance: DisturbanceSpec = Field(default_factory=DisturbanceSpec)
     controllers: dict[str, ControllerConfig] = Field(default_factory=dict)
+    valve: Valve | None = None
+    friction: Friction | None = None
+    end_stops: EndStops | None = None
+    sensors: Sensors | None = None
+    computation: Computation | None = None
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -166,6 +175,16 @@ class Scenario:
             if not self.plant.Pr <= val <= self.plant.Ps:
                 raise ValueError(f"[initial.{key}] {key} = {val:g} Pa is outside "
                                  f"[Pr, Ps] = [{self.plant.Pr:g}, {self.plant.Ps:g}] Pa")
+        self._check_rig_resolved()
+        if self.end_stops is not None:
+            es = self.end_stops
+            if not lo_stroke < es.lower < es.upper < hi_stroke:
+                raise ValueError(f"[end_stops] stops {es.lower:g} .. {es.upper:g} m must lie "
+                                 f"inside the stroke with V1, V2 > 0 ({lo_stroke:g} .. "
+                                 f"{hi_stroke:g} m)")
+            if not es.lower <= x0[0] <= es.upper:
+                raise ValueError(f"[initial.y] y = {x0[0]:g} m is outside the end stops "
+                                 f"{es.lower:g} .. {es.upper:g} m")
         tt = np.linspace(0.0, self.simulation.duration, 2001)
         xd = self.reference_expression(tt)
         if not np.all(np.isfinite(xd)):
@@ -209,6 +228,36 @@ class Scenario:
         """The plant that is simulated: ``[true_plant]`` when given, else ``[plant]``, which is
         always the controllers' model."""
         return self.true_plant if self.true_plant is not None else self.plant
+
+    def _check_rig_resolved(self) -> None:
+        """Each rig effect's fastest time scale must be resolved by the fixed RK4 step: λ·h ≤
+        ``MAX_LAMBDA_H`` (RK4 is stable to 2.78; at 0.5 its error per step is ~1e-4 relative),
+        so that no contact or spool mode can make the integration diverge."""
+        h = self.simulation.plant_step
+        m = self.simulated_plant.m
+        checks = []
+        if self.valve is not None and self.valve.model == "second_order":
+            checks.append(("valve.omega", self.valve.omega, "omega"))
+        if self.valve is not None and self.valve.model == "first_order":
+            checks.append(("valve.tau", 1.0 / self.valve.tau, "1/tau"))
+        if self.end_stops is not None:
+            checks.append(("end_stops.stiffness", math.sqrt(self.end_stops.stiffness / m),
+                           "sqrt(stiffness/m)"))
+            checks.append(("end_stops.damping", self.end_stops.damping / m, "damping/m"))
+        if self.friction is not None and self.friction.active:
+            checks.append(("friction", math.sqrt(LUGRE_SIGMA0 / m) * 2.0,
+                           "LuGre sigma1/m = 2 sqrt(sigma0/m)"))
+        for key, lam, what in checks:
+            if lam * h > MAX_LAMBDA_H:
+                raise ValueError(f"[{key}] {what} = {lam:.4g} 1/s times plant_step {h:g} s = "
+                                 f"{lam * h:.3g} > {MAX_LAMBDA_H}: the fixed-step RK4 would not "
+                                 f"resolve it; lower it or simulation.plant_step")
+
+    @property
+    def rig_sections(self) -> dict[str, Any]:
+        """The rig's sections as given (None where absent: the paper's ideal)."""
+        return {"valve": self.valve, "friction": self.friction, "end_stops": self.end_stops,
+                "sensors": self.sensors, "computation": self.computation}
 
     def initial_state(self) -> tuple[float, float, float, float]:
         """``(y, v, P1, P2)`` at t = 0 in SI units (static balance of the simulated plant)."""

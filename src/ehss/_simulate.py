@@ -12,6 +12,7 @@ import numpy.typing as npt
 from . import _kernel as kn
 from ._controllers import N_DIAG, N_STATE, ControllerConfig, OpenLoopInput, PpfDesoRiseController
 from ._plant import PlantParameters
+from ._rig import pack_rig
 from ._scenario import Scenario
 
 __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
@@ -124,6 +125,7 @@ def simulate(
     disturbance_scale: tuple[float, float] | None = None,
     controller_config: ControllerConfig | None = None,
     initial: tuple[float, float, float, float] | None = None,
+    sensor_seed: int | np.random.SeedSequence | None = None,
 ) -> SimulationResult:
     """Simulate one controller of a scenario in closed loop.
 
@@ -146,6 +148,8 @@ def simulate(
         Replaces the configuration of ``controller`` (gain studies, campaigns).
     initial : (y, v, P1, P2), optional
         Replaces the initial plant state (m, m/s, Pa, Pa).
+    sensor_seed : int or SeedSequence, optional
+        Replaces ``[sensors].seed`` (campaigns pass one spawned per case).
 
     Returns
     -------
@@ -166,7 +170,13 @@ def simulate(
         u_ol = np.zeros(n + 1)
     cs = np.zeros(N_STATE)
     pm = scenario.plant.pack()
-    pt = (plant or scenario.simulated_plant).pack()
+    true_plant = plant or scenario.simulated_plant
+    pt = true_plant.pack()
+    rig = pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
+                   scenario.computation, true_plant.m)
+    noise = (scenario.sensors.noise(n + 1, sensor_seed) if scenario.sensors is not None
+             else np.zeros((4, 0)))
+    ubuf = np.zeros(max(int(rig["delay"][0]), 1))
     if disturbance_scale is None:
         disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
     x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
@@ -181,8 +191,10 @@ def simulate(
     status, k_end, t_event, v_event, n_logged = kn.closed_loop(
         kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
         float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
-        s.plant_step, n, n_sub, funnel, T_AFTER, s.log_every, logbuf, diag, met)
-    data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)}
+        s.plant_step, n, n_sub, funnel, T_AFTER, s.log_every, logbuf, diag, met, rig, noise, ubuf)
+    sections = scenario.rig_sections
+    data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)
+            if name not in kn.RIG_COLUMNS or sections[kn.RIG_COLUMNS[name]] is not None}
     status_name = kn.STATUS_NAMES[status]
     message = _message(status_name, t_event, v_event, s.duration)
     metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
@@ -247,4 +259,6 @@ def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
         "plant_steps": int(met[kn.MT_N_PLANT]),
         "saturated_fraction": float(met[kn.MT_NSAT] / n) if n else 0.0,
         "pressure_out_of_range_samples": int(met[kn.MT_NPRESS]),
+        "cavitation_steps": int(met[kn.MT_NCAV]),
+        "tv_u": _finite_or_none(met[kn.MT_TVU]),
     }
