@@ -82,8 +82,9 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         metrics-only run).
     diag, met : ndarray
         Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, zeroed).
-    rig : ndarray of :data:`ehss._rig.RIG_DTYPE`, shape (1,)
-        The rig's effects, sensors and delay (all off: the paper's ideal plant and sensors).
+    rig : ndarray of :data:`ehss._rig.RIG_DTYPE`, shape (1,), or None
+        The rig's effects, sensors and delay; None: the paper's ideal plant and sensors (numba
+        compiles that case without the rig's branches, so the paper run pays nothing for them).
     noise : ndarray, shape (4, n_ctrl + 1) or (4, 0)
         Unit normal draws of the sensor noise of y, P1, P2, v (no columns: no noise).
     ubuf : ndarray, shape (max(delay, 1),)
@@ -124,10 +125,14 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     n_plant = 0.0
     um = pt[pl.U_MAX]
     p_lo, p_hi = pt[pl.PR], pt[pl.PS]
-    r = rig[0]
-    effects = r.plant_effects != 0
-    delay = r.delay
-    p_cav = r.p_cav
+    effects = False
+    delay = 0
+    p_cav = -math.inf
+    if rig is not None:  # a compile-time branch: pruned when rig is None
+        r = rig[0]
+        effects = r.plant_effects != 0
+        delay = r.delay
+        p_cav = r.p_cav
     xv, xvd, zf = 0.0, 0.0, 0.0  # spool state and LuGre bristle deflection of the true plant
     n_cav = 0.0
     tv_u = 0.0
@@ -135,7 +140,10 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     for k in range(n_ctrl + 1):
         t = k * Ts
         xd = ref[0, k]
-        ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, k, noise, r)
+        if rig is not None:
+            ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, k, noise, r)
+        else:
+            ym, vm, P1m, P2m = y, v, P1, P2
         u, st = controller_step(kind, cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],
                                 ref[3, k], u_ol[k], Ts, diag)
         e1 = y - xd
@@ -177,14 +185,15 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         if k > 0:
             tv_u += abs(u - u_prev)
         u_prev = u
-        # the input that reaches the valve: u of ``delay`` samples ago, 0 V before
-        if delay > 0:
-            jb = k % delay
-            ua = ubuf[jb] if k >= delay else 0.0
-            ubuf[jb] = u
-        else:
-            ua = u
-        ui = rg.valve_input(ua, r, um) if effects else ua
+        ua = u
+        ui = u
+        if rig is not None:
+            # the input that reaches the valve: u of ``delay`` samples ago, 0 V before
+            if delay > 0:
+                jb = k % delay
+                ua = ubuf[jb] if k >= delay else 0.0
+                ubuf[jb] = u
+            ui = rg.valve_input(ua, r, um) if effects else ua
         if au >= um * (1.0 - 1e-12):
             n_sat += 1.0
         if P1 < p_lo or P1 > p_hi or P2 < p_lo or P2 > p_hi:
@@ -213,18 +222,19 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
             log[18, c] = diag[DG_Z3]
             log[19, c] = diag[DG_ALPHA]
             log[20, c] = diag[DG_ALPHAD]
-            log[21, c] = ui if r.valve_model == 0 else xv
-            log[22, c] = rg.lugre(v, zf, r)[1] if r.friction != 0 else 0.0
-            log[23, c] = ym
-            log[24, c] = P1m
-            log[25, c] = P2m
+            if rig is not None:
+                log[21, c] = ui if r.valve_model == 0 else xv
+                log[22, c] = rg.lugre(v, zf, r)[1] if r.friction != 0 else 0.0
+                log[23, c] = ym
+                log[24, c] = P1m
+                log[25, c] = P2m
             n_logged += 1
         if k == n_ctrl:
             break
         # the plant between samples, input held (ZOH)
         for i in range(n_sub):
             j = jd + 2 * i
-            if effects:
+            if rig is not None and effects:
                 y, v, P1, P2, xv, xvd, zf = rg.rig_rk4_step(
                     y, v, P1, P2, xv, xvd, zf, ui, h,
                     scale1 * dist[0, j], scale2 * dist[1, j],

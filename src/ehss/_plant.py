@@ -167,27 +167,28 @@ def force_terms_f2_f3(y: float, x2: float, P1: float, P2: float,
     return f2, f3
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # the paper's plant_rhs stays one function
 def hydraulics_rhs(
-    y: float, v: float, P1: float, P2: float, xv: float, force: float, delta1: float,
-    delta2: float, p: npt.NDArray[np.float64],
+    y: float, v: float, P1: float, P2: float, xv: float, force: float, delta2: float,
+    p: npt.NDArray[np.float64],
 ) -> tuple[float, float, float, float]:
     """Time derivatives of ``(y, v, P1, P2)``: equations (1), (2), (7), (8), (12).
 
     The one implementation of the cylinder and the valve's flow.  ``xv`` (V) is the valve's
     equivalent spool input that sets the flows (7): the saturated ``u`` for the ideal valve of
     the paper, the spool state for a valve with dynamics (:mod:`ehss._rig`).  ``force`` (N) is
-    an extra force on the load from the rig's effects (friction, end stops; 0 for the paper's
-    plant).  ``delta1`` is Δ1 (N), a force on the load; ``delta2`` is Δ2 (N/s), turned into the
-    chamber flows d1, d2 by the symmetric split d1 = Δ2 V1/(2 βe A1), d2 = −Δ2 V2/(2 βe A2),
-    which satisfies (12): βe (A1 d1/V1 − A2 d2/V2) = Δ2.
+    the external force on the load: Δ1 for the paper's plant, Δ1 plus the rig's friction and
+    end-stop forces for the rig (passed summed, so that the paper's plant computes exactly
+    what it always did, at the same speed).  ``delta2`` is Δ2 (N/s), turned into the chamber
+    flows d1, d2 by the symmetric split d1 = Δ2 V1/(2 βe A1), d2 = −Δ2 V2/(2 βe A2), which
+    satisfies (12): βe (A1 d1/V1 − A2 d2/V2) = Δ2.
     """
     V1, V2 = volumes(y, p)
     R1, R2 = valve_roots(xv >= 0.0, P1, P2, p)
     Q1 = p[KT] * R1 * xv  # (7)
     Q2 = p[KT] * R2 * xv  # (7)
     leak = p[CT] * (P1 - P2)  # Ct·PL
-    dv = (p[A1] * P1 - p[A2] * P2 - p[B] * v + force + delta1) / p[M]  # (1)
+    dv = (p[A1] * P1 - p[A2] * P2 - p[B] * v + force) / p[M]  # (1), force = Δ1 (+ rig)
     # (2) with d1 = Δ2 V1/(2 βe A1), d2 = −Δ2 V2/(2 βe A2), so that
     # βe d1/V1 = Δ2/(2 A1) and βe d2/V2 = −Δ2/(2 A2)
     dP1 = p[BETA_E] / V1 * (Q1 - p[A1] * v - leak) + delta2 / (2.0 * p[A1])  # (2)
@@ -204,7 +205,7 @@ def plant_rhs(
     extra force); ``u`` is clipped to ±u_max (valve saturation)."""
     um = p[U_MAX]
     u = min(max(u, -um), um)
-    return hydraulics_rhs(y, v, P1, P2, u, 0.0, delta1, delta2, p)
+    return hydraulics_rhs(y, v, P1, P2, u, delta1, delta2, p)
 
 
 @njit(cache=True, nogil=True)

@@ -321,7 +321,7 @@ def rig_rhs(y, v, P1, P2, xv, xvd, z, ui, d1, d2, p, r):
     else:
         dxv = 0.0
         dxvd = 0.0
-    force = 0.0
+    force = d1  # Δ1 and the rig's forces on the load
     dz = 0.0
     if r.friction != 0:
         dz, ff = lugre(v, z, r)
@@ -329,7 +329,7 @@ def rig_rhs(y, v, P1, P2, xv, xvd, z, ui, d1, d2, p, r):
     if r.end_stops != 0:
         force += end_stop_force(y, v, r)
     dy, dv, dP1, dP2 = hydraulics_rhs(y, v, P1, P2, spool_flow_input(xv, ui, r, um), force,
-                                      d1, d2, p)
+                                      d2, p)
     return dy, dv, dP1, dP2, dxv, dxvd, dz
 
 

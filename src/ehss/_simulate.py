@@ -172,11 +172,12 @@ def simulate(
     pm = scenario.plant.pack()
     true_plant = plant or scenario.simulated_plant
     pt = true_plant.pack()
-    rig = pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
-                   scenario.computation, true_plant.m)
+    sections = scenario.rig_sections
+    rig = (pack_rig(*sections.values(), true_plant.m)
+           if any(sec is not None for sec in sections.values()) else None)
     noise = (scenario.sensors.noise(n + 1, sensor_seed) if scenario.sensors is not None
              else np.zeros((4, 0)))
-    ubuf = np.zeros(max(int(rig["delay"][0]), 1))
+    ubuf = np.zeros(max(int(rig["delay"][0]) if rig is not None else 0, 1))
     if disturbance_scale is None:
         disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
     x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
@@ -192,7 +193,6 @@ def simulate(
         kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
         float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
         s.plant_step, n, n_sub, funnel, T_AFTER, s.log_every, logbuf, diag, met, rig, noise, ubuf)
-    sections = scenario.rig_sections
     data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)
             if name not in kn.RIG_COLUMNS or sections[kn.RIG_COLUMNS[name]] is not None}
     status_name = kn.STATUS_NAMES[status]
