@@ -383,3 +383,16 @@ def test_rig_scenario_writes_the_new_columns_and_settings(tmp_path):
     header = (tmp_path / "p" / "C2.csv").read_text().splitlines()[0].split(",")
     assert "xv" not in header and "y_meas" not in header
     assert paper_doc["settings"]["valve"] is None
+
+
+def test_noise_streams_are_spawned_without_mutating_the_seed_sequence():
+    from ehss._rig import Sensors
+
+    sens = Sensors(seed=5, position_noise=1.0, pressure_noise=1.0, velocity_noise=1.0)
+    ss = np.random.SeedSequence(5, spawn_key=(17,))
+    a, b = sens.noise(100, ss), sens.noise(100, ss)
+    assert np.array_equal(a, b)  # a case's controllers all see the same noise
+    children = np.random.SeedSequence(5, spawn_key=(17,)).spawn(4)
+    for i, child in enumerate(children):  # channel i is child i of SeedSequence.spawn
+        assert np.array_equal(a[i], np.random.default_rng(child).standard_normal(100))
+    assert not np.array_equal(a, sens.noise(100, np.random.SeedSequence(5, spawn_key=(18,))))

@@ -331,8 +331,12 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int]) -> list[dict[str, Any]
                 rows.append({**row, "status": "invalid_parameters", "message": problem,
                              **dict.fromkeys(METRIC_COLUMNS)})
                 continue
+            # the sensor noise of a case: [sensors].seed spawned per case, the same for every
+            # controller of the case
+            noise_seed = (np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))
+                          if csc.sensors is not None else None)
             try:
-                m = simulate(csc, name, inputs=inputs, log=False).metrics
+                m = simulate(csc, name, inputs=inputs, log=False, sensor_seed=noise_seed).metrics
             except (ValueError, ValidationError) as exc:
                 rows.append({**row, "status": "invalid_parameters",
                              "message": " ".join(str(exc).split())[:300],

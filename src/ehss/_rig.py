@@ -194,8 +194,10 @@ class Sensors:
         ss = seed if isinstance(seed, np.random.SeedSequence) else \
             np.random.SeedSequence(self.seed if seed is None else seed)
         out = np.zeros((4, n))
-        for i, (child, s) in enumerate(zip(ss.spawn(4), sigmas, strict=True)):
+        for i, s in enumerate(sigmas):
             if s > 0.0:
+                # the i-th child of ss.spawn(4), built without mutating ss (reusable per case)
+                child = np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, i))
                 out[i] = np.random.default_rng(child).standard_normal(n)
         return out
 
