@@ -60,13 +60,20 @@ def test_transform_derivatives_against_finite_differences(t):
     assert Phid == pytest.approx(fd(8), rel=1e-6, abs=1e-6)
 
 
-def test_hbar_formula_and_zdot_identity():
-    t = 0.7
-    ok, zeta, z1, z1d, z1dd, hb, hd, hdd, Phi, Phid = _tr(t)
-    mu = mu_derivatives(t, MU0, MUINF, K)
+def test_hbar_and_zdot_against_partial_derivatives():
+    """ħ = ∂z1/∂e1 at fixed t (22) and ż1 = ħ·(ė1 − e1 μ̇/μ) (21), each side computed
+    independently: partial finite differences of z1 of (20) in e1 and in t."""
+    t, h = 0.7, 1e-6
     e1, e1d, e1dd = _signals(t)
-    assert hb == pytest.approx(1 / (2 * mu[0]) * (1 / (zeta + TL) + 1 / (TU - zeta)))  # (22)
-    assert z1d == pytest.approx(hb * (e1d - e1 * mu[1] / mu[0]))  # (21)
+    ok, zeta, z1, z1d, z1dd, hb, hd, hdd, Phi, Phid = _tr(t)
+
+    def z1_of(e, s):
+        return transform(e, 0.0, 0.0, *mu_derivatives(s, MU0, MUINF, K), TU, TL)[2]
+
+    dz_de = (z1_of(e1 + h, t) - z1_of(e1 - h, t)) / (2 * h)
+    dz_dt = (z1_of(e1, t + h) - z1_of(e1, t - h)) / (2 * h)
+    assert hb == pytest.approx(dz_de, rel=1e-7)  # (22)
+    assert z1d == pytest.approx(dz_de * e1d + dz_dt, rel=1e-7)  # (21), chain rule
 
 
 def test_edge_is_reported_not_nan():

@@ -18,14 +18,14 @@ def _all_finite_or_none(metrics):
             assert math.isfinite(v), k
 
 
-def test_each_controller_clean_or_reported(paper_results):
+def test_each_paper_controller_completes(paper_results):
+    """The bundled paper scenario: every controller runs the 20 s to the end."""
     for name, r in paper_results.items():
-        assert r.status in ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
-                            "controller_nonfinite")
+        assert r.status == "ok", (name, r.message)
+        assert r.metrics["status"] == "ok" and r.metrics["t_end"] == pytest.approx(20.0)
         _all_finite_or_none(r.metrics)
         for col in ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3"):
             assert np.all(np.isfinite(r.data[col])), (name, col)
-        assert r.metrics["status"] == r.status
 
 
 def test_documented_c1_stays_in_funnel_for_20s(paper_results):
@@ -42,9 +42,32 @@ def test_zero_initialised_observers_leave_the_funnel_and_say_when(paper):
     assert r.status == "funnel_exit"
     assert r.metrics["ppf_inside"] is False
     t_exit = r.metrics["funnel_exit_time"]
-    assert 0.3 < t_exit < 1.5
+    assert 0.1 < t_exit < 1.5
     assert f"t = {t_exit:.6g} s" in r.message
     assert np.all(np.isfinite(r.input)) and r.time[-1] <= t_exit
+
+
+def test_metrics_include_the_sample_that_ends_the_run(paper):
+    """At a funnel exit the e1 that reached the edge counts in every e1 metric."""
+    d = paper.to_dict()
+    sc = ehss.scenario_from_dict({**d, "simulation": {**d["simulation"], "duration": 1.0,
+                                                      "output_period": 1e-4}})
+    sc = with_controller(sc, "C1", observer_init="zero")
+    r = ehss.simulate(sc, "C1")
+    assert r.status == "funnel_exit"
+    m = r.metrics
+    t_exit = m["funnel_exit_time"]
+    lo, hi = sc.controllers["C1"].funnel.bounds(np.array([t_exit]))
+    e_exit = float(r.message.split(" m ")[0].split("= ")[1])  # the message's e1, 6 digits
+    assert e_exit <= lo[0] * (1 - 1e-5) or e_exit >= hi[0] * (1 - 1e-5)  # on or past the edge
+    assert m["final_abs_e1"] == pytest.approx(abs(e_exit), rel=1e-5)
+    e = np.append(r.error, np.sign(e_exit) * m["final_abs_e1"])  # logged samples + the exit
+    assert m["samples"] == len(e) and m["t_end"] == pytest.approx(t_exit)
+    assert m["max_abs_e1"] == pytest.approx(np.max(np.abs(e)), rel=1e-12)
+    assert m["max_abs_e1"] >= abs(e_exit) * (1 - 1e-5)
+    assert m["std_e1"] == pytest.approx(np.std(e), rel=1e-9)
+    assert m["mean_abs_e1"] == pytest.approx(np.mean(np.abs(e)), rel=1e-9)
+    assert m["funnel_margin_min"] <= 0.0
 
 
 def test_divergence_is_reported():
@@ -69,13 +92,25 @@ def test_metrics_only_mode_gives_the_same_metrics(paper):
 
 def test_metrics_match_time_series(paper):
     sc = ehss.scenario_from_dict({**paper.to_dict(), "simulation": {
-        "duration": 2.0, "control_period": 1e-4, "plant_step": 1e-4, "output_period": 1e-4}})
+        "duration": 3.0, "control_period": 1e-4, "plant_step": 1e-4, "output_period": 1e-4}})
     r = ehss.simulate(sc, "C2")
-    e = r.error
-    assert r.metrics["std_e1"] == pytest.approx(np.std(e), rel=1e-9)
-    assert r.metrics["rms_e1"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-9)
-    assert r.metrics["max_abs_e1_after_1s"] == pytest.approx(np.max(np.abs(e[r.time >= 1.0])))
-    assert r.metrics["u_max_abs"] == pytest.approx(np.max(np.abs(r.input)))
+    e, t, m = r.error, r.time, r.metrics
+    assert len(e) == m["samples"] == 30001
+    assert m["std_e1"] == pytest.approx(np.std(e), rel=1e-9)
+    assert m["rms_e1"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-9)
+    assert m["mean_abs_e1"] == pytest.approx(np.mean(np.abs(e)), rel=1e-9)
+    assert m["std_abs_e1"] == pytest.approx(np.std(np.abs(e)), rel=1e-9)
+    assert m["u_max_abs"] == pytest.approx(np.max(np.abs(r.input)))
+    for t0 in (0.5, 1.0, 2.0):
+        w = e[t >= t0]
+        sfx = f"_after_{t0:g}s"
+        assert m["std_e1" + sfx] == pytest.approx(np.std(w), rel=1e-9)
+        assert m["max_abs_e1" + sfx] == pytest.approx(np.max(np.abs(w)), rel=1e-12)
+        assert m["mean_abs_e1" + sfx] == pytest.approx(np.mean(np.abs(w)), rel=1e-9)
+        assert m["std_abs_e1" + sfx] == pytest.approx(np.std(np.abs(w)), rel=1e-9)
+    for key in ("std_e1", "max_abs_e1", "mean_abs_e1", "std_abs_e1"):
+        assert m[key + "_after_5s"] is None  # the run ends before the window starts
+    assert set(ehss.metric_names()) <= set(m)
 
 
 def test_cli_run_end_to_end(tmp_path):

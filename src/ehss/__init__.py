@@ -29,7 +29,7 @@ from ._scenario import (
     load_scenario,
     scenario_from_dict,
 )
-from ._simulate import SimulationInputs, SimulationResult, prepare, simulate
+from ._simulate import SimulationInputs, SimulationResult, metric_names, prepare, simulate
 
 __version__ = "0.1.0"
 
@@ -55,6 +55,7 @@ __all__ = [
     "bundled_scenarios",
     "eso_error_matrices",
     "load_scenario",
+    "metric_names",
     "parse_expression",
     "prepare",
     "scenario_from_dict",

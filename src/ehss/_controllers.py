@@ -6,9 +6,11 @@ sample of the measurements to the valve input ``u`` (V), advancing the controlle
 (observers, RISE integrals, filters) by one sample period.  The simulator and the real-time
 :class:`ehss.RealTimeController` both call that one function, so they cannot disagree.
 
-C1 and C2 are one law, (34)–(43): C2 is C1 with the PPF replaced by the identity (z1 = e1,
-ħ = 1) and without observers (x̂e1 = x̂e2 = 0), fed with the plant's velocity as in classical
-RISE.
+C1 and C2 are one law, (34)–(43), in :func:`rise_step`: C2 is C1 with the PPF replaced by the
+identity (z1 = e1, ħ = 1) and without observers (x̂e1 = x̂e2 = 0), fed with the plant's
+velocity as in classical RISE (or with a filtered difference of y).  The variants a study needs
+(velocity source, initial knowledge, anti-windup, PPF or DESOs switched off) are options of the
+same law; every default is the paper's law.
 """
 
 from __future__ import annotations
@@ -20,12 +22,12 @@ from typing import Annotated, Literal
 import numpy as np
 import numpy.typing as npt
 from numba import njit
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
 from ._expressions import Expression, ExpressionError, parse_expression
-from ._observers import eso1_rhs, eso2_rhs
+from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._params import CONFIG, NonNegative, Positive
 from ._plant import force_term_f1, force_terms_f2_f3
 from ._ppf import PrescribedPerformance, mu_derivatives, transform
@@ -46,16 +48,23 @@ AlphaDotMethod = Literal["analytic", "filtered_difference", "command_filter", "n
 # controller kinds
 KIND_RISE, KIND_PI, KIND_OPEN_LOOP = 0, 1, 2
 
+#: velocity sources of the RISE family (C1: eso | measured; C2: measured | filtered_difference)
+VELOCITY_SOURCES = ("eso", "measured", "filtered_difference")
+#: anti-windup of the RISE integrals α2s2 (38) and us2 (42); "off" is the paper's law
+ANTI_WINDUP = ("off", "clamp", "back_calculation")
+AntiWindup = Literal["off", "clamp", "back_calculation"]
+
 # packed parameters of the RISE family
 (K1, K2, K3, KR1, KR2, KS, BETA1, BETA2, WE1, WE2, TU, TL, KMU, MU0, MUINF,
- ADOT_METHOD, ADOT_TAU, ADOT_WN, USE_PPF, USE_ESO, OBS_INIT) = range(21)
-N_RISE_PARAMS = 21
+ ADOT_METHOD, ADOT_TAU, ADOT_WN, USE_PPF, USE_ESO, REST_INIT, VEL_SRC, VEL_TAU, ESO1_PRINTED,
+ AW_MODE, AW_GAIN) = range(26)
+N_RISE_PARAMS = 26
 # packed parameters of PI
 KP, KI = range(2)
 
 # controller state (one layout for all kinds; each uses what it needs)
-XH1, XH2, XHE1, XH3, XHE2, I1, I2, APREV, ADF, CFA, CFAD, INIT = range(12)
-N_STATE = 12
+XH1, XH2, XHE1, XH3, XHE2, I1, I2, APREV, ADF, CFA, CFAD, INIT, VF, YPREV = range(14)
+N_STATE = 14
 
 # diagnostics written by a step, for logging
 DG_X2H, DG_D1H, DG_D2H, DG_Z1, DG_Z2, DG_Z3, DG_ALPHA, DG_ALPHAD = range(8)
@@ -77,9 +86,11 @@ class _RiseGains:
     ks: NonNegative = 10.0
     beta1: NonNegative = 10.0
     beta2: NonNegative = 10.0
-    alpha2_dot: AlphaDotMethod = "analytic"
+    alpha2_dot: AlphaDotMethod = "filtered_difference"
     alpha2_dot_tau: Positive = 1.0e-3
     alpha2_dot_wn: Positive = 2000.0
+    anti_windup: AntiWindup = "off"
+    anti_windup_gain: Positive = 100.0
 
     def stability_conditions(self) -> dict[str, bool]:
         """The gain conditions (57) of Theorem 2, kr1 one as derived from Λ1's minors."""
@@ -93,7 +104,8 @@ class _RiseGains:
         }
 
     def _pack_rise(self, use_ppf: bool, use_eso: bool, we1: float, we2: float,
-                   ppf: PrescribedPerformance | None) -> npt.NDArray[np.float64]:
+                   ppf: PrescribedPerformance | None, velocity: str, velocity_tau: float,
+                   rest: bool, eso1_printed: bool) -> npt.NDArray[np.float64]:
         cp = np.zeros(N_RISE_PARAMS)
         cp[K1], cp[K2], cp[K3] = self.k1, self.k2, self.k3
         cp[KR1], cp[KR2], cp[KS] = self.kr1, self.kr2, self.ks
@@ -105,13 +117,16 @@ class _RiseGains:
         cp[ADOT_METHOD] = ALPHA2_DOT_METHODS.index(self.alpha2_dot)
         cp[ADOT_TAU], cp[ADOT_WN] = self.alpha2_dot_tau, self.alpha2_dot_wn
         cp[USE_PPF], cp[USE_ESO] = float(use_ppf), float(use_eso)
-        cp[OBS_INIT] = 1.0 if getattr(self, "observer_init", "zero") == "rest" else 0.0
+        cp[REST_INIT] = float(rest)
+        cp[VEL_SRC], cp[VEL_TAU] = VELOCITY_SOURCES.index(velocity), velocity_tau
+        cp[ESO1_PRINTED] = float(eso1_printed)
+        cp[AW_MODE], cp[AW_GAIN] = ANTI_WINDUP.index(self.anti_windup), self.anti_windup_gain
         return cp
 
 
 @dataclass(frozen=True, config=CONFIG)
 class PpfDesoRiseController(_RiseGains):
-    """C1, PPF-DESOs-RISE, (13)–(43).  Measures y, P1, P2 only.
+    """C1, PPF-DESOs-RISE, (13)–(43).  Measures y, P1, P2 only (unless ``velocity = "measured"``).
 
     Parameters
     ----------
@@ -124,19 +139,42 @@ class PpfDesoRiseController(_RiseGains):
     beta1, beta2 : float
         Sign gains of the RISE integrals (38), (42).
     we1, we2 : float
-        Bandwidths of ESO 1 and ESO 2, (26)–(27), rad/s.
+        Bandwidths of ESO 1 and ESO 2, (26)–(27), rad/s: the error poles of ESO 1 are at −we1
+        (triple), those of ESO 2 at −we2 (double), see ``eso1_gains``.
     theta_upper, theta_lower, k_mu, mu0, mu_inf : float
         The prescribed performance funnel, see :class:`ehss.PrescribedPerformance`.
     alpha2_dot : {"analytic", "filtered_difference", "command_filter", "none"}
-        How α̇2 of (42) is obtained (docs/alpha2_dot.md).
+        How α̇2 of (42) is obtained (docs/alpha2_dot.md).  ``analytic`` (default): the exact
+        derivative of the computable α2, the acceleration being ESO 1's x̂˙2.
+    observer_init : {"zero", "rest"}
+        Initial estimates: ``"zero"`` starts x̂2 = x̂e1 = x̂e2 = 0 (x̂1 = y, x̂3 = x3 measured);
+        ``"rest"`` assumes the plant starts at rest and sets x̂e1 = −x3(0)/m, the value that
+        makes (10) hold with ẋ2 = x2 = 0 (with ``desos = false``: α2s2(0) = ħ(0)·x3(0), the same
+        knowledge in the integral).
+    velocity : {"eso", "measured"}
+        The velocity in B·x2 of (26), in f2 and in every ė1 of the law: ESO 1's estimate x̂2
+        (default; the sensors are y, P1, P2) or the plant's x2 as the text prints it.  With
+        ``"measured"`` the acceleration of the analytic α̇2 is (x3 − B x2)/m + x̂e1.
+    eso1_gains : {"triple_pole", "printed"}
+        ``"triple_pole"`` (default): gains that put the error poles of the coded ESO 1 at −we1,
+        as (28)/(31) state; ``"printed"``: 3we1, 3we1², we1³ whatever the model term (with
+        x̂2 in B·x2 the poles then move, e.g. to −1.54, −7.73 ± 4.63j at we1 = 5 rad/s).
+    ppf, desos : bool
+        Switch the prescribed performance transformation or the observers off (ablation
+        studies): without PPF z1 = e1, ħ = 1; without DESOs x̂e1 = x̂e2 = 0 and the velocity
+        must be ``"measured"``.  With both off C1 is C2's law.
     alpha2_dot_tau : float
         Time constant of the first-order filter of the ``filtered_difference`` method, s.
     alpha2_dot_wn : float
         Natural frequency of the critically damped ``command_filter``, rad/s.
-    observer_init : {"zero", "rest"}
-        Initial estimates: ``"zero"`` starts x̂2 = x̂e1 = x̂e2 = 0 (x̂1 = y, x̂3 = x3 measured);
-        ``"rest"`` assumes the plant starts at rest and sets x̂e1 = −x3(0)/m, the value that
-        makes (10) hold with ẋ2 = x2 = 0.
+    anti_windup : {"off", "clamp", "back_calculation"}
+        Anti-windup of the RISE integrals α2s2 (38) and us2 (42) while the valve saturates.
+        ``"off"`` (default) is the paper's law.  ``"clamp"``: conditional integration, an
+        integral is frozen while |u| = u_max and its integrand pushes u further into the limit.
+        ``"back_calculation"``: both integrands get ``anti_windup_gain``·(f1·u − f1·u_demanded),
+        divided by (k3 + kr2) for α2s2 (the sensitivity of the demand to α2).
+    anti_windup_gain : float
+        Gain of the back-calculation, 1/s.
     """
 
     type: Literal["ppf_deso_rise"] = "ppf_deso_rise"
@@ -148,6 +186,17 @@ class PpfDesoRiseController(_RiseGains):
     mu0: Positive = 0.8
     mu_inf: Positive = 0.05
     observer_init: Literal["zero", "rest"] = "zero"
+    velocity: Literal["eso", "measured"] = "eso"
+    eso1_gains: Literal["triple_pole", "printed"] = "triple_pole"
+    ppf: bool = True
+    desos: bool = True
+
+    @model_validator(mode="after")
+    def _check_velocity(self) -> PpfDesoRiseController:
+        if not self.desos and self.velocity == "eso":
+            raise ValueError("velocity = 'eso' needs desos = true (without the DESOs set "
+                             "velocity = 'measured')")
+        return self
 
     @property
     def funnel(self) -> PrescribedPerformance:
@@ -157,22 +206,57 @@ class PpfDesoRiseController(_RiseGains):
         )
 
     def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
-        return KIND_RISE, self._pack_rise(True, True, self.we1, self.we2, self.funnel)
+        return KIND_RISE, self._pack_rise(
+            self.ppf, self.desos, self.we1, self.we2, self.funnel, self.velocity, 1.0,
+            self.observer_init == "rest", self.eso1_gains == "printed")
 
 
 @dataclass(frozen=True, config=CONFIG)
 class RiseController(_RiseGains):
     """C2, RISE backstepping: the law of C1 without PPF and DESOs.
 
-    As in the classical RISE papers the velocity is taken as measured (the plant's ẏ), and the
-    acceleration in the analytic α̇2 is the model's (x3 − B ẏ)/m.  Gains as in
-    :class:`PpfDesoRiseController`, here acting on e1 (m) directly.
+    Gains as in :class:`PpfDesoRiseController`, here acting on e1 (m) directly.
+
+    Parameters
+    ----------
+    alpha2_dot : {"filtered_difference", "analytic", "command_filter", "none"}
+        How α̇2 of (42) is obtained (docs/alpha2_dot.md).  Default ``filtered_difference``
+        (τ = ``alpha2_dot_tau``): C2 has no disturbance estimate, so its ``analytic`` α̇2 uses the
+        model acceleration (x3 − B x2)/m, which misses Δ1/m and is biased by
+        ≈ (m(k1 + k2) + kr1 + ks − B)·Δ1/m (1.3e4 N/s on the paper run).
+    velocity : {"measured", "filtered_difference"}
+        ``"measured"`` (default, classical RISE): the plant's velocity; ``"filtered_difference"``:
+        (y[k] − y[k−1])/Ts through a first-order low-pass of time constant ``velocity_tau``
+        (a rig without a velocity sensor); the analytic α̇2 then uses the filter's rate as the
+        acceleration.
+    velocity_tau : float
+        Time constant of the velocity filter, s.
+    integral_init : {"zero", "rest"}
+        ``"rest"``: α2s2(0) = x3(0), the force that holds the plant at rest — the initial
+        knowledge C1 gets from ``observer_init = "rest"``.  ``"zero"`` (default): α2s2(0) = 0.
+    alpha2_dot_tau : float
+        Time constant of the first-order filter of the ``filtered_difference`` method, s.
+    alpha2_dot_wn : float
+        Natural frequency of the critically damped ``command_filter``, rad/s.
+    anti_windup : {"off", "clamp", "back_calculation"}
+        Anti-windup of the RISE integrals α2s2 (38) and us2 (42) while the valve saturates.
+        ``"off"`` (default) is the paper's law.  ``"clamp"``: conditional integration, an
+        integral is frozen while |u| = u_max and its integrand pushes u further into the limit.
+        ``"back_calculation"``: both integrands get ``anti_windup_gain``·(f1·u − f1·u_demanded),
+        divided by (k3 + kr2) for α2s2 (the sensitivity of the demand to α2).
+    anti_windup_gain : float
+        Gain of the back-calculation, 1/s.
     """
 
     type: Literal["rise"] = "rise"
+    velocity: Literal["measured", "filtered_difference"] = "measured"
+    velocity_tau: Positive = 1.0e-3
+    integral_init: Literal["zero", "rest"] = "zero"
 
     def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
-        return KIND_RISE, self._pack_rise(False, False, 1.0, 1.0, None)
+        return KIND_RISE, self._pack_rise(
+            False, False, 1.0, 1.0, None, self.velocity, self.velocity_tau,
+            self.integral_init == "rest", False)
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -245,8 +329,9 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
     m/s²), the velocity of (37) and its derivative ``acc``, x̂e1 and its derivative ``xe1d``
     (m/s², m/s³), ẍ1d and the third derivative of x1d (m/s², m/s³), and α2s2 (``I1``).
 
-    Returns ``(ok, zeta, z1, z2, alpha2, alpha2_dot, dI1)``, ``dI1`` being the integrand of
-    α2s2; ``ok`` is False when e1 is on the funnel's edge (the rest is then 0).
+    Returns ``(ok, zeta, z1, z2, alpha2, alpha2_dot, dI1, h)``, ``dI1`` being the integrand of
+    α2s2 and ``h`` ħ of (22); ``ok`` is False when e1 is on the funnel's edge (the rest is
+    then 0).
     """
     k1, k2 = cp[K1], cp[K2]
     krs = cp[KR1] + cp[KS]
@@ -255,7 +340,7 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
         ok, zeta, z1, z1d, z1dd, h, hd, hdd, Phi, Phid = transform(
             e1, e1d, e1dd, mu, mud, mudd, muddd, cp[TU], cp[TL])  # (18)–(22)
         if not ok:
-            return False, zeta, 0.0, 0.0, 0.0, 0.0, 0.0
+            return False, zeta, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     else:  # C2: z1 = e1, ħ = 1, the μ terms vanish
         zeta, z1, z1d, z1dd = math.nan, e1, e1d, e1dd
         h, hd, Phi, Phid = 1.0, 0.0, 0.0, 0.0
@@ -273,7 +358,7 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
     alpha2 = num / h  # (38)
     numd = Fnd - Ed - m * (hd * xe1 + h * xe1d) - krs * z2d + dI1
     alpha2d = (numd * h - num * hd) / (h * h)  # d/dt of (38)
-    return True, zeta, z1, z2, alpha2, alpha2d, dI1
+    return True, zeta, z1, z2, alpha2, alpha2d, dI1, h
 
 
 @njit(cache=True, nogil=True)
@@ -281,37 +366,63 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     """One sample of the RISE backstepping law (34)–(43), with PPF and DESOs when enabled."""
     use_ppf = cp[USE_PPF] > 0.5
     use_eso = cp[USE_ESO] > 0.5
+    vsrc = int(cp[VEL_SRC])
     k3, kr2 = cp[K3], cp[KR2]
     m, B = pm[pl.M], pm[pl.B]
     x3 = pm[pl.A1] * P1 - pm[pl.A2] * P2  # (9), measured
-    if cs[INIT] == 0.0:
+    first = cs[INIT] == 0.0
+    if first:
         cs[XH1] = y
         cs[XH3] = x3
-        if cp[OBS_INIT] > 0.5:  # plant at rest: ẍ1 = 0, so Δ1/m = −(x3 − B·0)/m
+        cs[YPREV] = y
+        cs[VF] = 0.0
+        if use_eso and cp[REST_INIT] > 0.5:  # plant at rest: ẍ1 = 0, so Δ1/m = −(x3 − B·0)/m
             cs[XHE1] = -x3 / m
     we1, we2 = cp[WE1], cp[WE2]
+    xh2 = cs[XH2]  # ESO 1's velocity estimate at this sample
     if use_eso:
         xhe1, xhe2 = cs[XHE1], cs[XHE2]
-        dxh1, dxh2, dxhe1 = eso1_rhs(y, x3, cs[XH1], cs[XH2], xhe1, we1, m, B)  # (26)
-        vel = cs[XH2]  # x̂2 replaces x2 everywhere in C1
-        acc = dxh2  # d/dt of x̂2, exact from (26)
+        if vsrc == 1:  # the plant's x2 in B·x2 of (26) and in the law, as printed
+            l1, l2, l3 = eso1_gains(we1, 0.0, cp[ESO1_PRINTED] > 0.5)
+            dxh1, dxh2, dxhe1 = eso1_rhs(y, x3, cs[XH1], xh2, xhe1, v, l1, l2, l3,
+                                         m, B)  # (26)
+            vel = v
+            acc = (x3 - B * v) / m + xhe1  # (10) with the estimated disturbance
+        else:  # x̂2 replaces x2 everywhere in C1
+            l1, l2, l3 = eso1_gains(we1, B / m, cp[ESO1_PRINTED] > 0.5)
+            dxh1, dxh2, dxhe1 = eso1_rhs(y, x3, cs[XH1], xh2, xhe1, xh2, l1, l2, l3,
+                                         m, B)  # (26)
+            vel = xh2
+            acc = dxh2  # d/dt of x̂2, exact from (26)
         xe1d = dxhe1
     else:
         xhe1, xhe2 = 0.0, 0.0
         dxh1, dxh2, dxhe1 = 0.0, 0.0, 0.0
-        vel = v  # classical RISE: measured velocity
-        acc = (x3 - B * v) / m  # model acceleration, Δ1 unknown
+        if vsrc == 2:  # first-order filtered backward difference of y
+            raw = (y - cs[YPREV]) / Ts
+            step = Ts / (cp[VEL_TAU] + Ts) * (raw - cs[VF])
+            cs[VF] += step
+            vel = cs[VF]
+            acc = step / Ts  # the filter's rate: the acceleration of the velocity in use
+        else:  # classical RISE: measured velocity
+            vel = v
+            acc = (x3 - B * v) / m  # model acceleration, Δ1 unknown (biased by Δ1/m)
         xe1d = 0.0
+    cs[YPREV] = y
     e1 = y - xd  # (13)
     e1d = vel - xd1
     e1dd = acc - xd2
-    ok, _zeta, z1, z2, alpha2, alpha2d_an, dI1 = alpha2_law(
+    ok, _zeta, z1, z2, alpha2, alpha2d_an, dI1, h = alpha2_law(
         cp, m, B, t, e1, e1d, e1dd, vel, acc, xhe1, xe1d, xd2, xd3, cs[I1], use_ppf)
     if not ok:
         return 0.0, STEP_FUNNEL
+    if first and not use_eso and cp[REST_INIT] > 0.5:
+        # the same initial knowledge in the integral: α2 carries x3(0), as −m ħ x̂e1(0)/ħ does
+        cs[I1] = h * x3
+        alpha2 += x3
     # α̇2 of (42)
     method = int(cp[ADOT_METHOD])
-    if cs[INIT] == 0.0:
+    if first:
         cs[APREV] = alpha2
         cs[CFA] = alpha2
         cs[CFAD] = 0.0
@@ -344,6 +455,17 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     else:
         u = um * _sign(num_u)
     u = min(max(u, -um), um)
+    dI2 = -(kr2 * k3 * z3 + cp[BETA2] * _sign(z3))  # integrand of us2, (42)
+    aw = int(cp[AW_MODE])
+    if aw == 1 and abs(u) >= um:  # clamp: no integration further into the limit
+        if dI1 * u > 0.0:
+            dI1 = 0.0
+        if dI2 * u > 0.0:
+            dI2 = 0.0
+    elif aw == 2:  # back-calculation with the force rate the valve did not deliver
+        excess = f1 * u - num_u
+        dI2 += cp[AW_GAIN] * excess
+        dI1 += cp[AW_GAIN] * excess / (k3 + kr2)
     # advance the controller's state by one period, with the applied (saturated) u
     if use_eso:
         dxh3, dxhe2 = eso2_rhs(x3, f1 * u, f2, f3, cs[XH3], xhe2, we2)  # (27)
@@ -353,14 +475,14 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
         cs[XH3] += Ts * dxh3
         cs[XHE2] += Ts * dxhe2
     cs[I1] += Ts * dI1
-    cs[I2] += Ts * (-(kr2 * k3 * z3 + cp[BETA2] * _sign(z3)))  # integrand of us2, (42)
+    cs[I2] += Ts * dI2
     cs[INIT] = 1.0
     if use_eso:
-        diag[DG_X2H] = vel
+        diag[DG_X2H] = xh2
         diag[DG_D1H] = m * xhe1
         diag[DG_D2H] = xhe2
     else:
-        diag[DG_X2H] = math.nan
+        diag[DG_X2H] = vel if vsrc == 2 else math.nan
         diag[DG_D1H] = math.nan
         diag[DG_D2H] = math.nan
     diag[DG_Z1] = z1

@@ -39,11 +39,17 @@ STATUS_OK, STATUS_FUNNEL, STATUS_NONFINITE, STATUS_VOLUME, STATUS_CONTROLLER = r
 STATUS_NAMES = ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
                 "controller_nonfinite")
 
-# metric accumulators
-(MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MAXABS_AFTER, MT_FINAL, MT_UMAX, MT_USQ,
- MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT, MT_N_AFTER, MT_MEAN_AFTER,
- MT_M2_AFTER) = range(18)
-N_METRICS = 18
+#: starts t0 (s) of the windows t ≥ t0 of the metrics ``*_after_<t0>s``
+T_WINDOWS = (0.5, 1.0, 2.0, 5.0)
+
+# metric accumulators: the whole run, then per window of T_WINDOWS
+(MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MEAN_ABS, MT_M2_ABS, MT_FINAL, MT_N_U, MT_UMAX,
+ MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT) = range(17)
+N_BASE_METRICS = 17
+# fields of one window, at N_BASE_METRICS + N_WINDOW_FIELDS·i + field
+W_N, W_MEAN, W_M2, W_MEAN_ABS, W_M2_ABS, W_MAXABS = range(6)
+N_WINDOW_FIELDS = 6
+N_METRICS = N_BASE_METRICS + N_WINDOW_FIELDS * len(T_WINDOWS)
 
 
 @njit(cache=True, nogil=True)
@@ -70,19 +76,21 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     funnel_grid : ndarray, shape (2, n_ctrl + 1) or (2, 0)
         The lower and upper funnel bounds −ϑ_μ(t), ϑ̄μ(t) (m) at the samples that the metrics
         check (no columns: no funnel).
-    t_after : float
-        Start of the window of ``max_abs_e1_after``, s.
+    t_after : ndarray
+        Starts t0 (s) of the windows t ≥ t0 of the windowed metrics (``T_WINDOWS``).
     log_every : int
         Log every ``log_every``-th sample into ``log`` (shape (N_COLUMNS, n_log); n_log = 0 for a
         metrics-only run).
     diag, met : ndarray
-        Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, zeroed).
+        Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, then the
+        windows, ``N_METRICS`` zeros).
 
     Returns
     -------
     status, k_end, t_event, value_event, n_logged
-        Run status (``STATUS_*``); the last sample computed; when the run stopped early, the time
-        (s) and the offending value (e1 in m for a funnel exit, y or V in SI otherwise).
+        Run status (``STATUS_*``); the last sample whose e1 was measured (it counts in the e1
+        metrics even when it ended the run); when the run stopped early, the time (s) and the
+        offending value (e1 in m for a funnel exit, u, y or V in SI otherwise).
     """
     y, v, P1, P2 = x0[0], x0[1], x0[2], x0[3]
     have_funnel = funnel_grid.shape[1] > 0
@@ -92,17 +100,17 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     t_event = math.nan
     value_event = math.nan
     k_end = -1
-    # the accumulators live in registers during the loop and go to ``met`` at the end
+    n_win = t_after.shape[0]
+    # the accumulators of the whole run live in registers and go to ``met`` at the end
     n = 0.0
     mean = 0.0
     m2 = 0.0
     sumsq = 0.0
     maxabs = 0.0
+    mean_abs = 0.0
+    m2_abs = 0.0
     final = 0.0
-    n_after = 0.0
-    mean_after = 0.0
-    m2_after = 0.0
-    maxabs_after = 0.0
+    n_u = 0.0
     umax = 0.0
     usq = 0.0
     n_sat = 0.0
@@ -119,14 +127,9 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         u, st = controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, ref[1, k], ref[2, k],
                                 ref[3, k], u_ol[k], Ts, diag)
         e1 = y - xd
-        if st == STEP_FUNNEL:
-            status, t_event, value_event = STATUS_FUNNEL, t, e1
-            break
-        if not math.isfinite(u):
-            status, t_event, value_event = STATUS_CONTROLLER, t, u
-            break
         k_end = k
-        # metrics (13)–(15) and the funnel check
+        # metrics (13)–(15) and the funnel check: every sample whose e1 was measured counts,
+        # the one that ends the run included
         if have_funnel:
             lo, hi = funnel_grid[0, k], funnel_grid[1, k]
             margin = min(e1 - lo, hi - e1)
@@ -137,27 +140,43 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
                     exit_t = t
         else:
             lo, hi = math.nan, math.nan
+        ae = abs(e1)
         n += 1.0
-        dlt = e1 - mean  # Welford's running mean and sum of squared deviations
+        dlt = e1 - mean  # Welford's running mean and sum of squared deviations, e1 and |e1|
         mean += dlt / n
         m2 += dlt * (e1 - mean)
+        dla = ae - mean_abs
+        mean_abs += dla / n
+        m2_abs += dla * (ae - mean_abs)
         sumsq += e1 * e1
-        ae = abs(e1)
         maxabs = max(maxabs, ae)
-        if t >= t_after:
-            maxabs_after = max(maxabs_after, ae)
-            n_after += 1.0
-            dla = e1 - mean_after
-            mean_after += dla / n_after
-            m2_after += dla * (e1 - mean_after)
         final = ae
+        for w in range(n_win):
+            if t >= t_after[w]:
+                j = N_BASE_METRICS + N_WINDOW_FIELDS * w
+                nw = met[j + W_N] + 1.0
+                met[j + W_N] = nw
+                d = e1 - met[j + W_MEAN]
+                met[j + W_MEAN] += d / nw
+                met[j + W_M2] += d * (e1 - met[j + W_MEAN])
+                d = ae - met[j + W_MEAN_ABS]
+                met[j + W_MEAN_ABS] += d / nw
+                met[j + W_M2_ABS] += d * (ae - met[j + W_MEAN_ABS])
+                met[j + W_MAXABS] = max(met[j + W_MAXABS], ae)
+        if P1 < p_lo or P1 > p_hi or P2 < p_lo or P2 > p_hi:
+            n_press += 1.0
+        if st == STEP_FUNNEL:
+            status, t_event, value_event = STATUS_FUNNEL, t, e1
+            break
+        if not math.isfinite(u):
+            status, t_event, value_event = STATUS_CONTROLLER, t, u
+            break
+        n_u += 1.0
         au = abs(u)
         umax = max(umax, au)
         usq += u * u
         if au >= um * (1.0 - 1e-12):
             n_sat += 1.0
-        if P1 < p_lo or P1 > p_hi or P2 < p_lo or P2 > p_hi:
-            n_press += 1.0
         jd = 2 * k * n_sub
         if n_logged < n_log_max and k % log_every == 0:
             c = n_logged
@@ -209,8 +228,10 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     met[MT_M2] = m2
     met[MT_SUMSQ] = sumsq
     met[MT_MAXABS] = maxabs
-    met[MT_MAXABS_AFTER] = maxabs_after
+    met[MT_MEAN_ABS] = mean_abs
+    met[MT_M2_ABS] = m2_abs
     met[MT_FINAL] = final
+    met[MT_N_U] = n_u
     met[MT_UMAX] = umax
     met[MT_USQ] = usq
     met[MT_NSAT] = n_sat
@@ -219,7 +240,4 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     met[MT_MARGIN] = margin_min
     met[MT_NFUNNEL] = n_funnel
     met[MT_N_PLANT] = n_plant
-    met[MT_N_AFTER] = n_after
-    met[MT_MEAN_AFTER] = mean_after
-    met[MT_M2_AFTER] = m2_after
     return status, k_end, t_event, value_event, n_logged

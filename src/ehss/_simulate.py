@@ -18,8 +18,8 @@ __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
 
 FloatArray = npt.NDArray[np.float64]
 
-#: window start of the metric ``max_abs_e1_after_1s``, s
-T_AFTER = 1.0
+#: the starts t0 (s) of the windows t ≥ t0 of the ``*_after_<t0>s`` metrics
+T_WINDOWS = kn.T_WINDOWS
 
 #: the public vocabulary: result attribute ↔ CSV column (docs/api.md)
 VOCABULARY = {
@@ -181,7 +181,7 @@ def simulate(
     status, k_end, t_event, v_event, n_logged = kn.closed_loop(
         kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
         float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
-        s.plant_step, n, n_sub, funnel, T_AFTER, s.log_every, logbuf, diag, met)
+        s.plant_step, n, n_sub, funnel, np.array(T_WINDOWS), s.log_every, logbuf, diag, met)
     data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)}
     status_name = kn.STATUS_NAMES[status]
     message = _message(status_name, t_event, v_event, s.duration)
@@ -204,31 +204,50 @@ def _message(status: str, t: float, value: float, duration: float) -> str:
     return f"the controller produced a non-finite input at t = {t:.6g} s; the run stopped"
 
 
+def window_suffix(t0: float) -> str:
+    """The suffix of the metrics of the window t ≥ ``t0`` s: ``"_after_1s"``, ``"_after_0.5s"``."""
+    return f"_after_{t0:g}s"
+
+
+#: the e1 statistics of ``metrics.json`` computed over the whole run and over each window
+E1_STATISTICS = ("std_e1", "max_abs_e1", "mean_abs_e1", "std_abs_e1")
+
+
+def metric_names() -> tuple[str, ...]:
+    """Every numeric e1 metric of ``metrics.json`` (whole run, then per window)."""
+    return ("std_e1", "rms_e1", "mean_e1", "max_abs_e1", "mean_abs_e1", "std_abs_e1",
+            "final_abs_e1") + tuple(f"{st}{window_suffix(t0)}" for t0 in T_WINDOWS
+                                    for st in E1_STATISTICS)
+
+
+def _std(m2: float, n: float) -> float | None:
+    return _finite_or_none(math.sqrt(max(m2, 0.0) / n)) if n else None
+
+
 def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
              have_funnel: bool, t_event: float) -> dict[str, Any]:
     n = met[kn.MT_N]
-    if n == 0:
-        stats = dict.fromkeys(("std_e1", "rms_e1", "mean_e1", "max_abs_e1",
-                               "max_abs_e1_after_1s", "std_e1_after_1s", "final_abs_e1",
-                               "u_max_abs", "rms_u"))
-    else:
-        stats = {
-            "std_e1": _finite_or_none(math.sqrt(max(met[kn.MT_M2], 0.0) / n)),
-            "rms_e1": _finite_or_none(math.sqrt(met[kn.MT_SUMSQ] / n)),
-            "mean_e1": _finite_or_none(met[kn.MT_MEAN]),
-            "max_abs_e1": _finite_or_none(met[kn.MT_MAXABS]),
-            "max_abs_e1_after_1s": _finite_or_none(met[kn.MT_MAXABS_AFTER]),
-            "std_e1_after_1s": _finite_or_none(
-                math.sqrt(max(met[kn.MT_M2_AFTER], 0.0) / met[kn.MT_N_AFTER])
-                if met[kn.MT_N_AFTER] else math.nan),
-            "final_abs_e1": _finite_or_none(met[kn.MT_FINAL]),
-            "u_max_abs": _finite_or_none(met[kn.MT_UMAX]),
-            "rms_u": _finite_or_none(math.sqrt(met[kn.MT_USQ] / n)),
-        }
+    n_u = met[kn.MT_N_U]
+    stats: dict[str, Any] = {
+        "std_e1": _std(met[kn.MT_M2], n),
+        "rms_e1": _finite_or_none(math.sqrt(met[kn.MT_SUMSQ] / n)) if n else None,
+        "mean_e1": _finite_or_none(met[kn.MT_MEAN]) if n else None,
+        "max_abs_e1": _finite_or_none(met[kn.MT_MAXABS]) if n else None,
+        "mean_abs_e1": _finite_or_none(met[kn.MT_MEAN_ABS]) if n else None,
+        "std_abs_e1": _std(met[kn.MT_M2_ABS], n),
+        "final_abs_e1": _finite_or_none(met[kn.MT_FINAL]) if n else None,
+        "u_max_abs": _finite_or_none(met[kn.MT_UMAX]) if n_u else None,
+        "rms_u": _finite_or_none(math.sqrt(met[kn.MT_USQ] / n_u)) if n_u else None,
+    }
+    for i, t0 in enumerate(T_WINDOWS):
+        j = kn.N_BASE_METRICS + kn.N_WINDOW_FIELDS * i
+        nw = met[j + kn.W_N]
+        sfx = window_suffix(t0)
+        stats[f"std_e1{sfx}"] = _std(met[j + kn.W_M2], nw)
+        stats[f"max_abs_e1{sfx}"] = _finite_or_none(met[j + kn.W_MAXABS]) if nw else None
+        stats[f"mean_abs_e1{sfx}"] = _finite_or_none(met[j + kn.W_MEAN_ABS]) if nw else None
+        stats[f"std_abs_e1{sfx}"] = _std(met[j + kn.W_M2_ABS], nw)
     t_end = k_end * Ts if k_end >= 0 else 0.0
-    if t_end < T_AFTER:  # no sample in the window
-        stats["max_abs_e1_after_1s"] = None
-        stats["std_e1_after_1s"] = None
     if have_funnel:
         inside: bool | None = bool(met[kn.MT_NFUNNEL] == 0 and status != "funnel_exit")
         margin = _finite_or_none(met[kn.MT_MARGIN])
@@ -245,6 +264,6 @@ def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
         "t_end": t_end,
         "samples": int(n),
         "plant_steps": int(met[kn.MT_N_PLANT]),
-        "saturated_fraction": float(met[kn.MT_NSAT] / n) if n else 0.0,
+        "saturated_fraction": float(met[kn.MT_NSAT] / n_u) if n_u else 0.0,
         "pressure_out_of_range_samples": int(met[kn.MT_NPRESS]),
     }

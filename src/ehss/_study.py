@@ -148,42 +148,70 @@ ALPHA_METHODS: list[tuple[str, dict[str, Any]]] = [
 ]
 
 
+def _with(sc: Scenario, name: str, **changes: Any) -> Scenario:
+    c = dataclasses.replace(sc.controllers[name], **changes)
+    return dataclasses.replace(sc, controllers={**sc.controllers, name: c})
+
+
+def alpha2_dot_error(r: Any, t0: float = 1.0) -> tuple[float, float]:
+    """Mean and RMS over t ≥ ``t0`` of the logged α̇2 minus the central difference of the logged
+    α2 (N/s); the run must be logged at every control sample."""
+    t, a, ad = r.data["t"], r.data["alpha2"], r.data["alpha2_dot"]
+    fd = (a[2:] - a[:-2]) / (t[2:] - t[:-2])
+    w = t[1:-1] >= t0
+    d = ad[1:-1][w] - fd[w]
+    return float(np.mean(d)), float(np.sqrt(np.mean(d * d)))
+
+
 def alpha2(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
-    """The α̇2 options: effect on σ(e1) and on the input u."""
+    """The α̇2 options for C1 and C2: closed-loop error of α̇2 against the derivative of the α2
+    that runs, effect on σ(e1) and on the input u."""
     rows = []
-    fig, (ax, az) = plt.subplots(1, 2, figsize=(12, 4))
-    inputs = prepare(sc)
-    for label, kw in ALPHA_METHODS:
-        r = simulate(_with_c1(sc, **kw), "C1", inputs=inputs)
-        u = r.input
-        rows.append({
-            "method": label, **kw, "status": r.status,
-            "std_e1": r.metrics["std_e1"], "std_e1_after_1s": r.metrics["std_e1_after_1s"],
-            "max_abs_e1_after_1s": r.metrics["max_abs_e1_after_1s"],
-            "rms_u": r.metrics["rms_u"], "saturated_fraction": r.metrics["saturated_fraction"],
-            "u_total_variation_per_s": _total_variation(r.time, u),
-        })
-        sl = r.time <= 1.0
-        ax.plot(r.time[sl], u[sl], lw=1.0, label=label)
-        after = r.time >= 1.0
-        az.plot(r.time[after], r.error[after] * 1e6, lw=1.0, label=label)
-        tick(f"alpha2 {label}")
-    ax.set_xlabel("time t [s]")
-    ax.set_ylabel("valve input u [V]")
-    ax.set_title("C1 input in the first 1 s, per α̇2 method")
-    az.set_xlabel("time t [s]")
-    az.set_ylabel("e1 [µm]")
-    az.set_title("C1 tracking error after 1 s")
-    for a in (ax, az):
-        a.grid(alpha=0.3)
-        a.legend(fontsize=7)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7))
+    sim = dataclasses.replace(sc.simulation, output_period=sc.simulation.control_period)
+    fine = dataclasses.replace(sc, simulation=sim)  # α2 at every sample, for the derivative
+    inputs = prepare(fine)
+    for row_axes, name in zip(axes, ("C1", "C2"), strict=True):
+        ax, az = row_axes
+        for label, kw in ALPHA_METHODS:
+            r = simulate(_with(fine, name, **kw), name, inputs=inputs)
+            u = r.input
+            bias, rms = alpha2_dot_error(r) if r.ok and kw["alpha2_dot"] != "none" else \
+                (None, None)
+            rows.append({
+                "controller": name, "method": label, **kw, "status": r.status,
+                "alpha2_dot_bias_after_1s": bias, "alpha2_dot_rms_error_after_1s": rms,
+                "std_e1": r.metrics["std_e1"], "std_e1_after_1s": r.metrics["std_e1_after_1s"],
+                "max_abs_e1_after_1s": r.metrics["max_abs_e1_after_1s"],
+                "rms_u": r.metrics["rms_u"], "saturated_fraction": r.metrics["saturated_fraction"],
+                "u_total_variation_per_s": _total_variation(r.time, u),
+            })
+            sl = r.time <= 1.0
+            ax.plot(r.time[sl], u[sl], lw=1.0, label=label)
+            after = r.time >= 1.0
+            if kw["alpha2_dot"] != "none":  # its mm-scale chatter would hide the others
+                az.plot(r.time[after], r.error[after] * 1e6, lw=1.0, label=label)
+            tick(f"alpha2 {name} {label}")
+        ax.set_xlabel("time t [s]")
+        ax.set_ylabel("valve input u [V]")
+        ax.set_title(f"{name} input in the first 1 s, per α̇2 method")
+        az.set_xlabel("time t [s]")
+        az.set_ylabel("e1 [µm]")
+        az.set_title(f"{name} tracking error after 1 s (α̇2 = 0: mm, see the table)")
+        for a in (ax, az):
+            a.grid(alpha=0.3)
+            a.legend(fontsize=7)
     fig.tight_layout()
     save(fig, out, "alpha2_methods")
-    lines = ["| α̇2 method | status | σ(e1) [m] | σ(e1), t ≥ 1 s [m] | max abs e1, t ≥ 1 s [m] | "
-             "RMS u [V] | total variation of u [V/s] | saturated |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| controller | α̇2 method | status | mean (α̇2 − dα2/dt), t ≥ 1 s [N/s] | "
+             "RMS (α̇2 − dα2/dt), t ≥ 1 s [N/s] | σ(e1) [m] | σ(e1), t ≥ 1 s [m] | "
+             "max abs e1, t ≥ 1 s [m] | RMS u [V] | total variation of u [V/s] | saturated |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
-        lines.append(f"| {row['method']} | {row['status']} | {_g(row['std_e1'])} | "
+        lines.append(f"| {row['controller']} | {row['method']} | {row['status']} | "
+                     f"{_g(row['alpha2_dot_bias_after_1s'], '{:.3g}')} | "
+                     f"{_g(row['alpha2_dot_rms_error_after_1s'], '{:.3g}')} | "
+                     f"{_g(row['std_e1'])} | "
                      f"{_g(row['std_e1_after_1s'])} | {_g(row['max_abs_e1_after_1s'])} | "
                      f"{_g(row['rms_u'], '{:.3f}')} | "
                      f"{_g(row['u_total_variation_per_s'], '{:.3g}')} | "
