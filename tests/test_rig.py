@@ -268,8 +268,8 @@ def _run_kernel_open_loop(sc, u_samples):
     kind, cp = sc.controllers["OL"].pack()
     kn.closed_loop(kind, cp, np.zeros(16), sc.plant.pack(), sc.plant.pack(),
                    np.array(sc.initial_state()), inputs.ref, u_samples, inputs.dist, 1.0, 1.0,
-                   s.control_period, s.plant_step, n, s.n_sub, np.empty((2, 0)), 1.0, 1, log,
-                   np.zeros(16), np.zeros(kn.N_METRICS),
+                   s.control_period, s.plant_step, n, s.n_sub, np.empty((2, 0)),
+                   np.array([1.0]), 1, log, np.zeros(16), np.zeros(kn.N_METRICS),
                    pack_rig(None, None, None, None, None, sc.plant.m), np.zeros((4, 0)),
                    np.zeros(1))
     return {c: log[i] for i, c in enumerate(kn.COLUMNS)}
