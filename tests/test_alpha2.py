@@ -25,7 +25,7 @@ def signals(t):
 @pytest.mark.parametrize("use_ppf", [True, False])
 def test_alpha2_dot_against_finite_differences(use_ppf):
     cfg = ehss.PpfDesoRiseController() if use_ppf else ehss.RiseController()
-    cp = cfg.pack()[1]
+    cp = cfg.pack()
 
     def law(t, I1):
         return alpha2_law(cp, M, B, t, *signals(t), I1, use_ppf)

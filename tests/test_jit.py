@@ -5,11 +5,15 @@ import shutil
 from numba import njit
 
 from ehss import _jit
-from ehss._kernel import closed_loop
+from ehss._controllers import rise_family_step
+from ehss._loops import compiled
 
 
 def test_kernels_use_the_digest_keyed_cache():
-    assert closed_loop._cache._cache_path.startswith(_jit.cache_dir())
+    # the loop generated for a controller lives under the digest-keyed directory, its cache too
+    loop = compiled(rise_family_step).closed_loop
+    assert loop._cache._cache_path.startswith(_jit.cache_dir())
+    assert rise_family_step._cache._cache_path.startswith(_jit.cache_dir())
 
 
 def test_other_numba_code_keeps_numbas_locators():

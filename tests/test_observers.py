@@ -16,7 +16,7 @@ def _step_jacobian(cfg, t=0.0):
     differences.  The measurements put e1 far from the reference, so the valve saturates: the
     applied u — common to plant and observer, so absent from the error dynamics — is then the
     same for every perturbation, and the Jacobian is the observers' own error matrix."""
-    kind, cp = cfg.pack()
+    cp = cfg.pack()
     plant = ehss.PlantParameters()
     pm = plant.pack()
     y, v, P1, P2 = 0.0, 0.01, 3.0e6, 4.0e6
@@ -32,8 +32,8 @@ def _step_jacobian(cfg, t=0.0):
     def step(x):
         cs = base.copy()
         cs[OBS] = x
-        u, st = C.controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, 0.0, 0.0, 0.0, 0.0, Ts,
-                                  diag)
+        u, st = C.rise_family_step(cp, cs, pm, t, y, v, P1, P2, xd, 0.0, 0.0, 0.0, 0.0, Ts,
+                                   diag)
         assert st == C.STEP_OK and abs(u) == plant.u_max  # saturated, the premise above
         return cs[OBS]
 

@@ -259,20 +259,19 @@ def test_lugre_steady_state_is_the_stribeck_curve():
 def _run_kernel_open_loop(sc, u_samples):
     """The compiled loop of ``sc``'s open-loop controller with the input samples given."""
     from ehss import _kernel as kn
-    from ehss._rig import pack_rig
+    from ehss._loops import compiled
+    from ehss._open_loop import open_loop_step
 
     inputs = ehss.prepare(sc)
     s = sc.simulation
     n = s.n_control
-    log = np.empty((kn.N_COLUMNS, n + 1))
-    kind, cp = sc.controllers["OL"].pack()
-    kn.closed_loop(kind, cp, np.zeros(16), sc.plant.pack(), sc.plant.pack(),
-                   np.array(sc.initial_state()), inputs.ref, u_samples, inputs.dist, 1.0, 1.0,
-                   s.control_period, s.plant_step, n, s.n_sub, np.empty((2, 0)),
-                   np.array([1.0]), 1, log, np.zeros(16), np.zeros(kn.N_METRICS),
-                   pack_rig(None, None, None, None, None, sc.plant.m), np.zeros((4, 0)),
-                   np.zeros(1))
-    return {c: log[i] for i, c in enumerate(kn.COLUMNS)}
+    log = np.empty((kn.N_LOG_BASE, n + 1))
+    compiled(open_loop_step).closed_loop(
+        sc.controllers["OL"].pack(), np.zeros(1), sc.plant.pack(), sc.plant.pack(),
+        np.array(sc.initial_state()), inputs.ref, u_samples, inputs.dist, 1.0, 1.0,
+        s.control_period, s.plant_step, n, s.n_sub, np.empty((2, 0)), np.array([1.0]), 1, log,
+        np.zeros(0), np.zeros(kn.N_METRICS), None, np.zeros((4, 0)), np.zeros(1))
+    return {c: log[i] for i, c in enumerate(kn.LOG_BASE)}
 
 
 @pytest.mark.parametrize("d", [1, 3])

@@ -73,14 +73,14 @@ def _saturated_step(cfg, u_max=10.0):
     and after, and the plant model."""
     plant = ehss.PlantParameters(u_max=u_max)
     pm = plant.pack()
-    kind, cp = cfg.pack()
+    cp = cfg.pack()
     cs = np.zeros(C.N_STATE)
     cs[C.INIT] = 1.0
     cs[C.I1], cs[C.I2] = 30.0, 500.0
     before = cs.copy()
     y, v, P1, P2 = 0.0, 0.0, 3.0e6, 4.0e6
-    u, st = C.controller_step(kind, cp, cs, pm, 0.0, y, v, P1, P2, 0.05, 0.0, 0.0, 0.0, 0.0,
-                              1e-4, np.zeros(C.N_DIAG))
+    u, st = C.rise_family_step(cp, cs, pm, 0.0, y, v, P1, P2, 0.05, 0.0, 0.0, 0.0, 0.0,
+                               1e-4, np.zeros(C.N_DIAG))
     assert st == C.STEP_OK
     f1 = force_term_f1(y, P1, P2, u >= 0, pm)
     return u, before, cs, f1

@@ -8,18 +8,16 @@ from . import _jit
 _jit.install()  # before any kernel module is imported: caches keyed by the kernels' source
 
 from ._batch import Variant, simulate_batch
-from ._controllers import (
-    ALPHA2_DOT_METHODS,
-    OpenLoopInput,
-    PIController,
-    PpfDesoRiseController,
-    RiseController,
-)
+from ._controllers import ALPHA2_DOT_METHODS, PpfDesoRiseController, RiseController
 from ._expressions import Expression, ExpressionError, parse_expression
 from ._observers import eso_error_matrices
+from ._open_loop import OpenLoopInput
+from ._pi import PIController
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
 from ._realtime import RealTimeController
+from ._registry import ControllerSpec, register_controller, registered_controllers
+from ._rig import Computation, EndStops, Friction, Sensors, Valve
 from ._scenario import (
     InitialState,
     Scenario,
@@ -35,8 +33,12 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ALPHA2_DOT_METHODS",
+    "Computation",
+    "ControllerSpec",
+    "EndStops",
     "Expression",
     "ExpressionError",
+    "Friction",
     "InitialState",
     "OpenLoopInput",
     "PIController",
@@ -49,7 +51,9 @@ __all__ = [
     "ScenarioError",
     "SimulationInputs",
     "SimulationResult",
+    "Sensors",
     "SimulationSettings",
+    "Valve",
     "Variant",
     "__version__",
     "bundled_scenarios",
@@ -58,6 +62,8 @@ __all__ = [
     "metric_names",
     "parse_expression",
     "prepare",
+    "register_controller",
+    "registered_controllers",
     "scenario_from_dict",
     "simulate",
     "simulate_batch",

@@ -7,9 +7,8 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-from ._controllers import ControllerConfig
 from ._plant import PlantParameters
-from ._scenario import Scenario
+from ._scenario import ControllerConfig, Scenario
 from ._simulate import SimulationInputs, SimulationResult, prepare, simulate
 
 __all__ = ["Variant", "simulate_batch"]

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._controllers import controller_step_at
+from ._controllers import rise_family_step
 from ._io import write_json
 from ._scenario import Scenario, load_scenario
 
@@ -89,7 +89,7 @@ def continuous_closed_loop(sc: Scenario, controller: str = "C1"):  # type: ignor
 
     cfg = sc.controllers[controller]
     cfg = dataclasses.replace(cfg, alpha2_dot="analytic")  # type: ignore[type-var,arg-type]
-    kind, cp = cfg.pack()
+    cp = cfg.pack()
     pm = sc.plant.pack()
     fr, fd1, fd2 = _scalar_functions(sc)
     idx = [C.XH1, C.XH2, C.XHE1, C.XH3, C.XHE2, C.I1, C.I2]
@@ -157,7 +157,7 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
 
     sc = _with_duration(load_scenario(scenario), duration)
     Ts = sc.simulation.control_period
-    kind, cp = sc.controllers["C1"].pack()
+    cp = sc.controllers["C1"].pack()
     pm = sc.plant.pack()
     fr, fd1, fd2 = _scalar_functions(sc)
     cs = np.zeros(C.N_STATE)
@@ -173,7 +173,7 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
     for k in range(n + 1):
         t = k * Ts
         xd = fr[0](t)
-        u, _st = C.controller_step(kind, cp, cs, pm, t, x[0], x[1], x[2], x[3], xd, fr[1](t),
+        u, _st = C.rise_family_step(cp, cs, pm, t, x[0], x[1], x[2], x[3], xd, fr[1](t),
                                    fr[2](t), fr[3](t), 0.0, Ts, diag)
         e1[k] = x[0] - xd
         if k < n:
@@ -184,12 +184,12 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
 
 
 @njit(cache=True, nogil=True)
-def _step_loop(n, kind, cp, cs, pm, ref, u_ol, Ts, diag):  # pragma: no cover - compiled
+def _step_loop(n, cp, cs, pm, ref, u_ol, Ts, diag):  # pragma: no cover - compiled
     acc = 0.0
     for k in range(n):
         y = ref[0, k] + 1e-4 * np.sin(3.0 * k * Ts)
-        u, _st = controller_step_at(kind, cp, cs, pm, ref, u_ol, k, k * Ts, y, 0.0, 2.3e6,
-                                    4.6e6, Ts, diag)
+        u, _st = rise_family_step(cp, cs, pm, k * Ts, y, 0.0, 2.3e6, 4.6e6, ref[0, k],
+                                  ref[1, k], ref[2, k], ref[3, k], u_ol[k], Ts, diag)
         acc += u
     return acc
 
@@ -347,11 +347,11 @@ def run_bench(out: Path, quick: bool = False,
     dt, _ = _median_time(py_loop, repeats)
     res["step_us"] = dt / n_step * 1e6
     cs = np.zeros_like(rt._cs)
-    _step_loop(10, rt._kind, rt._cp, cs, rt._pm, ref, rt._u_ol, rt.Ts, rt._diag)
+    _step_loop(10, rt._cp, cs, rt._pm, ref, rt._u_ol, rt.Ts, rt._diag)
 
     def nb_loop() -> None:
         cs[:] = 0.0
-        _step_loop(n_step, rt._kind, rt._cp, cs, rt._pm, ref, rt._u_ol, rt.Ts, rt._diag)
+        _step_loop(n_step, rt._cp, cs, rt._pm, ref, rt._u_ol, rt.Ts, rt._diag)
     dt, _ = _median_time(nb_loop, repeats)
     res["step_kernel_ns"] = dt / n_step * 1e9
     say("real-time step")

@@ -1,10 +1,9 @@
-"""Controllers: PPF-DESOs-RISE (C1), RISE (C2), PI (C3) and an open-loop input.
+"""The RISE family: PPF-DESOs-RISE (C1) and RISE (C2), one law, one module, two registrations.
 
-The contract (scipy ``OdeSolver.step`` in spirit): a controller is data — a kind, a packed
-parameter array and a state array — and one compiled function :func:`controller_step` maps a
-sample of the measurements to the valve input ``u`` (V), advancing the controller's own state
-(observers, RISE integrals, filters) by one sample period.  The simulator and the real-time
-:class:`ehss.RealTimeController` both call that one function, so they cannot disagree.
+Each controller follows the contract of :mod:`ehss._registry` (validated config, compiled
+step, logged signals); the simulator and :class:`ehss.RealTimeController` both call the step
+:func:`rise_family_step`, so they cannot disagree.  PI (C3) lives in :mod:`ehss._pi`, the
+open-loop input in :mod:`ehss._open_loop`.
 
 C1 and C2 are one law, (34)–(43), in :func:`rise_step`: C2 is C1 with the PPF replaced by the
 identity (z1 = e1, ħ = 1) and without observers (x̂e1 = x̂e2 = 0), fed with the plant's
@@ -16,27 +15,23 @@ same law; every default is the paper's law.
 from __future__ import annotations
 
 import math
-from functools import cached_property
-from typing import Annotated, Literal
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 from numba import njit
-from pydantic import Field, field_validator, model_validator
+from pydantic import model_validator
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
-from ._expressions import Expression, ExpressionError, parse_expression
 from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._params import CONFIG, NonNegative, Positive
 from ._plant import force_term_f1, force_terms_f2_f3
 from ._ppf import PrescribedPerformance, mu_derivatives, transform
+from ._registry import STEP_FUNNEL, STEP_OK, register_controller
 
 __all__ = [
     "ALPHA2_DOT_METHODS",
-    "ControllerConfig",
-    "OpenLoopInput",
-    "PIController",
     "PpfDesoRiseController",
     "RiseController",
 ]
@@ -44,9 +39,6 @@ __all__ = [
 #: the ways of obtaining α̇2 in (42); see docs/alpha2_dot.md
 ALPHA2_DOT_METHODS = ("analytic", "filtered_difference", "command_filter", "none")
 AlphaDotMethod = Literal["analytic", "filtered_difference", "command_filter", "none"]
-
-# controller kinds
-KIND_RISE, KIND_PI, KIND_OPEN_LOOP = 0, 1, 2
 
 #: velocity sources of the RISE family (C1: eso | measured; C2: measured | filtered_difference)
 VELOCITY_SOURCES = ("eso", "measured", "filtered_difference")
@@ -59,19 +51,14 @@ AntiWindup = Literal["off", "clamp", "back_calculation"]
  ADOT_METHOD, ADOT_TAU, ADOT_WN, USE_PPF, USE_ESO, REST_INIT, VEL_SRC, VEL_TAU, ESO1_PRINTED,
  AW_MODE, AW_GAIN) = range(26)
 N_RISE_PARAMS = 26
-# packed parameters of PI
-KP, KI = range(2)
 
-# controller state (one layout for all kinds; each uses what it needs)
+# controller state of the RISE family
 XH1, XH2, XHE1, XH3, XHE2, I1, I2, APREV, ADF, CFA, CFAD, INIT, VF, YPREV = range(14)
 N_STATE = 14
 
 # diagnostics written by a step, for logging
 DG_X2H, DG_D1H, DG_D2H, DG_Z1, DG_Z2, DG_Z3, DG_ALPHA, DG_ALPHAD = range(8)
 N_DIAG = 8
-
-# step status
-STEP_OK, STEP_FUNNEL = 0, 1
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -205,8 +192,8 @@ class PpfDesoRiseController(_RiseGains):
             mu0=self.mu0, mu_inf=self.mu_inf,
         )
 
-    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
-        return KIND_RISE, self._pack_rise(
+    def pack(self) -> npt.NDArray[np.float64]:
+        return self._pack_rise(
             self.ppf, self.desos, self.we1, self.we2, self.funnel, self.velocity, 1.0,
             self.observer_init == "rest", self.eso1_gains == "printed")
 
@@ -253,67 +240,10 @@ class RiseController(_RiseGains):
     velocity_tau: Positive = 1.0e-3
     integral_init: Literal["zero", "rest"] = "zero"
 
-    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
-        return KIND_RISE, self._pack_rise(
+    def pack(self) -> npt.NDArray[np.float64]:
+        return self._pack_rise(
             False, False, 1.0, 1.0, None, self.velocity, self.velocity_tau,
             self.integral_init == "rest", False)
-
-
-@dataclass(frozen=True, config=CONFIG)
-class PIController:
-    """C3, u = −(kp e1 + ki ∫ e1 dt), saturated at ±u_max; no derivative action.
-
-    Parameters
-    ----------
-    kp : float
-        Proportional gain, V/m.
-    ki : float
-        Integral gain, V/(m·s).
-    """
-
-    type: Literal["pi"] = "pi"
-    kp: NonNegative = 10.0
-    ki: NonNegative = 2.0
-
-    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
-        return KIND_PI, np.array([self.kp, self.ki])
-
-
-@dataclass(frozen=True, config=CONFIG)
-class OpenLoopInput:
-    """A prescribed valve input u(t), V: an expression of ``t`` (valve tests, identification).
-
-    Parameters
-    ----------
-    u : str
-        Expression of ``t`` (s), e.g. ``"2*sin(3*t)"``; parsed against a whitelist.
-    """
-
-    type: Literal["open_loop"] = "open_loop"
-    u: str = "0"
-
-    @field_validator("u")
-    @classmethod
-    def _parse(cls, value: str) -> str:
-        try:
-            parse_expression(value)
-        except ExpressionError as exc:
-            raise ValueError(str(exc)) from None
-        return value
-
-    @cached_property
-    def expression(self) -> Expression:
-        """u(t) (V) as a parsed expression (parsed once)."""
-        return parse_expression(self.u)
-
-    def pack(self) -> tuple[int, npt.NDArray[np.float64]]:
-        return KIND_OPEN_LOOP, np.zeros(1)
-
-
-ControllerConfig = Annotated[
-    PpfDesoRiseController | RiseController | PIController | OpenLoopInput,
-    Field(discriminator="type"),
-]
 
 
 @njit(cache=True, nogil=True)
@@ -493,71 +423,15 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     return u, STEP_OK
 
 
-@njit(cache=True, nogil=True)
-def pi_step(cp, cs, pm, y, xd, Ts, diag):
-    """C3: u = −(kp e1 + ki ∫e1), forward-Euler integral."""
-    e1 = y - xd
-    u = -(cp[KP] * e1 + cp[KI] * cs[I1])
-    um = pm[pl.U_MAX]
-    u = min(max(u, -um), um)
-    cs[I1] += Ts * e1
-    cs[INIT] = 1.0
-    for i in range(N_DIAG):
-        diag[i] = math.nan
-    return u, STEP_OK
+@njit(cache=True, nogil=True, inline="always")
+def rise_family_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
+    """C1 and C2 under the step contract of :mod:`ehss._registry` (``u_ol`` unused)."""
+    return rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag)
 
 
-@njit(cache=True, nogil=True)
-def open_loop_step(pm, u_ol, diag):
-    """The open-loop input, saturated at ±u_max."""
-    for i in range(N_DIAG):
-        diag[i] = math.nan
-    um = pm[pl.U_MAX]
-    return min(max(u_ol, -um), um), STEP_OK
+#: the signals rise_step writes into ``diag``, in the order of the DG_* indices
+RISE_SIGNALS = ("x2_hat", "delta1_hat", "delta2_hat", "z1", "z2", "z3", "alpha2", "alpha2_dot")
 
-
-@njit(cache=True, nogil=True, inline="always")  # callers get the dispatch, not a call
-def controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
-    """The controller contract: one sample of measurements in, the valve input u (V) out.
-
-    Parameters
-    ----------
-    kind : int
-        Controller kind (``KIND_*``).
-    cp, cs : ndarray
-        Packed parameters and the controller's state (advanced in place).
-    pm : ndarray
-        The controller's nominal plant model (:meth:`PlantParameters.pack`).
-    t : float
-        Sample time, s.
-    y, v, P1, P2 : float
-        Measured position (m), velocity (m/s; used by C2 only) and pressures (Pa).
-    xd, xd1, xd2, xd3 : float
-        Reference and its first three derivatives (m, m/s, m/s², m/s³).
-    u_ol : float
-        The open-loop input at ``t`` (V; used by the open-loop kind only).
-    Ts : float
-        Sample period, s.
-    diag : ndarray
-        Filled with the step's diagnostics (``DG_*``).
-
-    Returns
-    -------
-    u : float
-        Valve input, V, within ±u_max.
-    status : int
-        ``STEP_OK`` or ``STEP_FUNNEL`` (e1 reached the PPF funnel edge; ``u`` is undefined).
-    """
-    if kind == KIND_RISE:
-        return rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag)
-    if kind == KIND_PI:
-        return pi_step(cp, cs, pm, y, xd, Ts, diag)
-    return open_loop_step(pm, u_ol, diag)
-
-
-@njit(cache=True, nogil=True)
-def controller_step_at(kind, cp, cs, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag):
-    """:func:`controller_step` at sample ``k`` of a tabulated reference ``ref`` (4 × n) and
-    open-loop input ``u_ol``: one call from Python per sample, for real-time loops."""
-    return controller_step(kind, cp, cs, pm, t, y, v, P1, P2, ref[0, k], ref[1, k], ref[2, k],
-                           ref[3, k], u_ol[k], Ts, diag)
+register_controller(PpfDesoRiseController, rise_family_step, n_state=N_STATE,
+                    signals=RISE_SIGNALS)
+register_controller(RiseController, rise_family_step, n_state=N_STATE, signals=RISE_SIGNALS)

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from ._kernel import COLUMNS
 from ._simulate import SimulationResult
 
 __all__ = ["clean_json", "write_csv", "write_json"]
@@ -27,7 +26,7 @@ def write_csv(result: SimulationResult, path: str | Path) -> Path:
     without one) are left empty, never written as NaN (nor any other non-finite value).
     """
     path = Path(path)
-    cols = [c for c in COLUMNS if c in result.data]  # the rig's columns only when present
+    cols = list(result.data)  # COLUMNS' order, the rig's only when present, then extra signals
     data = np.column_stack([result.data[c] for c in cols]) if len(result.data["t"]) else \
         np.empty((0, len(cols)))
     buf = io.StringIO()

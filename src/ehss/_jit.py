@@ -22,7 +22,8 @@ __all__ = ["cache_dir", "install"]
 
 _PKG = Path(__file__).resolve().parent
 _KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_kernel.py",
-                   "_bench.py", "_rig.py")
+                   "_bench.py", "_rig.py", "_registry.py", "_loops.py", "_pi.py",
+                   "_open_loop.py")
 
 
 def _digest() -> str:

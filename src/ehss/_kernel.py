@@ -1,34 +1,31 @@
-"""The compiled sampled-data closed loop: plant sub-steps, controller, logging and metrics.
+"""The sampled-data closed loop: plant sub-steps, controller, logging and metrics.
 
-The driver knows the plant and the controller only through :func:`ehss._plant.rk4_step` and
-:func:`ehss._controllers.controller_step`.  Nothing is allocated inside the time loop: the time
-series go into a preallocated array (or nowhere, in metrics-only mode) and the metrics are
-accumulated on the fly (Welford's algorithm for the standard deviation).
+The loop knows the plant through :func:`ehss._plant.rk4_step` (the paper's plant) and
+:func:`ehss._rig.rig_rk4_step` (the true plant with the rig's effects), and the controller
+only through the step contract of :mod:`ehss._registry`, called as ``controller_step``.
+:func:`closed_loop_source` is its one implementation, in plain Python; :mod:`ehss._loops`
+compiles it once per registered step with that step inlined (``ehss._loops.compiled(step)
+.closed_loop``).  Nothing is allocated inside the time loop: the time series go into a
+preallocated array (or nowhere, in metrics-only mode) and the metrics are accumulated on the
+fly (Welford's algorithm for the standard deviation).
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from . import _plant as pl
 from . import _rig as rg
-from ._controllers import (
-    DG_ALPHA,
-    DG_ALPHAD,
-    DG_D1H,
-    DG_D2H,
-    DG_X2H,
-    DG_Z1,
-    DG_Z2,
-    DG_Z3,
-    STEP_FUNNEL,
-    controller_step,
-)
 from ._plant import rk4_step
+from ._registry import STEP_FUNNEL
 
-#: the logged time series, in this order (columns of the CSV files)
+#: the simulator's own logged series, the rows of the log before the controller's signals
+LOG_BASE = ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "delta1", "delta2",
+            "ppf_lower", "ppf_upper", "xv", "friction", "y_meas", "P1_meas", "P2_meas")
+N_LOG_BASE = len(LOG_BASE)
+
+#: the CSV columns, in this order: the standard signals (ehss._registry.STANDARD_SIGNALS) at
+#: their places, NaN for a controller without them; a controller's other signals follow
 COLUMNS = (
     "t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "x2_hat", "delta1", "delta1_hat",
     "delta2", "delta2_hat", "ppf_lower", "ppf_upper", "z1", "z2", "z3", "alpha2", "alpha2_dot",
@@ -37,7 +34,6 @@ COLUMNS = (
 #: the columns of the rig, kept only when the scenario has the section that makes them
 RIG_COLUMNS = {"xv": "valve", "friction": "friction", "y_meas": "sensors",
                "P1_meas": "sensors", "P2_meas": "sensors"}
-N_COLUMNS = len(COLUMNS)
 
 # run status
 STATUS_OK, STATUS_FUNNEL, STATUS_NONFINITE, STATUS_VOLUME, STATUS_CONTROLLER = range(5)
@@ -58,15 +54,16 @@ N_WINDOW_FIELDS = 6
 N_METRICS = N_BASE_METRICS + N_WINDOW_FIELDS * len(T_WINDOWS)
 
 
-@njit(cache=True, nogil=True)
-def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
-                n_sub, funnel_grid, t_after, log_every, log, diag, met, rig, noise, ubuf):
+def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
+                       n_sub, funnel_grid, t_after, log_every, log, diag, met, rig, noise,
+                       ubuf):  # pragma: no cover - compiled per controller by ehss._loops
     """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
 
     Parameters
     ----------
-    kind, cp, cs : int, ndarray, ndarray
-        The controller (see :func:`controller_step`); ``cs`` is advanced in place.
+    cp, cs : ndarray
+        The controller's packed parameters and state (contract of :mod:`ehss._registry`);
+        ``cs`` is advanced in place.
     pt, pm : ndarray
         The true plant's parameters and the controller's nominal model (packed).
     x0 : ndarray
@@ -74,7 +71,7 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     ref : ndarray, shape (4, n_ctrl + 1)
         x1d and its first three derivatives at the samples.
     u_ol : ndarray, shape (n_ctrl + 1,)
-        The open-loop input at the samples (read by the open-loop kind only).
+        The controller's prescribed input at the samples (zeros for most controllers).
     dist : ndarray, shape (2, 2·n_ctrl·n_sub + 1)
         Δ1 (N) and Δ2 (N/s) on the grid of half plant steps, multiplied by ``scale1``, ``scale2``.
     Ts, h : float
@@ -85,8 +82,9 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     t_after : ndarray
         Starts t0 (s) of the windows t ≥ t0 of the windowed metrics (``T_WINDOWS``).
     log_every : int
-        Log every ``log_every``-th sample into ``log`` (shape (N_COLUMNS, n_log); n_log = 0 for a
-        metrics-only run).
+        Log every ``log_every``-th sample into ``log`` (shape (N_LOG_BASE + len(diag), n_log):
+        the rows of ``LOG_BASE``, then the controller's signals; n_log = 0 for a metrics-only
+        run).
     diag, met : ndarray
         Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, then the
         windows, ``N_METRICS`` zeros).
@@ -153,7 +151,8 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
             ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, k, noise, r)
         else:
             ym, vm, P1m, P2m = y, v, P1, P2
-        u, st = controller_step(kind, cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],
+        # the controller's step, bound per compiled loop by ehss._loops
+        u, st = controller_step(cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],  # noqa: F821
                                 ref[3, k], u_ol[k], Ts, diag)
         e1 = y - xd
         k_end = k
@@ -230,24 +229,18 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
             log[6, c] = P2
             log[7, c] = pt[pl.A1] * P1 - pt[pl.A2] * P2
             log[8, c] = v
-            log[9, c] = diag[DG_X2H]
-            log[10, c] = scale1 * dist[0, jd]
-            log[11, c] = diag[DG_D1H]
-            log[12, c] = scale2 * dist[1, jd]
-            log[13, c] = diag[DG_D2H]
-            log[14, c] = lo
-            log[15, c] = hi
-            log[16, c] = diag[DG_Z1]
-            log[17, c] = diag[DG_Z2]
-            log[18, c] = diag[DG_Z3]
-            log[19, c] = diag[DG_ALPHA]
-            log[20, c] = diag[DG_ALPHAD]
+            log[9, c] = scale1 * dist[0, jd]
+            log[10, c] = scale2 * dist[1, jd]
+            log[11, c] = lo
+            log[12, c] = hi
             if rig is not None:
-                log[21, c] = ui if r.valve_model == 0 else xv
-                log[22, c] = rg.lugre(v, zf, r)[1] if r.friction != 0 else 0.0
-                log[23, c] = ym
-                log[24, c] = P1m
-                log[25, c] = P2m
+                log[13, c] = ui if r.valve_model == 0 else xv
+                log[14, c] = rg.lugre(v, zf, r)[1] if r.friction != 0 else 0.0
+                log[15, c] = ym
+                log[16, c] = P1m
+                log[17, c] = P2m
+            for i in range(diag.shape[0]):
+                log[N_LOG_BASE + i, c] = diag[i]
             n_logged += 1
         if k == n_ctrl:
             break

@@ -1,7 +1,8 @@
 """A controller for a real-time loop: ``step(t, y, P1, P2) -> u`` at a fixed sample rate.
 
-It calls the same compiled :func:`ehss._controllers.controller_step` as the simulator, on
-preallocated state, so a real-time loop and a simulation produce the same input sequence.
+It calls the same compiled step of the controller (the contract of :mod:`ehss._registry`) as
+the simulator, on preallocated state, so a real-time loop and a simulation produce the same
+input sequence.
 """
 
 from __future__ import annotations
@@ -10,14 +11,8 @@ import math
 
 import numpy as np
 
-from ._controllers import (
-    N_DIAG,
-    N_STATE,
-    STEP_OK,
-    OpenLoopInput,
-    controller_step,
-    controller_step_at,
-)
+from ._loops import compiled
+from ._registry import STEP_OK, controller_spec
 from ._scenario import Scenario
 
 __all__ = ["RealTimeController"]
@@ -50,17 +45,21 @@ class RealTimeController:
         cfg = scenario.controllers[controller]
         self.name = controller
         self.Ts = scenario.simulation.control_period
-        self._kind, self._cp = cfg.pack()
+        spec = controller_spec(cfg)
+        self._step = spec.step
+        self._step_at = compiled(spec.step).step_at
+        self._cp = cfg.pack()
         self._pm = scenario.plant.pack()
-        self._cs = np.zeros(N_STATE)
-        self._diag = np.zeros(N_DIAG)
+        self._cs = np.zeros(spec.n_state)
+        self._diag = np.zeros(len(spec.signals))
         T = scenario.simulation.duration if horizon is None else float(horizon)
         n = round(T / self.Ts) + 1
         tk = np.arange(n, dtype=np.float64) * self.Ts
         ref = scenario.reference_expression
         self._ref = np.ascontiguousarray(np.vstack([ref(tk, k) for k in range(4)]))
-        self._u_ol = (cfg.expression(tk) if isinstance(cfg, OpenLoopInput)
-                      else np.zeros(n))
+        prescribed = getattr(cfg, "prescribed_input", None)
+        self._u_ol = (np.ascontiguousarray(prescribed(tk), dtype=np.float64)
+                      if prescribed is not None else np.zeros(n))
         self._n = n
         self.status = "ok"
         self.message = ""
@@ -81,8 +80,8 @@ class RealTimeController:
         if not 0 <= k < self._n or abs(t - k * Ts) > 1e-9 * max(1.0, abs(t)):
             raise ValueError(f"t = {t!r} s is not a sample time k·Ts (Ts = {Ts:g} s) within "
                              f"the reference table (0 … {(self._n - 1) * Ts:g} s)")
-        u, st = controller_step_at(self._kind, self._cp, self._cs, self._pm, self._ref,
-                                   self._u_ol, k, t, y, v, P1, P2, Ts, self._diag)
+        u, st = self._step_at(self._cp, self._cs, self._pm, self._ref, self._u_ol, k, t, y, v,
+                              P1, P2, Ts, self._diag)
         if st != STEP_OK:
             return self._funnel_exit(t, y - float(self._ref[0, k]))
         return u  # type: ignore[no-any-return]
@@ -92,8 +91,8 @@ class RealTimeController:
                             v: float = math.nan) -> float:
         """As :meth:`step`, with the reference and its first three derivatives given
         (m, m/s, m/s², m/s³) instead of tabulated."""
-        u, st = controller_step(self._kind, self._cp, self._cs, self._pm, t, y, v, P1, P2,
-                                xd, xd_dot, xd_ddot, xd_dddot, 0.0, self.Ts, self._diag)
+        u, st = self._step(self._cp, self._cs, self._pm, t, y, v, P1, P2, xd, xd_dot, xd_ddot,
+                           xd_dddot, 0.0, self.Ts, self._diag)
         if st != STEP_OK:
             return self._funnel_exit(t, y - xd)
         return u  # type: ignore[no-any-return]

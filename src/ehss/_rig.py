@@ -256,7 +256,8 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
         r["sv"] = sensors.velocity_noise
     if computation is not None:
         r["delay"] = computation.delay
-    return r
+    # a record array: ``rig[0].omega`` compiled, and in plain Python under NUMBA_DISABLE_JIT=1
+    return r.view(np.recarray)
 
 
 @njit(cache=True, nogil=True)

@@ -11,13 +11,14 @@ import tomllib
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError, model_validator
 from pydantic.dataclasses import dataclass
 
-from ._controllers import ControllerConfig, PpfDesoRiseController
+# importing the built-in controllers registers them
+from . import _controllers, _open_loop, _pi, _registry  # noqa: F401
 from ._expressions import Expression, ExpressionError, parse_expression
 from ._params import CONFIG, Finite, Positive
 from ._plant import PlantParameters
@@ -35,6 +36,17 @@ MAX_LAMBDA_H = 0.5
 
 Text = Annotated[str, Strict()]
 ExprText = Annotated[str, Strict()] | Finite
+
+
+#: the ``type`` union of ``[controllers.X]``, built from the controller registry (rebuilt with it)
+if TYPE_CHECKING:  # the built-in controllers, for the type checker
+    from ._controllers import PpfDesoRiseController, RiseController
+    from ._open_loop import OpenLoopInput
+    from ._pi import PIController
+
+    ControllerConfig = PpfDesoRiseController | RiseController | PIController | OpenLoopInput
+else:
+    ControllerConfig = _registry.config_union()
 
 
 class ScenarioError(ValueError):
@@ -196,8 +208,9 @@ class Scenario:
                              f"positive ({lo_stroke:g} .. {hi_stroke:g} m)")
         e1_0 = x0[0] - float(xd[0])
         for cname, ctrl in self.controllers.items():
-            if isinstance(ctrl, PpfDesoRiseController):
-                lo, hi = ctrl.funnel.bounds(0.0)
+            funnel = getattr(ctrl, "funnel", None)
+            if funnel is not None:
+                lo, hi = funnel.bounds(0.0)
                 if not lo < e1_0 < hi:
                     raise ValueError(
                         f"[controllers.{cname}] initial error e1(0) = {e1_0:g} m is outside the "
@@ -270,12 +283,13 @@ class Scenario:
     def funnel_for_metrics(self, controller: str) -> PrescribedPerformance | None:
         """The funnel a controller's run is checked against: its own (C1) or else the first
         PPF controller's of the scenario, so that C2 and C3 are judged by the same funnel."""
-        ctrl = self.controllers[controller]
-        if isinstance(ctrl, PpfDesoRiseController):
-            return ctrl.funnel
+        own = getattr(self.controllers[controller], "funnel", None)
+        if own is not None:
+            return own  # type: ignore[no-any-return]
         for other in self.controllers.values():
-            if isinstance(other, PpfDesoRiseController):
-                return other.funnel
+            funnel = getattr(other, "funnel", None)
+            if funnel is not None:
+                return funnel  # type: ignore[no-any-return]
         return None
 
     def require(self, names: tuple[str, ...], what: str) -> None:
@@ -334,11 +348,29 @@ class _DisturbanceError(Exception):
 _ADAPTER = TypeAdapter(Scenario)
 
 
+def _rebuild() -> None:
+    """Rebuild the scenario's validator after a controller (un)registration: the ``type``
+    union of ``[controllers.X]`` is the registry's."""
+    global ControllerConfig, _ADAPTER
+    from pydantic.dataclasses import rebuild_dataclass
+
+    ControllerConfig = _registry.config_union()
+    ann = dict[str, ControllerConfig]  # type: ignore[valid-type]
+    Scenario.__dataclass_fields__["controllers"].type = ann
+    Scenario.__annotations__["controllers"] = ann
+    rebuild_dataclass(Scenario, force=True,  # type: ignore[arg-type]
+                      _types_namespace={"ControllerConfig": ControllerConfig})
+    _ADAPTER = TypeAdapter(Scenario)
+
+
+_registry.on_change(_rebuild)
+
+
 def _format_error(exc: ValidationError) -> str:
     err = exc.errors(include_url=False)[0]
     loc = [str(x) for x in err["loc"]]
     # drop the discriminator tag pydantic puts into the location of a tagged union
-    tags = {"ppf_deso_rise", "rise", "pi", "open_loop", "uniform", "normal", "loguniform"}
+    tags = {*_registry.registered_controllers(), "uniform", "normal", "loguniform"}
     loc = [x for i, x in enumerate(loc)
            if not (i == 2 and loc[0] in ("controllers", "uncertain") and x in tags)]
     msg = err["msg"]

@@ -10,10 +10,11 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _kernel as kn
-from ._controllers import N_DIAG, N_STATE, ControllerConfig, OpenLoopInput, PpfDesoRiseController
+from ._loops import compiled
 from ._plant import PlantParameters
+from ._registry import STANDARD_SIGNALS, controller_spec
 from ._rig import pack_rig
-from ._scenario import Scenario
+from ._scenario import ControllerConfig, Scenario
 
 __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
 
@@ -163,12 +164,12 @@ def simulate(
     inputs = inputs or prepare(scenario)
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
-    kind, cp = cfg.pack()
-    if isinstance(cfg, OpenLoopInput):
-        u_ol = cfg.expression(inputs.t_samples)
-    else:
-        u_ol = np.zeros(n + 1)
-    cs = np.zeros(N_STATE)
+    spec = controller_spec(cfg)
+    cp = cfg.pack()
+    prescribed = getattr(cfg, "prescribed_input", None)
+    u_ol = (np.ascontiguousarray(prescribed(inputs.t_samples), dtype=np.float64)
+            if prescribed is not None else np.zeros(n + 1))
+    cs = np.zeros(spec.n_state)
     pm = scenario.plant.pack()
     true_plant = plant or scenario.simulated_plant
     pt = true_plant.pack()
@@ -182,26 +183,44 @@ def simulate(
     if disturbance_scale is None:
         disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
     x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
-    funnel_cfg = cfg.funnel if isinstance(cfg, PpfDesoRiseController) else \
-        scenario.funnel_for_metrics(controller)
+    funnel_cfg = getattr(cfg, "funnel", None) or scenario.funnel_for_metrics(controller)
     funnel = (np.vstack(funnel_cfg.bounds(inputs.t_samples)) if funnel_cfg is not None
               else np.empty((2, 0)))
     n_log = n // s.log_every + 1 if log else 0
-    logbuf = np.empty((kn.N_COLUMNS, n_log))
+    n_sig = len(spec.signals)
+    logbuf = np.empty((kn.N_LOG_BASE + n_sig, n_log))
     met = np.zeros(kn.N_METRICS)
-    diag = np.zeros(N_DIAG)
-    status, k_end, t_event, v_event, n_logged = kn.closed_loop(
-        kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
+    diag = np.zeros(n_sig)
+    status, k_end, t_event, v_event, n_logged = compiled(spec.step).closed_loop(
+        cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
         float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
         s.plant_step, n, n_sub, funnel, np.array(T_WINDOWS), s.log_every, logbuf, diag, met, rig,
         noise, ubuf)
-    data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)
-            if name not in kn.RIG_COLUMNS or sections[kn.RIG_COLUMNS[name]] is not None}
+    data = _columns(logbuf[:, :n_logged], spec.signals, sections)
     status_name = kn.STATUS_NAMES[status]
     message = _message(status_name, t_event, v_event, s.duration)
     metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
                        t_event)
     return SimulationResult(scenario.name, controller, status_name, message, data, metrics)
+
+
+def _columns(log: FloatArray, signals: tuple[str, ...],
+             sections: dict[str, Any]) -> dict[str, FloatArray]:
+    """The logged series by CSV column: the simulator's, the standard signals at their places
+    (NaN where the controller has none), the rig's when their section exists, then the
+    controller's other signals."""
+    rows = {name: i for i, name in enumerate(kn.LOG_BASE)}
+    rows.update({name: kn.N_LOG_BASE + i for i, name in enumerate(signals)})
+    nan = np.full(log.shape[1], math.nan)
+    data: dict[str, FloatArray] = {}
+    for name in kn.COLUMNS:
+        if name in kn.RIG_COLUMNS and sections[kn.RIG_COLUMNS[name]] is None:
+            continue
+        data[name] = log[rows[name]].copy() if name in rows else nan.copy()
+    for name in signals:
+        if name not in STANDARD_SIGNALS:
+            data[name] = log[rows[name]].copy()
+    return data
 
 
 def _message(status: str, t: float, value: float, duration: float) -> str:
