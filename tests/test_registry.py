@@ -157,3 +157,33 @@ def test_registration_checks_the_contract(registered):
                                  replace=True)
     with pytest.raises(TypeError, match="pydantic dataclass"):
         ehss.register_controller(dict, filtered_pd_step, n_state=1)
+
+
+def test_a_step_that_cannot_be_imported_by_name_is_compiled_in_memory(tmp_path):
+    from ehss._loops import compiled
+
+    @njit
+    def local_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
+        diag[0] = y - xd
+        return -50.0 * (y - xd), STEP_OK
+
+    @dataclass(frozen=True, config=CONFIG)
+    class LocalP:
+        type: Literal["test_local_p"] = "test_local_p"
+
+        def pack(self):
+            return np.zeros(1)
+
+    ehss.register_controller(LocalP, local_step, n_state=1, signals=("err",))
+    try:
+        path = tmp_path / "p.toml"
+        path.write_text(SCENARIO.replace('"test_filtered_pd"\nkp = 60.0\nkd = 0.5',
+                                         '"test_local_p"'))
+        sc = ehss.load_scenario(path)
+        r = ehss.simulate(sc, "PD")
+        assert r.ok
+        assert np.array_equal(r.data["u"], np.clip(-50.0 * r.data["e1"], -10, 10))
+        assert np.array_equal(r.data["err"], r.data["e1"])
+        assert not hasattr(compiled(local_step), "__file__")  # not a cached module
+    finally:
+        unregister_controller("test_local_p")
