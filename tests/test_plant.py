@@ -14,7 +14,7 @@ P = ehss.PlantParameters()
 
 
 def oracle_rhs(t, x, u, d1f, d2f, p=P):
-    """The spec's equations written again, plainly, as the test's oracle."""
+    """The equations of docs/equations.md written again, plainly, as the test's oracle."""
     y, v, P1, P2 = x
     u = min(max(u, -p.u_max), p.u_max)
     V1, V2 = p.V01 + p.A1 * y, p.V02 - p.A2 * y  # (3)

@@ -109,7 +109,7 @@ def test_stability_conditions_of_theorem_2():
     # k2 > 1/(4 k1) = 0.25 fails; kr1 > k1/(4 k1 k2 - 1) needs 4 k1 k2 > 1, fails; kr2 > 0.25 fails
     assert bad == {"k1 > 0": True, "k2 > 1/(4 k1)": False, "kr1 > k1/(4 k1 k2 - 1)": False,
                    "k3 > 0": True, "kr2 > 1/(4 k3)": False}
-    # the kr1 condition is the third leading minor of Λ1 (spec §5), checked numerically
+    # the kr1 condition is the third leading minor of Λ1 (docs/equations.md, (57)), numerically
     import numpy as np
 
     for k1, k2, kr1 in ((60.0, 200.0, 30.0), (1.0, 0.3, 6.0), (1.0, 0.3, 4.0), (1.0, 0.3, 0.5)):

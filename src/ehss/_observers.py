@@ -1,4 +1,4 @@
-"""The dual extended state observers (DESOs), equations (24)–(33) of the spec.
+"""The dual extended state observers (DESOs), equations (24)–(33) of docs/equations.md.
 
 ESO 1 (third order) estimates position, velocity and xe1 = Δ1/m from the measured position and
 the measured force x3 = A1 P1 − A2 P2; ESO 2 (second order) estimates x3 and xe2 = Δ2.  In the

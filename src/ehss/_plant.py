@@ -1,4 +1,4 @@
-"""The nonlinear single-rod valve-controlled cylinder, equations (1)–(12) of the spec.
+"""The nonlinear single-rod valve-controlled cylinder, equations (1)–(12) of docs/equations.md.
 
 The physics lives in the compiled functions of this module (one implementation of each
 equation); :class:`PlantParameters` is the frozen, validated parameter object that feeds them.

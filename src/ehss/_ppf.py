@@ -1,4 +1,4 @@
-"""Prescribed performance function and error transformation, equations (13)–(23) of the spec."""
+"""Prescribed performance function and error transformation, (13)–(23) of docs/equations.md."""
 
 from __future__ import annotations
 
