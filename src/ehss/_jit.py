@@ -23,7 +23,8 @@ __all__ = ["cache_dir", "install"]
 _PKG = Path(__file__).resolve().parent
 _KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_kernel.py",
                    "_bench.py", "_rig.py", "_registry.py", "_loops.py", "_pi.py",
-                   "_open_loop.py")
+                   "_open_loop.py", "_adrc.py", "_backstepping_eso.py", "_smc.py", "_pid_ff.py",
+                   "_arc.py")
 
 
 def _digest() -> str:
