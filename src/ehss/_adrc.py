@@ -30,7 +30,18 @@ which places the tracking-error poles at −ωc (triple) for the plant y⃛ = b0
 its four error poles at −ωo, gains l = (4ωo, 6ωo², 4ωo³, ωo⁴), advanced by one explicit Euler
 step per sample with the applied (saturated) u: the estimated f absorbs the saturation, so the
 law needs no separate anti-windup.
+
+Model assistance (default, ``model = "hydraulic"``).  With the chain of integrators the LESO
+must estimate the hydraulic stiffness term −ωh²·ẏ of f (ωh ≈ 370 rad/s, ωh² ≈ 1.4e5 s⁻²), a
+large, fast, state-dependent signal: on the linearised plant the closed loop of the chain
+form with ωc = 40, ωo = 800 rad/s has its dominant poles near −1.3 ± 5.5j rad/s instead of
+−40 (docs/controllers.md, measured from the Jacobian of the compiled step and plant).  The
+model-assisted form puts the known linear part of the nominal plant at ``y_nominal`` into the
+observer and the law, y⃛ = −a1·ẏ − a2·ÿ + b0·u + f (a1 = ωh², a2 = B/m), and its poles are
+where the bandwidth parameterisation puts them (Zheng and Gao's model-assisted ESO; the
+bandwidth tuning is unchanged).
 """
+
 
 from __future__ import annotations
 
@@ -48,11 +59,11 @@ from ._registry import STEP_OK, register_controller
 __all__ = ["AdrcController", "adrc_b0"]
 
 ADRC_DTYPE = np.dtype([("wc", np.float64), ("wo", np.float64), ("b0", np.float64),
-                       ("y_nominal", np.float64)])
+                       ("y_nominal", np.float64), ("model", np.float64)])
 
 # controller state
-INIT, Z1, Z2, Z3, Z4, B0 = range(6)
-N_STATE = 6
+INIT, Z1, Z2, Z3, Z4, B0, A1N, A2N = range(8)
+N_STATE = 8
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -77,6 +88,13 @@ class AdrcController:
         (:func:`adrc_b0`).
     y_nominal : float
         Position of the nominal model for b0, m (default mid-stroke of a 0.25 m stroke).
+    model : {"chain", "hydraulic"}
+        ``"chain"`` (Gao 2003): the LESO's model is the chain of integrators
+        y⃛ = b0·u + f.  ``"hydraulic"`` (default, model-assisted ADRC): the known linear part of the
+        nominal plant at ``y_nominal`` is in the model, y⃛ = −a1·ẏ − a2·ÿ + b0·u + f with
+        a1 = ωh² (the hydraulic stiffness βe(A1²/V1 + A2²/V2)/m of f2) and a2 = B/m, and the law
+        cancels it, u = (u0 − f̂ + a1·ŷ' + a2·ŷ'')/b0; f is then only what the linear model
+        misses.
     """
 
     type: Literal["adrc"] = "adrc"
@@ -84,9 +102,11 @@ class AdrcController:
     wo: Positive = 800.0
     b0: NonNegative = 0.0
     y_nominal: float = 0.125
+    model: Literal["chain", "hydraulic"] = "hydraulic"
 
     def pack(self) -> npt.NDArray[Any]:
-        return np.array([(self.wc, self.wo, self.b0, self.y_nominal)], dtype=ADRC_DTYPE)
+        return np.array([(self.wc, self.wo, self.b0, self.y_nominal,
+                          float(self.model == "hydraulic"))], dtype=ADRC_DTYPE)
 
 
 @njit(cache=True, nogil=True)
@@ -103,19 +123,25 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     if cs[INIT] == 0.0:  # the plant starts at rest: ŷ = y, ŷ' = ŷ'' = f̂ = 0
         cs[Z1] = y
         cs[B0] = p.b0 if p.b0 > 0.0 else adrc_b0(p.y_nominal, pm)
+        if p.model > 0.5:  # the linear part of the nominal plant at y_nominal, (1), (11)
+            V1, V2 = pl.volumes(p.y_nominal, pm)
+            cs[A1N] = pm[pl.BETA_E] * (pm[pl.A1] ** 2 / V1 + pm[pl.A2] ** 2 / V2) / pm[pl.M]
+            cs[A2N] = pm[pl.B] / pm[pl.M]
         cs[INIT] = 1.0
     wc, wo, b0 = p.wc, p.wo, cs[B0]
+    a1, a2 = cs[A1N], cs[A2N]
     z1, z2, z3, z4 = cs[Z1], cs[Z2], cs[Z3], cs[Z4]
     u0 = (wc * wc * wc * (xd - z1) + 3.0 * wc * wc * (xd1 - z2) + 3.0 * wc * (xd2 - z3)
           + xd3)  # (s + ωc)³ on the tracking error
-    u = (u0 - z4) / b0
+    known = -a1 * z2 - a2 * z3  # 0 for the chain of integrators
+    u = (u0 - z4 - known) / b0
     um = pm[pl.U_MAX]
     u = min(max(u, -um), um)
     # LESO, error poles at −ωo: l = (4ωo, 6ωo², 4ωo³, ωo⁴), with the applied u
     e = y - z1
     cs[Z1] = z1 + Ts * (z2 + 4.0 * wo * e)
     cs[Z2] = z2 + Ts * (z3 + 6.0 * wo * wo * e)
-    cs[Z3] = z3 + Ts * (z4 + b0 * u + 4.0 * wo * wo * wo * e)
+    cs[Z3] = z3 + Ts * (z4 + known + b0 * u + 4.0 * wo * wo * wo * e)
     cs[Z4] = z4 + Ts * (wo * wo * wo * wo * e)
     diag[0] = z2
     diag[1] = pm[pl.M] * z3

@@ -1,0 +1,303 @@
+"""The five baseline controllers of issue 10: closed-loop poles and saturation.
+
+Poles: the discrete closed loop of one control period, the compiled step of the controller
+followed by the compiled RK4 plant over the period, linearised by central differences about a
+rest equilibrium; its eigenvalues λ give the continuous-equivalent poles s = ln(λ)/Ts, compared
+with where each design puts them.  The plant is the default cylinder with A2 = A1 (a double-rod
+variant): at rest both chambers then sit at Ps/2 with Δ1 = 0, where the valve's flow (7), (8) is
+differentiable at u = 0 (for the single-rod cylinder the two sides of u = 0 have different
+√ΔP and the Jacobian does not exist).  One eigenvalue is at s = 0 for every controller: the
+common pressure level of both chambers, which the closed valve cannot change at u = 0.
+
+The coefficients of the characteristic polynomial are compared, not single poles: a repeated
+design pole (−ωc three times) splits by the cube root of any small perturbation, its
+symmetric functions do not.  The designs cancel the hydraulic stiffness ωh²·ẏ with a law held
+for a period, which adds about ωh²·Ts/2 to the sum of the poles (15 s⁻¹ at Ts = 0.1 ms); the
+comparisons therefore run at Ts = 10 µs, where that is 1.5 s⁻¹, and the deviation at the paper's
+Ts is shown to shrink with Ts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from importlib import resources
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
+
+import ehss
+from ehss import _plant as pl
+from ehss._adrc import adrc_b0
+from ehss._registry import controller_spec
+
+PLANT = dataclasses.replace(ehss.PlantParameters(), A2=ehss.PlantParameters().A1)
+Y0 = 0.125
+
+
+def _one_period(cfg: Any, plant: ehss.PlantParameters, Ts: float):
+    spec = controller_spec(cfg)
+    cp, pm = cfg.pack(), plant.pack()
+    diag = np.zeros(max(len(spec.signals), 1))
+
+    def F(x: np.ndarray, cs: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        cs = cs.copy()
+        y, v, P1, P2 = x
+        u, status = spec.step(cp, cs, pm, 0.0, y, v, P1, P2, Y0, 0.0, 0.0, 0.0, 0.0, Ts, diag)
+        assert status == 0
+        y, v, P1, P2 = pl.rk4_step(y, v, P1, P2, u, Ts, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, pm)
+        return np.array([y, v, P1, P2]), cs, u
+
+    return spec, F
+
+
+def closed_loop_poles(cfg: Any, dynamic: list[int], Ts: float = 1e-5,
+                      plant: ehss.PlantParameters = PLANT, settle: int = 3) -> np.ndarray:
+    """Continuous-equivalent poles of the compiled step + plant, linearised at rest at Y0.
+
+    ``dynamic``: the indices of the controller state that evolve (flags and constants left out).
+    """
+    spec, F = _one_period(cfg, plant, Ts)
+    P1, P2 = pl.static_pressures(0.0, plant.pack())
+    x = np.array([Y0, 0.0, P1, P2])
+    cs = np.zeros(spec.n_state)
+    for _ in range(settle):  # the first sample initialises the controller's state
+        x, cs, _u = F(x, cs)
+    X0 = np.concatenate([x, cs[dynamic]])
+
+    def G(X: np.ndarray) -> np.ndarray:
+        c = cs.copy()
+        c[dynamic] = X[4:]
+        xn, cn, _ = F(X[:4], c)
+        return np.concatenate([xn, cn[dynamic]])
+
+    assert np.allclose(G(X0), X0, rtol=0, atol=1e-9 * np.maximum(np.abs(X0), 1.0)), \
+        "not an equilibrium"
+    h = np.maximum(np.abs(X0), 1.0) * 1e-7
+    h[:4] = (1e-7, 1e-7, 1.0, 1.0)
+    J = np.column_stack([(G(X0 + hi * ei) - G(X0 - hi * ei)) / (2 * hi)
+                         for hi, ei in zip(h, np.eye(len(X0)), strict=True)])
+    return np.log(np.linalg.eigvals(J).astype(complex)) / Ts
+
+
+def without_level_mode(s: np.ndarray) -> np.ndarray:
+    """The poles less the one at s = 0 (the chamber pressure level)."""
+    i = int(np.argmin(np.abs(s)))
+    assert abs(s[i]) < 1e-3, f"no pole at 0 (closest {s[i]})"
+    rest = np.delete(s, i)
+    assert np.all(np.abs(rest) > 0.1), "more than one pole at 0"
+    return rest
+
+
+def assert_poles(s: np.ndarray, design: list[float], rtol: float) -> None:
+    """Each group of equal design poles against the centroid of as many poles, slowest first.
+
+    The centroid of a cluster is well conditioned where its members are not (a triple pole
+    splits by the cube root of a perturbation, the mean of the three moves by the perturbation).
+    """
+    assert len(s) == len(design)
+    got = s[np.argsort(np.abs(s))]
+    values, counts = np.unique(np.abs(design), return_counts=True)
+    i = 0
+    for value, count in zip(values, counts, strict=True):
+        centroid = np.mean(got[i:i + count])
+        assert abs(centroid + value) <= rtol * value, (
+            f"poles {got[i:i + count]} (centroid {centroid:.4g}) vs design -{value:g} x{count}")
+        i += count
+
+
+# ---------------------------------------------------------------- poles where the designs put them
+
+
+def test_adrc_chain_poles_on_the_plant_of_its_design():
+    """Chain ADRC closed with the exact ZOH of y⃛ = b0·u: poles −ωc (3), observer 1 − ωo·Ts (4)."""
+    Ts, b0, wc, wo = 1e-5, 3000.0, 40.0, 800.0
+    cfg = ehss.AdrcController(wc=wc, wo=wo, b0=b0, model="chain")
+    spec = controller_spec(cfg)
+    cp, pm = cfg.pack(), ehss.PlantParameters(u_max=1e9).pack()
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    Ad, Bd, *_ = cont2discrete((A, np.array([[0.0], [0.0], [b0]]), np.eye(3), np.zeros((3, 1))),
+                               Ts, "zoh")
+    diag = np.zeros(len(spec.signals))
+
+    def G(X: np.ndarray) -> np.ndarray:
+        cs = np.zeros(spec.n_state)
+        cs[0], cs[5], cs[1:5] = 1.0, b0, X[3:]
+        u, _ = spec.step(cp, cs, pm, 0.0, X[0], X[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Ts,
+                         diag)
+        return np.concatenate([Ad @ X[:3] + Bd[:, 0] * u, cs[1:5]])
+
+    J = np.column_stack([(G(1e-6 * e) - G(-1e-6 * e)) / 2e-6 for e in np.eye(7)])
+    w = (np.linalg.eigvals(J) - 1.0) / Ts  # Euler-equivalent poles, 1/s
+    design = [(math.exp(-wc * Ts) - 1.0) / Ts] * 3 + [-wo] * 4
+    assert_poles(w, design, rtol=1e-2)
+    with pytest.raises(AssertionError):  # ωc off by 5 % is outside that tolerance
+        assert_poles(w, [1.05 * design[0]] * 3 + [-wo] * 4, rtol=1e-2)
+
+
+def test_adrc_model_assisted_poles_on_the_hydraulic_plant():
+    """ADRC (default, model-assisted) on the linearised cylinder: −ωc (3) and −ωo (4).
+
+    On the plant of its design: without the internal leakage Ct, which the LESO's linear model
+    (ωh², B/m) does not contain; with the default Ct the slow poles move by 8 % (next test).
+    """
+    wc, wo = 40.0, 800.0
+    cfg = ehss.AdrcController(wc=wc, wo=wo)
+    design = [-wc] * 3 + [math.log(1 - wo * 1e-5) / 1e-5] * 4  # Euler's LESO: −803.2 rad/s
+    s = without_level_mode(closed_loop_poles(cfg, [1, 2, 3, 4],
+                                             plant=dataclasses.replace(PLANT, Ct=0.0)))
+    assert_poles(s, design, rtol=1e-2)
+    with_leakage = without_level_mode(closed_loop_poles(cfg, [1, 2, 3, 4]))
+    with pytest.raises(AssertionError):
+        assert_poles(with_leakage, design, rtol=1e-2)
+    assert_poles(with_leakage, design, rtol=0.1)
+
+
+def test_adrc_chain_is_far_from_its_design_on_the_hydraulic_plant():
+    """What docs/controllers.md reports: the chain form's dominant poles are slow and light."""
+    s = without_level_mode(closed_loop_poles(ehss.AdrcController(model="chain"), [1, 2, 3, 4],
+                                             Ts=1e-4))
+    dominant = s[np.argmin(np.abs(s))]
+    assert np.all(s.real < 0)
+    assert abs(dominant) < 10.0 and abs(dominant.imag) > 2 * abs(dominant.real)
+
+
+def test_adrc_b0_is_f1_over_m_at_mid_stroke():
+    p = ehss.PlantParameters()
+    V1, V2 = p.volumes(0.125)
+    P1, P2 = p.static_pressures(0.0)
+    f1 = p.beta_e * p.kt * (p.A1 * math.sqrt(p.Ps - P1) / V1 + p.A2 * math.sqrt(P2 - p.Pr) / V2)
+    assert adrc_b0(0.125, p.pack()) == pytest.approx(f1 / p.m, rel=1e-12)
+    assert f1 / p.m == pytest.approx(2.95e3, rel=5e-3)  # the value in the docstring
+
+
+def test_smc_poles():
+    """SMC on the nominal plant: (s + λ)³ (s + K/φ) and the pressure level."""
+    cfg = ehss.SlidingModeController()
+    s = without_level_mode(closed_loop_poles(cfg, [0]))
+    assert_poles(s, [-cfg.lam] * 3 + [-cfg.K / cfg.phi], rtol=2e-2)
+
+
+def test_smc_pole_error_shrinks_with_the_period():
+    cfg = ehss.SlidingModeController()
+    want = 3 * cfg.lam + cfg.K / cfg.phi
+    err = [abs(np.sum(without_level_mode(closed_loop_poles(cfg, [0], Ts=Ts))).real + want)
+           for Ts in (1e-4, 1e-5)]
+    assert err[1] < err[0] / 5
+
+
+def test_backstepping_eso_poles():
+    """Backstepping + DESOs: −k1, −k2, −k3, ESO 1 at −we1 (3), ESO 2 at −we2 (2).
+
+    With the measured velocity in the law; with ESO 1's x̂2 (the default) the same loop is
+    stable with the observer poles moved (docs/controllers.md; the stability test below).
+    """
+    cfg = ehss.BacksteppingEsoController(alpha2_dot="analytic", velocity="measured")
+    s = without_level_mode(closed_loop_poles(cfg, [0, 1, 2, 3, 4]))
+    design = [-cfg.k1, -cfg.k2, -cfg.k3] + [-cfg.we1] * 3 + [-cfg.we2] * 2
+    assert_poles(s, design, rtol=2e-2)
+    with pytest.raises(AssertionError):  # C1's k2 changed by 5 % is not accepted
+        assert_poles(s, [-cfg.k1, -1.05 * cfg.k2, -cfg.k3] + [-cfg.we1] * 3 + [-cfg.we2] * 2,
+                     rtol=2e-2)
+
+
+@pytest.mark.parametrize(("cfg", "dynamic"), [
+    (ehss.PidFeedforwardController(), [1, 2, 3, 4]),
+    (ehss.AdaptiveRobustController(), [3, 4]),  # m̂, B̂ frozen: no excitation at rest
+    (ehss.BacksteppingEsoController(), [0, 1, 2, 3, 4, 7, 8]),  # filtered-difference α̇2
+    (ehss.BacksteppingEsoController(alpha2_dot="analytic"), [0, 1, 2, 3, 4]),
+    (ehss.AdrcController(), [1, 2, 3, 4]),
+])
+def test_stable_on_the_linearised_plant(cfg, dynamic):
+    s = without_level_mode(closed_loop_poles(cfg, dynamic, Ts=1e-4))
+    assert np.all(s.real < -0.5), s
+
+
+def test_pid_ff_feedforward_inverts_the_valve():
+    """u_ff moves the plant at ẋ1d in steady flow: Q1 = kt·√(Ps − P1)·u_ff = A1·ẋ1d."""
+    from ehss._pid_ff import velocity_feedforward
+
+    p = ehss.PlantParameters()
+    for xd1, P1, P2 in ((0.05, 3e6, 4e6), (-0.05, 3e6, 4e6)):
+        u = velocity_feedforward(xd1, P1, P2, p.pack())
+        if xd1 > 0:
+            assert p.kt * math.sqrt(p.Ps - P1) * u == pytest.approx(p.A1 * xd1, rel=1e-12)
+        else:
+            assert p.kt * math.sqrt(p.Ps - P2) * u == pytest.approx(p.A2 * xd1, rel=1e-12)
+
+
+# ---------------------------------------------------------------- saturation
+
+
+def _step_scenario(controllers: dict[str, dict[str, Any]]) -> ehss.Scenario:
+    """A 0.1 m step in 10 ms: the reference asks 10 m/s of a valve that gives 0.17 m/s."""
+    base = tomllib.loads(resources.files("ehss").joinpath("scenarios/paper.toml").read_text())
+    base["simulation"]["duration"] = 3.0
+    base["initial"] = {"y": 0.05, "v": 0.0}
+    base["reference"] = {"expr": "0.05 + 0.05*(1 + tanh((t - 0.2)/0.005))"}
+    base["disturbance"] = {"delta1": "50", "delta2": "0"}
+    base["controllers"] = controllers
+    return ehss.scenario_from_dict(base)
+
+
+BASELINES = {"adrc": {"type": "adrc"}, "adrc_chain": {"type": "adrc", "model": "chain"},
+             "backstepping_eso": {"type": "backstepping_eso"}, "arc": {"type": "arc"},
+             "smc": {"type": "smc"}, "pid_ff": {"type": "pid_ff"}}
+
+
+@pytest.mark.parametrize("name", list(BASELINES))
+def test_saturating_step_no_windup_no_nan(name):
+    sc = _step_scenario({name: BASELINES[name]})
+    r = ehss.simulate(sc, name)
+    assert r.status == "ok"
+    for col in ("u", "x1", "e1", "P1", "P2"):
+        assert np.all(np.isfinite(r.data[col])), col
+    assert r.metrics["saturated_fraction"] > 0.05  # the valve does saturate
+    assert r.data["x1"].max() < 0.15 + 0.015  # overshoot below 15 % of the step
+    assert r.metrics["max_abs_e1_after_2s"] < 1e-3  # settled, not wound up
+    assert abs(r.data["u"][-1]) < 1.0
+
+
+def test_pid_back_calculation_prevents_the_windup_overshoot():
+    """The same step without back-calculation (Tt huge) overshoots: the test above can fail."""
+    sc = _step_scenario({"aw": {"type": "pid_ff"}, "no_aw": {"type": "pid_ff", "Tt": 1e9}})
+    with_aw = ehss.simulate(sc, "aw").data["x1"].max()
+    without = ehss.simulate(sc, "no_aw").data["x1"].max()
+    assert without > 0.15 + 0.015 > with_aw
+
+
+# ---------------------------------------------------------------- on the paper scenario
+
+
+def test_every_baseline_sensible_on_paper():
+    base = tomllib.loads(resources.files("ehss").joinpath("scenarios/paper.toml").read_text())
+    base["controllers"] = BASELINES
+    sc = ehss.scenario_from_dict(base)
+    inputs = ehss.prepare(sc)
+    for name in BASELINES:
+        m = ehss.simulate(sc, name, inputs=inputs, log=False).metrics
+        assert m["status"] == "ok", name
+        assert m["max_abs_e1_after_1s"] < 5e-3, (name, m["max_abs_e1_after_1s"])
+        assert m["saturated_fraction"] < 0.05, name
+
+
+def test_arc_projection_keeps_the_estimates_in_their_bounds():
+    """A 4× heavier true load than the nominal model: m̂ rises and stays within its interval."""
+    base = tomllib.loads(resources.files("ehss").joinpath("scenarios/paper.toml").read_text())
+    base["controllers"] = {"arc": {"type": "arc", "mass_range": [0.5, 2.0]}}
+    base["true_plant"] = {**base["plant"], "m": 160.0}
+    sc = ehss.scenario_from_dict(base)
+    r = ehss.simulate(sc, "arc")
+    assert r.status == "ok"
+    m_hat = r.data["m_hat"]
+    assert np.all(m_hat <= 80.0 + 1e-9) and np.all(m_hat >= 20.0 - 1e-9)
+    assert m_hat[-1] > 60.0  # adapted towards the true mass, stopped at the bound 80 kg
+
+
+def test_backstepping_eso_is_c1_without_rise_and_ppf():
+    """One implementation: backstepping_eso runs the compiled step of C1 and C2."""
+    spec = controller_spec(ehss.BacksteppingEsoController())
+    assert spec.step is controller_spec(ehss.PpfDesoRiseController()).step
