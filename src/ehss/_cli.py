@@ -235,6 +235,45 @@ def campaign(
 
 
 @app.command()
+def benchmark(
+    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")],
+    quick: Annotated[bool, typer.Option(
+        "--quick", help="durations x quick_factor and fewer uncertain plants (docs/benchmark.md)")
+    ] = False,
+    workers: Annotated[int, typer.Option(
+        "--workers", "-w", help="worker processes (the results do not depend on it)")] = 1,
+) -> None:
+    """Every registered controller on every benchmark scenario: OUT/results.parquet,
+    leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
+    from ._benchmark import BenchmarkError, run_benchmark
+
+    if workers < 1:
+        raise _fail(f"--workers must be >= 1 (got {workers})")
+    if out.exists() and not out.is_dir():
+        raise _fail(f"--out {out}: exists and is not a directory")
+    try:
+        import pandas  # noqa: F401
+        import pyarrow  # noqa: F401
+    except ImportError:
+        raise _fail("ehss benchmark needs pandas and pyarrow: pip install 'ehss[campaign]'"
+                    ) from None
+
+    def progress(done: int, total: int) -> None:
+        if sys.stderr.isatty():
+            print(f"\r{done}/{total} runs", end="", file=sys.stderr, flush=True)
+
+    try:
+        res = run_benchmark(out, quick=quick, workers=workers, progress=progress)
+    except BenchmarkError as exc:
+        raise _fail(str(exc)) from None
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    out_console.print(f"{res['tasks']} runs in {res['seconds']:.1f} s; wrote "
+                      f"{out}/results.parquet, leaderboard.md, leaderboard.html, figures/",
+                      markup=False)
+
+
+@app.command()
 def scenarios() -> None:
     """List the bundled scenarios."""
     from ._scenario import bundled_scenarios, load_scenario
