@@ -273,7 +273,7 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
     samples = (spec.uncertainty.quick_samples if quick else spec.uncertainty.samples) \
         if spec.uncertainty is not None else 0
     tasks = tasks_of(spec, samples)
-    n_plot = 2000
+    n_plot = 1200
     t0 = time.perf_counter()
     results: list[tuple[dict[str, Any], dict[str, Any] | None]] = []
     # chunks: one scenario × controller (deterministic) or a few cases of one controller
