@@ -182,3 +182,17 @@ def test_cli_errors(tmp_path):
         assert res.returncode == 2
         assert res.stderr.count("\n") == 1 and word in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_invalid_draws_are_failed_cases(small_spec, tmp_path):
+    """A drawn plant outside its domain (B < 0) is a failed case, not a crash."""
+    from ehss._campaign import Uniform
+
+    unc = dataclasses.replace(small_spec.uncertainty, quick_samples=2,
+                              uncertain=[Uniform(param="plant.B", dist="uniform", low=-100.0,
+                                                 high=-50.0)])
+    spec = dataclasses.replace(small_spec, scenarios={}, uncertainty=unc)
+    run_benchmark(tmp_path, quick=True, workers=1, spec=spec)
+    t = pd.read_parquet(tmp_path / "results.parquet")
+    assert set(t["status"]) == {"invalid_parameters"} and not t["completed"].any()
+    assert "100.0" in (tmp_path / "leaderboard.md").read_text()  # the failed share, in %

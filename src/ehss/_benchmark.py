@@ -216,13 +216,18 @@ def run_task(spec: BenchmarkSpec, task: tuple[str, str, int], factor: float,
         return row, plot
     camp = _campaign(spec, samples)
     values = case_values(camp, sc, case)
-    csc = case_scenario(sc, values)
+    params = {f"param.{k}": float(v) for k, v in values.items()}
+    try:  # a draw outside a parameter's domain is a failed case, as in campaigns
+        csc = case_scenario(sc, values)
+    except (ValueError, ValidationError) as exc:
+        nan = dict.fromkeys(METRICS, math.nan)
+        return {**base, "status": "invalid_parameters",
+                "message": " ".join(str(exc).split())[:300], **nan, "completed": False,
+                **params}, None
     noise = (np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))
              if csc.sensors is not None else None)
     m = simulate(csc, ctrl, inputs=inputs, log=False, sensor_seed=noise).metrics
-    row = {**base, **_row(m, spec.transient, sc.simulation.duration),
-           **{f"param.{k}": float(v) for k, v in values.items()}}
-    return row, None
+    return {**base, **_row(m, spec.transient, sc.simulation.duration), **params}, None
 
 
 def _run_chunk(spec: BenchmarkSpec, tasks: list[tuple[str, str, int]], factor: float,
