@@ -301,3 +301,24 @@ def test_backstepping_eso_is_c1_without_rise_and_ppf():
     """One implementation: backstepping_eso runs the compiled step of C1 and C2."""
     spec = controller_spec(ehss.BacksteppingEsoController())
     assert spec.step is controller_spec(ehss.PpfDesoRiseController()).step
+
+
+def test_realtime_controller_reproduces_the_simulated_inputs(tmp_path):
+    """Each baseline through RealTimeController, fed the logged measurements, gives the same u
+    as the simulation, bit for bit; its signals are CSV columns."""
+    base = tomllib.loads(resources.files("ehss").joinpath("scenarios/paper.toml").read_text())
+    base["simulation"].update(duration=0.5, output_period=1e-4)
+    base["controllers"] = BASELINES
+    sc = ehss.scenario_from_dict(base)
+    for name in BASELINES:
+        r = ehss.simulate(sc, name)
+        rt = ehss.RealTimeController(sc, name)
+        u = [rt.step(t, y, P1, P2, v) for t, y, P1, P2, v in
+             zip(r.data["t"], r.data["x1"], r.data["P1"], r.data["P2"], r.data["x2"],
+                 strict=True)]
+        assert np.array_equal(np.array(u), r.data["u"]), name
+    from ehss._run import run_scenario
+
+    run_scenario(sc, ["arc"], tmp_path)
+    header = (tmp_path / "arc.csv").read_text().splitlines()[0].split(",")
+    assert {"m_hat", "B_hat", "delta1_hat"} <= set(header)
