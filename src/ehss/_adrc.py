@@ -53,7 +53,7 @@ from numba import njit
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
-from ._params import CONFIG, NonNegative, Positive
+from ._params import CONFIG, Finite, NonNegative, Positive
 from ._registry import STEP_OK, register_controller
 
 __all__ = ["AdrcController", "adrc_b0"]
@@ -101,7 +101,7 @@ class AdrcController:
     wc: Positive = 40.0
     wo: Positive = 800.0
     b0: NonNegative = 0.0
-    y_nominal: float = 0.125
+    y_nominal: Finite = 0.125
     model: Literal["chain", "hydraulic"] = "hydraulic"
 
     def pack(self) -> npt.NDArray[Any]:
