@@ -322,3 +322,41 @@ def test_realtime_controller_reproduces_the_simulated_inputs(tmp_path):
     run_scenario(sc, ["arc"], tmp_path)
     header = (tmp_path / "arc.csv").read_text().splitlines()[0].split(",")
     assert {"m_hat", "B_hat", "delta1_hat"} <= set(header)
+
+
+def test_pid_ff_poles_equal_the_continuous_law_on_the_linearised_plant():
+    """PID-FF's compiled loop against an independent continuous-time model of its documented
+    law (integral, filtered derivative, force high-pass) closed with the Jacobian of the plant's
+    equations: the same poles at Ts = 10 µs (a one-sample memory of e1 aside)."""
+    cfg = ehss.PidFeedforwardController()
+    pm = PLANT.pack()
+    P1, P2 = pl.static_pressures(0.0, pm)
+    x0 = np.array([Y0, 0.0, P1, P2])
+    h = np.array([1e-7, 1e-7, 1.0, 1.0])
+
+    def rhs(x: np.ndarray, u: float) -> np.ndarray:
+        return np.array(pl.plant_rhs(*x, u, 0.0, 0.0, pm))
+
+    Ap = np.column_stack([(rhs(x0 + hi * e, 0.0) - rhs(x0 - hi * e, 0.0)) / (2 * hi)
+                          for hi, e in zip(h, np.eye(4), strict=True)])
+    Bp = (rhs(x0, 1e-3) - rhs(x0, -1e-3)) / 2e-3
+    Cy = np.array([1.0, 0.0, 0.0, 0.0])
+    Cf = np.array([0.0, 0.0, PLANT.A1, -PLANT.A2])
+    kp, ki, kd, td, kf, tf = cfg.kp, cfg.ki, cfg.kd, cfg.tau_d, cfg.kf, cfg.tau_f
+    # states: plant (4), I, q = D − kd·e/τd, F_lp;  u = −kp e − I − D − kf (x3 − F_lp)
+    Ku = np.concatenate([-(kp + kd / td) * Cy - kf * Cf, [-1.0, -1.0, kf]])
+    A = np.zeros((7, 7))
+    A[:4, :] = np.column_stack([Ap, np.zeros((4, 3))]) + np.outer(Bp, Ku)
+    A[4, :4] = ki * Cy  # İ = ki e
+    A[5, :4] = -kd / td**2 * Cy  # q̇ = −q/τd − kd e/τd²
+    A[5, 5] = -1.0 / td
+    A[6, :4] = Cf / tf  # τf Ḟ_lp = x3 − F_lp
+    A[6, 6] = -1.0 / tf
+    want = np.linalg.eigvals(A)
+    want = np.sort_complex(np.delete(want, np.argmin(np.abs(want))))
+    got = without_level_mode(closed_loop_poles(cfg, [1, 2, 3, 4]))
+    got = np.sort_complex(got[np.abs(got) < 1e5])  # λ ≈ 0: the stored previous e1
+    assert len(got) == len(want) == 6
+    # agreement 2.3e-3 at worst (the 2 ms derivative filter discretised at 10 µs)
+    np.testing.assert_allclose(np.sort(np.abs(got)), np.sort(np.abs(want)), rtol=5e-3)
+    np.testing.assert_allclose(np.sum(got).real, np.sum(want).real, rtol=5e-3)
