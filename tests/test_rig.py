@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import ehss
-from ehss._rig import LUGRE_SIGMA0, P_CAVITATION
+from ehss._rig import P_CAVITATION, lugre_sigmas
 from ehss._scenario import ScenarioError, scenario_from_dict
 
 PLANT = ehss.PlantParameters()
@@ -50,8 +50,6 @@ def _hydraulics(y, v, P1, P2, xv, force, d1, d2, p=PLANT):
 
 def _reference_rhs(ui, valve=None, friction=None, stops=None, d1=lambda t: 0.0,
                    d2=lambda t: 0.0, p=PLANT):
-    sigma1 = 2 * math.sqrt(LUGRE_SIGMA0 * p.m)
-
     def rhs(t, x):
         y, v, P1, P2, xv, xvd, z = x
         if valve is None or valve["model"] == "ideal":
@@ -66,8 +64,10 @@ def _reference_rhs(ui, valve=None, friction=None, stops=None, d1=lambda t: 0.0,
         if friction is not None:
             Fc, Fs, vs = friction["coulomb"], friction["static"], friction["stribeck_velocity"]
             g = Fc + (Fs - Fc) * math.exp(-((v / vs) ** 2))
-            dz = v - LUGRE_SIGMA0 * abs(v) * z / g
-            force -= LUGRE_SIGMA0 * z + sigma1 * dz
+            sigma0 = Fs / 5e-5  # docs/rig.md: presliding displacement 50 µm at breakaway
+            sigma1 = Fs / vs  # docs/rig.md: damping force Fs at the Stribeck velocity
+            dz = v - sigma0 * abs(v) * z / g
+            force -= sigma0 * z + sigma1 * math.exp(-((v / vs) ** 2)) * dz
         if stops is not None:
             k, c = stops["stiffness"], stops["damping"]
             if y < stops["lower"]:
@@ -172,7 +172,7 @@ def test_first_order_valve_with_dead_band_and_bias_matches_solve_ivp():
 
 
 def test_lugre_friction_plant_with_stick_and_slip_matches_solve_ivp():
-    fr = {"coulomb": 150.0, "static": 200.0, "stribeck_velocity": 0.01}
+    fr = {"coulomb": 150.0, "static": 300.0, "stribeck_velocity": 0.005}
     # a slow push (~1 mm/s, below the Stribeck velocity) against the oil's compliance: the
     # classic stick-slip limit cycle of the falling Stribeck curve
     sc = _scenario(u="0.05", duration=1.5, friction=fr)
@@ -242,10 +242,11 @@ def test_lugre_steady_state_is_the_stribeck_curve():
     fr = {"coulomb": 120.0, "static": 260.0, "stribeck_velocity": 0.004}
     r = np.zeros(1, dtype=RIG_DTYPE)
     r["Fc"], r["Fs"], r["vs"] = fr["coulomb"], fr["static"], fr["stribeck_velocity"]
-    r["sigma0"], r["sigma1"] = LUGRE_SIGMA0, 2 * math.sqrt(LUGRE_SIGMA0 * 40)
-    rec = r[0]
+    r["sigma0"], r["sigma1"] = lugre_sigmas(fr["static"], fr["stribeck_velocity"])
+    assert r["sigma0"][0] == fr["static"] / 5e-5
+    rec = r.view(np.recarray)[0]
     for v in (-0.05, -0.01, -0.003, -1e-4, 2e-4, 0.002, 0.004, 0.02, 0.1):
-        T = 30 * fr["static"] / (LUGRE_SIGMA0 * abs(v))  # 30 time constants of z
+        T = 30 * fr["static"] / (r["sigma0"][0] * abs(v))  # 30 time constants of z
         sol = solve_ivp(lambda t, z, v=v: [lugre(v, z[0], rec)[0]], (0, T), [0.0],
                         method="Radau", rtol=1e-12, atol=1e-18)
         F = lugre(v, sol.y[0, -1], rec)[1]

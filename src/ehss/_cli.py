@@ -116,7 +116,7 @@ def paper(
 @app.command()
 def study(
     name: Annotated[str, typer.Argument(
-        help="convergence | observers | alpha2 | sensitivity | all")],
+        help="convergence | observers | alpha2 | sensitivity | rig | all")],
     out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path(
         "out/study"),
     scenario: Annotated[str, typer.Option(help="base scenario")] = "paper",

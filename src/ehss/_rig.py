@@ -13,7 +13,8 @@ The compiled functions of this module are the one implementation of each effect:
   and the ±u_max amplifier limit, and the flows (7) use ``xv`` limited to ±u_max (spool stroke);
 * friction, the LuGre model (Canudas de Wit, Olsson, Åström, Lischinsky, IEEE TAC 40(3), 1995)
   with the Stribeck curve ``g(v) = Fc + (Fs − Fc) exp(−(v/vs)²)``:
-  ``ż = v − σ0 |v| z / g(v)``, ``F = σ0 z + σ1 ż``; the viscous part is ``[plant].B``.  It has
+  ``ż = v − σ0 |v| z / g(v)``, ``F = σ0 z + σ1 exp(−(v/vs)²) ż``, σ0 and σ1 from
+  :func:`lugre_sigmas`; the viscous part is ``[plant].B``.  It has
   a true stick phase (below the breakaway force the bristle deflection z settles and v → 0: no
   creep) and is smooth enough for the fixed-step RK4;
 * end stops, a one-sided spring–damper contact ``F = max(k·p − c·ṗ, 0)`` on the penetration p
@@ -53,9 +54,21 @@ __all__ = [
 #: absolute) is neglected.
 P_CAVITATION = -101325.0
 
-#: LuGre bristle stiffness σ0, N/m.  Fs/σ0 is the presliding displacement at breakaway (20 µm
-#: for Fs = 200 N); √(σ0/m) = 500 rad/s for m = 40 kg is resolved by a 1e-4 s RK4 step.
-LUGRE_SIGMA0 = 1.0e7
+#: the LuGre presliding displacement at breakaway Fs/σ0, m: σ0 = Fs / LUGRE_PRESLIDING.  The
+#: elastic deflection of elastomer seals before gross sliding is of the order of tens of µm
+#: (reasoning, not a measured value of a given seal).  Fixing it, rather than σ0, keeps the
+#: bristle relaxation rate σ0|v|/g(v) ≤ (Fs/Fc)|v|/LUGRE_PRESLIDING independent of the
+#: friction's magnitude (Scenario checks it against the plant step at the valve's no-load
+#: speed).
+LUGRE_PRESLIDING = 5.0e-5
+
+
+def lugre_sigmas(static: float, stribeck_velocity: float) -> tuple[float, float]:
+    """σ0 (N/m) and σ1 (N·s/m) of the LuGre model for the breakaway force ``static`` (N) and
+    the Stribeck velocity (m/s): σ0 = Fs/LUGRE_PRESLIDING and σ1 = Fs/vs, the bristle damping
+    whose force at the Stribeck velocity equals the breakaway force (a damping tied to the mass
+    instead, 2√(σ0 m), gives σ1·ż forces far above Fs for a light friction on a heavy load)."""
+    return static / LUGRE_PRESLIDING, static / stribeck_velocity
 
 NonNegInt = Annotated[int, Strict(), Field(ge=0)]
 
@@ -242,8 +255,7 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
     if friction is not None and friction.active:
         r["friction"] = 1
         r["Fc"], r["Fs"], r["vs"] = friction.coulomb, friction.static, friction.stribeck_velocity
-        r["sigma0"] = LUGRE_SIGMA0
-        r["sigma1"] = 2.0 * math.sqrt(LUGRE_SIGMA0 * m)  # critically damped presliding mode
+        r["sigma0"], r["sigma1"] = lugre_sigmas(friction.static, friction.stribeck_velocity)
     if end_stops is not None:
         r["end_stops"] = 1
         r["lower"], r["upper"] = end_stops.lower, end_stops.upper
@@ -284,9 +296,13 @@ def stribeck(v, r):
 @njit(cache=True, nogil=True)
 def lugre(v, z, r):
     """LuGre: ``(ż, F)`` for the velocity v (m/s) and bristle deflection z (m); F in N, acting
-    against the motion."""
+    against the motion.  The bristle damping σ1 fades with speed, σ1 exp(−(v/vs)²), so that it
+    damps the presliding mode without adding σ1·ż forces far above g(v) while z catches up
+    in a fast transient (Åström & Canudas de Wit, "Revisiting the LuGre friction model", IEEE
+    Control Systems Magazine 28(6), 2008)."""
+    w = v / r.vs
     dz = v - r.sigma0 * abs(v) * z / stribeck(v, r)
-    return dz, r.sigma0 * z + r.sigma1 * dz
+    return dz, r.sigma0 * z + r.sigma1 * math.exp(-w * w) * dz
 
 
 @njit(cache=True, nogil=True)

@@ -23,7 +23,7 @@ from ._expressions import Expression, ExpressionError, parse_expression
 from ._params import CONFIG, Finite, Positive
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
-from ._rig import LUGRE_SIGMA0, Computation, EndStops, Friction, Sensors, Valve
+from ._rig import Computation, EndStops, Friction, Sensors, Valve, lugre_sigmas
 
 __all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "load_scenario"]
 
@@ -248,7 +248,7 @@ class Scenario:
         so that no contact or spool mode can make the integration diverge."""
         h = self.simulation.plant_step
         m = self.simulated_plant.m
-        checks = []
+        checks: list[tuple[Any, ...]] = []
         if self.valve is not None and self.valve.model == "second_order":
             checks.append(("valve.omega", self.valve.omega, "omega"))
         if self.valve is not None and self.valve.model == "first_order":
@@ -257,14 +257,24 @@ class Scenario:
             checks.append(("end_stops.stiffness", math.sqrt(self.end_stops.stiffness / m),
                            "sqrt(stiffness/m)"))
             checks.append(("end_stops.damping", self.end_stops.damping / m, "damping/m"))
-        if self.friction is not None and self.friction.active:
-            checks.append(("friction", math.sqrt(LUGRE_SIGMA0 / m) * 2.0,
-                           "LuGre sigma1/m = 2 sqrt(sigma0/m)"))
-        for key, lam, what in checks:
-            if lam * h > MAX_LAMBDA_H:
+        fr = self.friction
+        if fr is not None and fr.active:
+            sigma0, sigma1 = lugre_sigmas(fr.static, fr.stribeck_velocity)
+            checks.append(("friction.static", math.sqrt(sigma0 / m),
+                           "LuGre presliding mode sqrt(sigma0/m)"))
+            checks.append(("friction.static", sigma1 / m, "LuGre damping rate sigma1/m"))
+            # the bristle relaxation rate σ0|v|/g(v) at the valve's no-load speed: a stiff mode
+            # that RK4 only has to keep stable (z sits at its steady state at speed)
+            p = self.simulated_plant
+            v_nl = p.kt * p.u_max * math.sqrt(p.Ps - p.Pr) / p.A2
+            checks.append(("friction.coulomb", sigma0 * v_nl / fr.coulomb,
+                           "LuGre relaxation rate sigma0 v/Fc at the no-load speed", 2.0))
+        for key, lam, what, *bound in checks:
+            lim = bound[0] if bound else MAX_LAMBDA_H
+            if lam * h > lim:
                 raise ValueError(f"[{key}] {what} = {lam:.4g} 1/s times plant_step {h:g} s = "
-                                 f"{lam * h:.3g} > {MAX_LAMBDA_H}: the fixed-step RK4 would not "
-                                 f"resolve it; lower it or simulation.plant_step")
+                                 f"{lam * h:.3g} > {lim}: the fixed-step RK4 would not "
+                                 f"resolve it; change it or simulation.plant_step")
 
     @property
     def rig_sections(self) -> dict[str, Any]:

@@ -15,6 +15,7 @@ import numpy as np
 from ._io import write_json
 from ._paper import improvement
 from ._plots import plt, save
+from ._rig_study import rig_study
 from ._scenario import Scenario, load_scenario
 from ._simulate import prepare, simulate
 
@@ -295,6 +296,7 @@ STUDIES: dict[str, Callable[[Scenario, Path, Progress], dict[str, Any]]] = {
     "observers": observers,
     "alpha2": alpha2,
     "sensitivity": sensitivity,
+    "rig": rig_study,  # ehss._rig_study: the controllers on the ideal plant and on the rig
 }
 
 

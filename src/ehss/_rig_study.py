@@ -1,0 +1,297 @@
+"""``ehss study rig``: the paper's controllers on the ideal plant and on the rig.
+
+Every controller of the bundled ``rig`` scenario (C1, C2 with a measured velocity, C2d with a
+filtered difference of y, C3) runs on the ideal plant (the same scenario with every rig section
+removed: the paper's model) and on the rig; then with one rig effect at a time; then along
+sweeps of the sensor noise, the delay and the valve bandwidth.  Metrics: σ(e1), max|e1| after
+1 s, funnel exits, RMS u and the total variation of u per second (valve activity, chattering).
+Writes ``rig.md`` (made into docs/rig.md by ``ehss study rig --out docs``), ``rig.json`` and
+``rig/*.png|svg``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._scenario import Scenario, load_scenario
+from ._simulate import SimulationResult, prepare, simulate
+
+__all__ = ["rig_study"]
+
+Progress = Callable[[str], None]
+
+#: sweep values: factor on every noise level of [sensors], delay in samples, valve ω in rad/s
+NOISE_FACTORS = (0.0, 1.0, 3.0, 10.0)
+DELAYS = (0, 1, 2, 4, 8)
+VALVE_OMEGAS = (150.0, 300.0, 600.0, 1200.0)
+EFFECTS = ("valve", "friction", "end_stops", "sensors", "computation")
+COLORS = {"C1": "tab:blue", "C2": "tab:orange", "C2d": "tab:red", "C3": "tab:green"}
+
+
+def _ideal(rig: Scenario) -> Scenario:
+    return dataclasses.replace(rig, name="ideal", **dict.fromkeys(EFFECTS))
+
+
+def _only(rig: Scenario, effect: str) -> Scenario:
+    keep = {e: (getattr(rig, e) if e == effect else None) for e in EFFECTS}
+    return dataclasses.replace(rig, name=f"only {effect}", **keep)
+
+
+def _row(r: SimulationResult, duration: float) -> dict[str, Any]:
+    m = r.metrics
+    tv = m["tv_u"]
+    return {
+        "status": r.status,
+        "std_e1": m["std_e1"],
+        "std_e1_after_1s": m["std_e1_after_1s"],
+        "max_abs_e1_after_1s": m["max_abs_e1_after_1s"],
+        "funnel_exit_time": m["funnel_exit_time"],
+        "ppf_inside": m["ppf_inside"],
+        "rms_u": m["rms_u"],
+        "tv_u_per_s": tv / max(m["t_end"], 1e-12) if tv is not None else None,
+        "t_end": m["t_end"],
+        "cavitation_steps": m["cavitation_steps"],
+    }
+
+
+def _runs(sc: Scenario, names: list[str], log: bool = False) -> dict[str, SimulationResult]:
+    inputs = prepare(sc)
+    return {n: simulate(sc, n, inputs=inputs, log=log) for n in names}
+
+
+def _g(x: float | None, fmt: str = "{:.3e}") -> str:
+    return "—" if x is None else fmt.format(x)
+
+
+def _exit(row: dict[str, Any]) -> str:
+    t = row["funnel_exit_time"]
+    if row["status"] == "funnel_exit":
+        return f"stopped at {t:.3g} s"
+    return "none" if t is None else f"{t:.3g} s"
+
+
+def rig_study(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """Run the study on ``sc`` when it has rig sections, else on the bundled ``rig`` scenario;
+    write ``out/rig/`` figures and return the rows and the markdown."""
+    rig = sc if any(getattr(sc, e) is not None for e in EFFECTS) else load_scenario("rig")
+    missing = [e for e in EFFECTS if getattr(rig, e) is None]
+    if missing:
+        from ._scenario import ScenarioError
+
+        raise ScenarioError(f"{rig.name}: ehss study rig needs every rig section; missing "
+                            f"{', '.join(missing)}")
+    rig.require(("C1", "C2", "C3"), "ehss study rig")
+    names = list(rig.controllers)
+    T = rig.simulation.duration
+    tick("rig: ideal plant and rig")
+    ideal_runs = _runs(_ideal(rig), names, log=True)
+    rig_runs = _runs(rig, names, log=True)
+    rows: dict[str, Any] = {
+        "ideal": {n: _row(r, T) for n, r in ideal_runs.items()},
+        "rig": {n: _row(r, T) for n, r in rig_runs.items()},
+        "one_effect": {},
+        "noise": {}, "delay": {}, "valve_omega": {},
+    }
+    for effect in EFFECTS:
+        tick(f"rig: only {effect}")
+        rows["one_effect"][effect] = {n: _row(r, T) for n, r in
+                                      _runs(_only(rig, effect), names).items()}
+    assert rig.sensors is not None and rig.computation is not None and rig.valve is not None
+    for f in NOISE_FACTORS:
+        tick(f"rig: noise x{f:g}")
+        sens = dataclasses.replace(rig.sensors, position_noise=rig.sensors.position_noise * f,
+                                   pressure_noise=rig.sensors.pressure_noise * f,
+                                   velocity_noise=rig.sensors.velocity_noise * f)
+        rows["noise"][f"{f:g}"] = {n: _row(r, T) for n, r in
+                                   _runs(dataclasses.replace(rig, sensors=sens), names).items()}
+    for d in DELAYS:
+        tick(f"rig: delay {d}")
+        comp = dataclasses.replace(rig.computation, delay=d)
+        rows["delay"][str(d)] = {n: _row(r, T) for n, r in
+                                 _runs(dataclasses.replace(rig, computation=comp),
+                                       names).items()}
+    for w in VALVE_OMEGAS:
+        tick(f"rig: valve omega {w:g}")
+        valve = dataclasses.replace(rig.valve, omega=w)
+        rows["valve_omega"][f"{w:g}"] = {n: _row(r, T) for n, r in
+                                         _runs(dataclasses.replace(rig, valve=valve),
+                                               names).items()}
+    figures = _figures(out / "rig", ideal_runs, rig_runs, rows, names)
+    return {"rows": rows, "figures": [str(p.relative_to(out)) for p in figures],
+            "table": _markdown(rig, rows, names, out)}
+
+
+def _figures(d: Path, ideal: dict[str, SimulationResult], rig: dict[str, SimulationResult],
+             rows: dict[str, Any], names: list[str]) -> list[Path]:
+    from ._plots import plt, save
+
+    paths: list[Path] = []
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    for ax, runs, title in ((axes[0], ideal, "ideal plant (the paper's model)"),
+                            (axes[1], rig, "rig (valve, friction, stops, sensors, delay)")):
+        for n in names:
+            r = runs[n]
+            if n == "C3":
+                continue
+            ax.plot(r.time, r.error * 1e3, color=COLORS.get(n, "k"), lw=0.9,
+                    label=f"{n} ({r.status})")
+        ax.set_ylim(-1.0, 1.0)
+        ax.set_ylabel("e1 [mm]")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[1].set_xlabel("t [s]")
+    fig.suptitle("Tracking error e1 on the ideal plant and on the rig (C3, at ±80 mm, not shown)",
+                 fontsize=11)
+    paths += save(fig, d, "rig_error")
+
+    fig, axes = plt.subplots(len(names), 1, figsize=(11, 1.9 * len(names)), sharex=True)
+    for ax, n in zip(np.atleast_1d(axes), names, strict=True):
+        for runs, ls, lab in ((ideal, "-", "ideal"), (rig, "-", "rig")):
+            r = runs[n]
+            sl = (r.time >= 5.0) & (r.time <= 5.2)
+            ax.plot(r.time[sl], r.input[sl], lw=0.9, ls=ls,
+                    color="0.6" if lab == "ideal" else COLORS.get(n, "k"), label=lab)
+        ax.set_ylabel(f"{n}: u [V]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    np.atleast_1d(axes)[-1].set_xlabel("t [s] (a 0.2 s window, logged every 1 ms)")
+    fig.suptitle("Valve command u, ideal plant vs rig", fontsize=11)
+    paths += save(fig, d, "rig_input")
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    sweeps = (("noise", "noise level (× the rig's)", NOISE_FACTORS),
+              ("delay", "delay [samples]", DELAYS),
+              ("valve_omega", "valve ω [rad/s]", VALVE_OMEGAS))
+    for ax, (key, label, xs) in zip(axes, sweeps, strict=True):
+        for n in names:
+            if n == "C3":
+                continue
+            ys = [rows[key][f"{x:g}"][n]["max_abs_e1_after_1s"] for x in xs]
+            ok = [rows[key][f"{x:g}"][n]["status"] == "ok" for x in xs]
+            xv = [x for x, y in zip(xs, ys, strict=True) if y is not None]
+            yv = [y for y in ys if y is not None]
+            ax.plot(xv, np.array(yv) * 1e3, "-", color=COLORS.get(n, "k"), label=n)
+            bad = [x for x, o, y in zip(xs, ok, ys, strict=True) if not o and y is not None]
+            bady = [y * 1e3 for x, o, y in zip(xs, ok, ys, strict=True)
+                    if not o and y is not None]
+            ax.plot(bad, bady, "x", color=COLORS.get(n, "k"), ms=9)
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("max|e1|, t ≥ 1 s [mm]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle("Sweeps on the rig (× = the run stopped at the funnel's edge)", fontsize=11)
+    paths += save(fig, d, "rig_sweeps")
+    return [p for p in paths if p.suffix == ".png"]
+
+
+def _table(block: dict[str, dict[str, Any]], names: list[str], key_label: str,
+           keys: list[str]) -> list[str]:
+    lines = [f"| {key_label} | controller | status | σ(e1) [m] | max abs e1, t ≥ 1 s [m] | "
+             "funnel exit | RMS u [V] | TV(u) [V/s] |", "|---|---|---|---|---|---|---|---|"]
+    for k in keys:
+        for n in names:
+            r = block[k][n]
+            lines.append(f"| {k} | {n} | {r['status']} | {_g(r['std_e1'])} | "
+                         f"{_g(r['max_abs_e1_after_1s'])} | {_exit(r)} | "
+                         f"{_g(r['rms_u'], '{:.3f}')} | {_g(r['tv_u_per_s'], '{:.1f}')} |")
+    return lines
+
+
+def _claims(rows: dict[str, Any]) -> list[str]:
+    """The paper's claims, checked on the ideal plant and on the rig from the numbers."""
+    out = []
+    for where in ("ideal", "rig"):
+        r = rows[where]
+        c1, c2, c3 = r["C1"], r["C2"], r["C3"]
+        inside = c1["status"] == "ok" and bool(c1["ppf_inside"])
+        out.append(f"- *{where}*: C1 keeps e1 inside the prescribed funnel: "
+                   f"**{'yes' if inside else 'no'}** ({_exit(c1)}).")
+        if c1["status"] == "ok" and c2["status"] == "ok":
+            gain = 100 * (1 - c1["std_e1"] / c2["std_e1"])
+            out.append(f"- *{where}*: σ(e1) of C1 below C2's: "
+                       f"**{'yes' if gain > 0 else 'no'}** ({gain:+.1f} %).")
+        else:
+            out.append(f"- *{where}*: σ(e1) of C1 below C2's: **not comparable** "
+                       f"(C1 {c1['status']}, C2 {c2['status']}).")
+        if c1["status"] == "ok":
+            gain3 = 100 * (1 - c1["std_e1"] / c3["std_e1"])
+            out.append(f"- *{where}*: C1 far better than C3: **{'yes' if gain3 > 90 else 'no'}**"
+                       f" ({gain3:.1f} % lower σ(e1)).")
+    return out
+
+
+def _culprits(rows: dict[str, Any], names: list[str]) -> list[str]:
+    out = []
+    for n in names:
+        bad = [e for e in EFFECTS if rows["one_effect"][e][n]["status"] != "ok"]
+        if bad:
+            out.append(f"- {n} stops at the funnel's edge (or fails) with only: "
+                       f"{', '.join(bad)}.")
+    return out or ["- With one effect at a time every controller completes the run."]
+
+
+def _markdown(rig: Scenario, rows: dict[str, Any], names: list[str], out: Path) -> str:
+    s = rig
+    assert s.valve is not None and s.friction is not None and s.sensors is not None
+    assert s.computation is not None and s.end_stops is not None
+    lines = [
+        "# The paper's controllers on a realistic rig",
+        "",
+        f"Made by `ehss study rig --out {out}` (figures in `{out}/rig/`); scenario `rig` "
+        "(`ehss scenarios --show rig`, values and sources in docs/parameters.md): the paper's "
+        "trajectory (59), disturbances (58), plant and gains, plus "
+        f"a {s.valve.model.replace('_', '-')} servo valve (ω = {s.valve.omega:g} rad/s, "
+        f"ζ = {s.valve.zeta:g}, bias {s.valve.bias:g} V), LuGre friction "
+        f"(Fc = {s.friction.coulomb:g} N, Fs = {s.friction.static:g} N, "
+        f"vs = {s.friction.stribeck_velocity:g} m/s), end stops at {s.end_stops.lower:g} and "
+        f"{s.end_stops.upper:g} m, a {s.sensors.position_resolution * 1e6:g} µm encoder, "
+        f"pressure transducers (σ = {s.sensors.pressure_noise:g} Pa, "
+        f"{s.sensors.pressure_resolution:g} Pa steps), a velocity signal with "
+        f"σ = {s.sensors.velocity_noise:g} m/s (C2 only) and {s.computation.delay} sample(s) of "
+        "delay.  *Ideal* is the same scenario with every rig section removed (the paper's "
+        "model).  C2d is C2 with the velocity from a filtered difference of the measured y.  "
+        "Metrics use the true e1; TV(u) is the total variation of u per second (valve "
+        "activity: chattering).",
+        "",
+        "## Which of the paper's claims survive",
+        "",
+        *_claims(rows),
+        "",
+        "## Ideal plant vs rig",
+        "",
+        *_table({"ideal": rows["ideal"], "rig": rows["rig"]}, names, "plant", ["ideal", "rig"]),
+        "",
+        "![e1 on the ideal plant and on the rig](rig/rig_error.png)",
+        "",
+        "![u on the ideal plant and on the rig](rig/rig_input.png)",
+        "",
+        "## One rig effect at a time",
+        "",
+        *_culprits(rows, names),
+        "",
+        *_table(rows["one_effect"], names, "only", list(EFFECTS)),
+        "",
+        "## Sweeps on the rig",
+        "",
+        "![sweeps](rig/rig_sweeps.png)",
+        "",
+        "Sensor noise (every noise level of `[sensors]` times the factor; quantization kept):",
+        "",
+        *_table(rows["noise"], names, "noise ×", [f"{f:g}" for f in NOISE_FACTORS]),
+        "",
+        "Delay:",
+        "",
+        *_table(rows["delay"], names, "delay [samples]", [str(d) for d in DELAYS]),
+        "",
+        "Valve bandwidth:",
+        "",
+        *_table(rows["valve_omega"], names, "valve ω [rad/s]", [f"{w:g}" for w in VALVE_OMEGAS]),
+    ]
+    return "\n".join(lines)
