@@ -396,3 +396,16 @@ def test_noise_streams_are_spawned_without_mutating_the_seed_sequence():
     for i, child in enumerate(children):  # channel i is child i of SeedSequence.spawn
         assert np.array_equal(a[i], np.random.default_rng(child).standard_normal(100))
     assert not np.array_equal(a, sens.noise(100, np.random.SeedSequence(5, spawn_key=(18,))))
+
+
+def test_the_rig_scenario_without_its_sections_is_the_paper_scenario():
+    from ehss._rig_study import _ideal
+
+    rig = ehss.load_scenario("rig")
+    paper = ehss.load_scenario("paper")
+    ideal = _ideal(rig)
+    for name in ("C1", "C2", "C3"):
+        assert ideal.controllers[name] == paper.controllers[name]
+    assert ideal.plant == paper.plant and ideal.disturbance == paper.disturbance
+    assert ideal.reference == paper.reference and ideal.simulation == paper.simulation
+    assert ideal.initial == paper.initial

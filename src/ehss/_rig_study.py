@@ -33,13 +33,18 @@ EFFECTS = ("valve", "friction", "end_stops", "sensors", "computation")
 COLORS = {"C1": "tab:blue", "C2": "tab:orange", "C2d": "tab:red", "C3": "tab:green"}
 
 
+def _only(rig: Scenario, effect: str | None, name: str) -> Scenario:
+    """``rig`` with only the rig section ``effect`` kept (None: none, the paper's model)."""
+    def keep(e: str) -> Any:
+        return getattr(rig, e) if e == effect else None
+
+    return dataclasses.replace(rig, name=name, valve=keep("valve"), friction=keep("friction"),
+                               end_stops=keep("end_stops"), sensors=keep("sensors"),
+                               computation=keep("computation"))
+
+
 def _ideal(rig: Scenario) -> Scenario:
-    return dataclasses.replace(rig, name="ideal", **dict.fromkeys(EFFECTS))
-
-
-def _only(rig: Scenario, effect: str) -> Scenario:
-    keep = {e: (getattr(rig, e) if e == effect else None) for e in EFFECTS}
-    return dataclasses.replace(rig, name=f"only {effect}", **keep)
+    return _only(rig, None, "ideal")
 
 
 def _row(r: SimulationResult, duration: float) -> dict[str, Any]:
@@ -100,7 +105,8 @@ def rig_study(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
     for effect in EFFECTS:
         tick(f"rig: only {effect}")
         rows["one_effect"][effect] = {n: _row(r, T) for n, r in
-                                      _runs(_only(rig, effect), names).items()}
+                                      _runs(_only(rig, effect, f"only {effect}"),
+                                            names).items()}
     assert rig.sensors is not None and rig.computation is not None and rig.valve is not None
     for f in NOISE_FACTORS:
         tick(f"rig: noise x{f:g}")
@@ -139,7 +145,8 @@ def _figures(d: Path, ideal: dict[str, SimulationResult], rig: dict[str, Simulat
             if n == "C3":
                 continue
             ax.plot(r.time, r.error * 1e3, color=COLORS.get(n, "k"), lw=0.9,
-                    label=f"{n} ({r.status})")
+                    label=f"{n} ({r.status}" + (f" at {r.metrics['t_end']:.2g} s)"
+                                                if r.status != "ok" else ")"))
         ax.set_ylim(-1.0, 1.0)
         ax.set_ylabel("e1 [mm]")
         ax.set_title(title, fontsize=10)
@@ -155,6 +162,10 @@ def _figures(d: Path, ideal: dict[str, SimulationResult], rig: dict[str, Simulat
         for runs, ls, lab in ((ideal, "-", "ideal"), (rig, "-", "rig")):
             r = runs[n]
             sl = (r.time >= 5.0) & (r.time <= 5.2)
+            if not sl.any():
+                ax.text(0.02, 0.85, f"{lab}: {r.message.split(';')[0]}", transform=ax.transAxes,
+                        fontsize=8, color=COLORS.get(n, "k"))
+                continue
             ax.plot(r.time[sl], r.input[sl], lw=0.9, ls=ls,
                     color="0.6" if lab == "ideal" else COLORS.get(n, "k"), label=lab)
         ax.set_ylabel(f"{n}: u [V]")
@@ -181,6 +192,11 @@ def _figures(d: Path, ideal: dict[str, SimulationResult], rig: dict[str, Simulat
             bady = [y * 1e3 for x, o, y in zip(xs, ok, ys, strict=True)
                     if not o and y is not None]
             ax.plot(bad, bady, "x", color=COLORS.get(n, "k"), ms=9)
+        never = [n for n in names if n != "C3" and
+                 all(rows[key][f"{x:g}"][n]["status"] != "ok" for x in xs)]
+        if never:
+            ax.text(0.02, 0.02, f"{', '.join(never)}: stopped at the funnel's edge at every "
+                    "point (tables)", transform=ax.transAxes, fontsize=8)
         ax.set_yscale("log")
         ax.set_xlabel(label)
         ax.set_ylabel("max|e1|, t ≥ 1 s [mm]")
