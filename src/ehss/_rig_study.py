@@ -253,6 +253,36 @@ def _culprits(rows: dict[str, Any], names: list[str]) -> list[str]:
     return out or ["- With one effect at a time every controller completes the run."]
 
 
+def _degradation(rows: dict[str, Any], names: list[str]) -> list[str]:
+    """How each controller degrades from the ideal plant to the rig, from the numbers."""
+    out = []
+    for n in names:
+        i, r = rows["ideal"][n], rows["rig"][n]
+        if r["status"] != "ok":
+            out.append(f"- {n}: does not complete the rig run ({_exit(r)}; ideal: "
+                       f"{i['status']}).")
+            continue
+        a_i, a_r = i["max_abs_e1_after_1s"], r["max_abs_e1_after_1s"]
+        tv_i, tv_r = i["tv_u_per_s"], r["tv_u_per_s"]
+        out.append(f"- {n}: max|e1| after 1 s {_g(a_i)} → {_g(a_r)} m "
+                   f"(×{a_r / a_i:.3g}); valve activity TV(u) {tv_i:.3g} → {tv_r:.3g} V/s "
+                   f"(×{tv_r / tv_i:.3g}).")
+    for key, label, unit in (("noise", "noise ×", ""), ("delay", "delay", " samples"),
+                             ("valve_omega", "valve ω", " rad/s")):
+        for n in names:
+            if n == "C3":
+                continue
+            pts = rows[key]
+            worst_key = max(pts, key=lambda k, n=n: pts[k][n]["max_abs_e1_after_1s"] or 0.0)
+            w = pts[worst_key][n]
+            if w["max_abs_e1_after_1s"] is None:
+                continue
+            worst = _g(w["max_abs_e1_after_1s"])
+            out.append(f"- {n}, {label} sweep: worst max|e1| after 1 s {worst} m at {label} "
+                       f"{worst_key}{unit}; TV(u) there {w['tv_u_per_s']:.3g} V/s.")
+    return out
+
+
 def _markdown(rig: Scenario, rows: dict[str, Any], names: list[str], out: Path) -> str:
     s = rig
     assert s.valve is not None and s.friction is not None and s.sensors is not None
@@ -280,6 +310,10 @@ def _markdown(rig: Scenario, rows: dict[str, Any], names: list[str], out: Path) 
         "",
         *_claims(rows),
         "",
+        "## How each controller degrades",
+        "",
+        *_degradation(rows, names),
+        "",
         "## Ideal plant vs rig",
         "",
         *_table({"ideal": rows["ideal"], "rig": rows["rig"]}, names, "plant", ["ideal", "rig"]),
@@ -293,6 +327,33 @@ def _markdown(rig: Scenario, rows: dict[str, Any], names: list[str], out: Path) 
         *_culprits(rows, names),
         "",
         *_table(rows["one_effect"], names, "only", list(EFFECTS)),
+        "",
+        "## The rig's models",
+        "",
+        "- **Valve** (`[valve]`): the command u plus the null bias passes a symmetric dead band "
+        "(|u + bias| ≤ dead_band gives 0, beyond it the excess) and the ±u_max amplifier limit; "
+        "the spool follows it as τ ẋv = ui − xv or ẍv = ω²(ui − xv) − 2ζω ẋv, and the flows (7) "
+        "use xv limited to ±u_max (spool stroke).  Checked against the analytic step and "
+        "frequency responses (with the zero-order hold's e^{−jωTs/2} sinc factor).",
+        "- **Friction** (`[friction]`): LuGre (Canudas de Wit et al., IEEE TAC 40(3), 1995): "
+        "ż = v − σ0|v| z/g(v), F = σ0 z + σ1 e^{−(v/vs)²} ż, with the Stribeck curve "
+        "g(v) = Fc + (Fs − Fc) e^{−(v/vs)²}; σ0 = Fs/50 µm (presliding displacement), σ1 = Fs/vs. "
+        "Unlike a tanh-regularised Stribeck map it has a true stick phase: below breakaway the "
+        "bristle deflection settles and v → 0, without creep; it needs no switching logic, so "
+        "the fixed-step RK4 neither chatters nor drifts.  Measured: a stick–slip limit cycle "
+        "matches `solve_ivp` Radau (rtol 1e-12) to ≤ 1e-8 m in y with no extra velocity sign "
+        "changes, and the steady sliding force equals the Stribeck curve to 1e-9 "
+        "(`tests/test_rig.py`).",
+        "- **End stops** (`[end_stops]`): one-sided spring–damper contacts "
+        "F = max(k·p − c·ṗ, 0) on the penetration p; the scenario loader rejects a stiffness "
+        "the plant step cannot resolve (√(k/m)·h > 0.5), so an impact cannot diverge.",
+        "- **Cavitation**: with any plant effect enabled, a chamber pressure below 0 Pa "
+        "absolute (−101 325 Pa gauge) is set back to it after each plant step and counted "
+        "(`cavitation_steps` in metrics.json).  The paper's ideal model has no such bound.",
+        "- **Sensors** (`[sensors]`): white Gaussian noise per sample, then mid-tread "
+        "quantization q·floor(x/q + 1/2); one independent, seeded stream per channel.",
+        "- **Delay** (`[computation]`): the u computed at sample k reaches the valve at k + d; "
+        "u = 0 V for the first d samples, for every controller.",
         "",
         "## Sweeps on the rig",
         "",
