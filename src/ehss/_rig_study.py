@@ -273,7 +273,7 @@ def _degradation(rows: dict[str, Any], names: list[str]) -> list[str]:
             if n == "C3":
                 continue
             pts = rows[key]
-            worst_key = max(pts, key=lambda k, n=n: pts[k][n]["max_abs_e1_after_1s"] or 0.0)
+            worst_key = max(pts, key=lambda k: float(pts[k][n]["max_abs_e1_after_1s"] or 0.0))  # noqa: B023
             w = pts[worst_key][n]
             if w["max_abs_e1_after_1s"] is None:
                 continue
