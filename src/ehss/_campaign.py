@@ -291,7 +291,8 @@ def case_scenario(sc: Scenario, values: dict[str, float]) -> Scenario:
         init = dataclasses.replace(init, **initial)
     return dataclasses.replace(
         sc, true_plant=true_plant, initial=init, controllers=ctrls,
-        disturbance=dataclasses.replace(sc.disturbance, **dist) if dist else sc.disturbance)
+        disturbance=(dataclasses.replace(sc.disturbance, **dist)  # type: ignore[arg-type]
+                     if dist else sc.disturbance))
 
 
 _WORKER_CACHE: dict[str, tuple[Campaign, Scenario, Any]] = {}
@@ -406,8 +407,10 @@ class Store:
 
 
 def _fingerprint(camp: Campaign, sc: Scenario) -> str:
-    blob = json.dumps({"campaign": _ADAPTER.dump_python(camp, mode="json"),
-                       "scenario": sc.to_dict()}, sort_keys=True)
+    data = {"campaign": _ADAPTER.dump_python(camp, mode="json"), "scenario": sc.to_dict()}
+    if sc.input_files():  # a trajectory file's contents, not only its path
+        data["files"] = sc.input_files()
+    blob = json.dumps(data, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

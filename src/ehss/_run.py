@@ -25,8 +25,11 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
         "plant": asdict(scenario.plant),
         "true_plant": asdict(scenario.true_plant) if scenario.true_plant is not None else None,
         "initial_state": {"y": y, "v": v, "P1": P1, "P2": P2},
-        "reference": scenario.reference.expr,
-        "disturbance": asdict(scenario.disturbance),
+        "reference": scenario.reference_expression.text,
+        "disturbance": {**asdict(scenario.disturbance),
+                        "delta1": scenario.disturbance_expressions[0].text,
+                        "delta2": scenario.disturbance_expressions[1].text},
+        "input_files_sha256": scenario.input_files(),
         "integrator": "classical RK4, fixed step, input held between samples (ZOH)",
         "metrics_over": "every control sample from t = 0 to duration",
     }

@@ -13,14 +13,24 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import Field, Strict, TypeAdapter, ValidationError, model_validator
+import sympy as sp
+from pydantic import (
+    Field,
+    Strict,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 from pydantic.dataclasses import dataclass
 
 from ._controllers import ControllerConfig, PpfDesoRiseController
-from ._expressions import Expression, ExpressionError, parse_expression
-from ._params import CONFIG, Finite, Positive
+from ._expressions import Expression, ExpressionError, T, first_discontinuity, parse_expression
+from ._params import CONFIG, Finite, NonNegative, Positive
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
+from ._trajectory import SampledSignal, TrajectoryError, load_signals
 
 __all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "load_scenario"]
 
@@ -113,24 +123,61 @@ class InitialState:
     P2: Finite | None = None
 
 
+def _resolve(value: str | None, info: ValidationInfo) -> str | None:
+    """A file path made absolute: relative to the scenario file's folder (validation context
+    ``base_dir``), else to the current directory.  Absolute, the scenario can be replayed from
+    anywhere (campaign worst cases) and ``to_dict`` round-trips."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise ValueError("empty file name")
+    path = Path(value).expanduser()
+    if not path.is_absolute():
+        base = (info.context or {}).get("base_dir")
+        path = (Path(base) if base is not None else Path.cwd()) / path
+    return str(path.resolve())
+
+
 @dataclass(frozen=True, config=CONFIG)
 class ReferenceSpec:
-    """The reference trajectory x1d(t), m: an expression of ``t``."""
+    """The reference trajectory x1d(t), m: exactly one of an expression of ``t`` (``expr``)
+    or a CSV file of samples (``file``, columns ``t`` in s and ``x1d`` in m) interpolated by a
+    quintic spline (``smoothing``: RMS residual allowed, m; 0 interpolates)."""
 
-    expr: ExprText
+    expr: ExprText | None = None
+    file: Text | None = None
+    smoothing: NonNegative = 0.0
+
+    _file = field_validator("file")(_resolve)
+
+    @model_validator(mode="after")
+    def _one(self) -> ReferenceSpec:
+        if self.expr is None and self.file is None:
+            raise ValueError("[expr] missing required value (or give reference.file, a CSV "
+                             "file with the columns t, x1d)")
+        if self.expr is not None and self.file is not None:
+            raise ValueError("[file] give either reference.expr or reference.file, not both")
+        if self.expr is not None and self.smoothing:
+            raise ValueError("[smoothing] applies to reference.file only")
+        return self
 
 
 @dataclass(frozen=True, config=CONFIG)
 class DisturbanceSpec:
-    """Δ1 (N, force on the load) and Δ2 (N/s, matched), expressions of t, xd, xd_dot, xd_ddot.
+    """Δ1 (N, force on the load) and Δ2 (N/s, matched): expressions of t, xd, xd_dot, xd_ddot,
+    or columns ``delta1``, ``delta2`` of a CSV file (``file``, with ``t``; linear
+    interpolation).  A Δ given neither way is 0.
 
     ``delta1_scale`` and ``delta2_scale`` multiply them (amplitude studies, campaigns).
     """
 
-    delta1: ExprText = "0"
-    delta2: ExprText = "0"
+    delta1: ExprText | None = None
+    delta2: ExprText | None = None
+    file: Text | None = None
     delta1_scale: Finite = 1.0
     delta2_scale: Finite = 1.0
+
+    _file = field_validator("file")(_resolve)
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -149,14 +196,16 @@ class Scenario:
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
+        rkey = "reference.expr" if self.reference.file is None else "reference.file"
         try:
             self.reference_expression  # noqa: B018 - parse now, fail early
-        except ExpressionError as exc:
-            raise ValueError(f"[reference.expr] {exc}") from None
+        except (ExpressionError, TrajectoryError) as exc:
+            raise ValueError(f"[{rkey}] {exc}") from None
         try:
             self.disturbance_expressions  # noqa: B018
         except _DisturbanceError as exc:
             raise ValueError(f"[disturbance.{exc.key}] {exc.error}") from None
+        self._check_files()
         x0 = self.initial_state()
         lo_stroke, hi_stroke = self.simulated_plant.stroke_limits()
         if not lo_stroke < x0[0] < hi_stroke:
@@ -167,12 +216,25 @@ class Scenario:
                 raise ValueError(f"[initial.{key}] {key} = {val:g} Pa is outside "
                                  f"[Pr, Ps] = [{self.plant.Pr:g}, {self.plant.Ps:g}] Pa")
         tt = np.linspace(0.0, self.simulation.duration, 2001)
+        if self.reference.file is not None:  # the samples inside the run, and between them
+            sig = self.reference_expression.signals[_REF_SIGNAL]
+            assert isinstance(sig, SampledSignal)
+            ts = sig.t
+            tt = np.union1d(tt, ts[(ts >= 0.0) & (ts <= self.simulation.duration)])
         xd = self.reference_expression(tt)
         if not np.all(np.isfinite(xd)):
             bad = float(tt[~np.isfinite(xd)][0])
-            raise ValueError(f"[reference.expr] the reference is not finite at t = {bad:g} s")
+            raise ValueError(f"[{rkey}] the reference is not finite at t = {bad:g} s")
+        jump = first_discontinuity(self.reference_expression, 3, tt)
+        if jump is not None:
+            order, at = jump
+            raise ValueError(
+                f"[{rkey}] {_DERIVATIVE_NAMES[order]} jumps at t = {at:g} s, but the RISE law "
+                "needs x1d and its first three derivatives continuous (min, max, clip, abs, "
+                "sign and step are not smooth): write the move with smoothstep(t, t0, width), "
+                "which is C³ (docs/scenarios.md)")
         if xd.min() <= lo_stroke or xd.max() >= hi_stroke:
-            raise ValueError(f"[reference.expr] the reference spans {xd.min():g} .. "
+            raise ValueError(f"[{rkey}] the reference spans {xd.min():g} .. "
                              f"{xd.max():g} m, outside the stroke where both chamber volumes are "
                              f"positive ({lo_stroke:g} .. {hi_stroke:g} m)")
         e1_0 = x0[0] - float(xd[0])
@@ -187,22 +249,67 @@ class Scenario:
 
     @cached_property
     def reference_expression(self) -> Expression:
-        """x1d(t) (m) with exact derivatives."""
-        return parse_expression(self.reference.expr)
+        """x1d(t) (m) with exact derivatives (an expression), or the quintic spline of
+        ``reference.file`` with its derivatives (a signal ``x1d(t)`` of the expression)."""
+        if self.reference.file is None:
+            assert self.reference.expr is not None
+            return parse_expression(self.reference.expr)
+        sig = load_signals(self.reference.file, ("x1d",), 5, self.reference.smoothing)["x1d"]
+        return Expression(f"quintic spline of {self.reference.file}",
+                          sp.Function(_REF_SIGNAL)(T), {_REF_SIGNAL: sig})
 
     @cached_property
     def disturbance_expressions(self) -> tuple[Expression, Expression]:
-        """Δ1(t) (N) and Δ2(t) (N/s), with xd, xd_dot, xd_ddot substituted."""
+        """Δ1(t) (N) and Δ2(t) (N/s), with xd, xd_dot, xd_ddot substituted, or the linear
+        interpolation of the columns of ``disturbance.file``."""
         ref = self.reference_expression
         names = {"xd": ref.expr, "xd_dot": ref.derivative_expr(1),
                  "xd_ddot": ref.derivative_expr(2)}
+        cols = {}
+        if self.disturbance.file is not None:
+            try:
+                cols = load_signals(self.disturbance.file, ("delta1", "delta2"), 1)
+            except TrajectoryError as exc:
+                raise _DisturbanceError("file", exc) from None
         out = []
         for key in ("delta1", "delta2"):
+            text = getattr(self.disturbance, key)
+            if key in cols:
+                if text is not None:
+                    raise _DisturbanceError(key, ValueError(
+                        f"given both here and as column {key} of disturbance.file"))
+                out.append(Expression(f"linear interpolation of {key} in "
+                                      f"{self.disturbance.file}", sp.Function(key)(T),
+                                      {key: cols[key]}))
+                continue
             try:
-                out.append(parse_expression(getattr(self.disturbance, key), names))
+                out.append(parse_expression("0" if text is None else text, names, ref.signals))
             except ExpressionError as exc:
                 raise _DisturbanceError(key, exc) from None
         return out[0], out[1]
+
+    def input_files(self) -> dict[str, str]:
+        """The files the scenario reads (absolute paths) and the sha256 of their contents."""
+        out = {}
+        for e in (self.reference_expression, *self.disturbance_expressions):
+            for sig in e.signals.values():
+                if isinstance(sig, SampledSignal):
+                    out[sig.path] = sig.sha256
+        return out
+
+    def _check_files(self) -> None:
+        """The samples of every file cover the run, 0 … duration."""
+        T_end = self.simulation.duration
+        spans = [("reference.file", self.reference_expression)]
+        spans += [("disturbance.file", e) for e in self.disturbance_expressions]
+        for key, e in spans:
+            for sig in e.signals.values():
+                if not isinstance(sig, SampledSignal):
+                    continue
+                t0, t1 = sig.span
+                if t0 > 0.0 or t1 < T_end * (1 - 1e-12):
+                    raise ValueError(f"[{key}] {sig.path}: the samples cover t = {t0:g} .. "
+                                     f"{t1:g} s; the run needs 0 .. {T_end:g} s")
 
     @property
     def simulated_plant(self) -> PlantParameters:
@@ -277,6 +384,12 @@ class Scenario:
         return _ADAPTER.dump_python(self, mode="json")
 
 
+#: the undefined function of t that stands for a file reference in the sympy trees
+_REF_SIGNAL = "x1d"
+
+_DERIVATIVE_NAMES = ("x1d", "dx1d/dt", "d²x1d/dt²", "d³x1d/dt³")
+
+
 class _DisturbanceError(Exception):
     def __init__(self, key: str, error: Exception) -> None:
         self.key, self.error = key, error
@@ -315,10 +428,15 @@ def _format_error(exc: ValidationError) -> str:
     return f"{key}: {msg}"
 
 
-def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
-    """Validate plain data (as read from TOML) into a :class:`Scenario`."""
+def scenario_from_dict(data: dict[str, Any], source: str = "scenario",
+                       base_dir: str | Path | None = None) -> Scenario:
+    """Validate plain data (as read from TOML) into a :class:`Scenario`.
+
+    Relative file names (``reference.file``, ``disturbance.file``) are relative to
+    ``base_dir`` (default: the current directory).
+    """
     try:
-        return _ADAPTER.validate_python(data)
+        return _ADAPTER.validate_python(data, context={"base_dir": base_dir})
     except ValidationError as exc:
         raise ScenarioError(f"{source}: {_format_error(exc)}") from None
 
@@ -345,14 +463,16 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
                                 f"(bundled: {', '.join(bundled_scenarios())})")
         text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
         source = f"{name} (bundled)"
+        base: Path | None = None
     else:
         try:
             text = p.read_text("utf-8")
         except OSError as exc:
             raise ScenarioError(f"{p}: cannot read ({exc.strerror})") from None
         source = str(p)
+        base = p.resolve().parent
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: TOML syntax error: {exc}") from None
-    return scenario_from_dict(data, source)
+    return scenario_from_dict(data, source, base)
