@@ -35,6 +35,8 @@ def run(
     controller: Annotated[list[str] | None, typer.Option(
         "--controller", "-c", help="controller name in the scenario (repeatable; default all)")
     ] = None,
+    plot: Annotated[bool, typer.Option(
+        "--plot", help="also draw the figures of `ehss plot` into OUT/figures")] = False,
 ) -> None:
     """Simulate a scenario: writes OUT/metrics.json and OUT/NAME.csv per controller."""
     from ._run import run_scenario
@@ -46,11 +48,43 @@ def run(
         raise _fail(str(exc)) from None
     _warn_gains(sc, controller)
     try:
-        doc, _ = run_scenario(sc, controller, out)
+        doc, results = run_scenario(sc, controller, out)
     except KeyError as exc:
         raise _fail(str(exc.args[0])) from None
     _print_metrics(doc["controllers"])
     out_console.print(f"wrote {out}/metrics.json and {len(doc['controllers'])} CSV file(s)")
+    if plot:
+        from ._plots import run_figures
+
+        figs = [p for name, r in results.items() for p in run_figures(
+            r.data, name, r.status, sc.simulated_plant.u_max, out / "figures")]
+        out_console.print(f"wrote {len(figs) // 2} figure(s) to {out}/figures (PNG and SVG)",
+                          markup=False)
+
+
+@app.command()
+def plot(
+    directory: Annotated[Path, typer.Argument(
+        help="a run directory (metrics.json and NAME.csv or NAME.parquet per controller)")],
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", help="figure directory (default DIRECTORY/figures)")] = None,
+) -> None:
+    """Figures of a run directory, PNG and SVG per controller: tracking with a zoom, e1 with
+    the funnel, u with ±u_max and, where the controller has observers, estimates vs truth."""
+    from ._plots import RunDirectoryError, plot_run_directory
+
+    if out is not None and out.exists() and not out.is_dir():
+        raise _fail(f"--out {out}: exists and is not a directory")
+    try:
+        paths, missing = plot_run_directory(directory, out)
+    except RunDirectoryError as exc:
+        raise _fail(str(exc)) from None
+    for name in missing:
+        print(f"note: {name}: no time series ({name}.csv or {name}.parquet) in {directory}; "
+              "not plotted", file=sys.stderr)
+    target = out if out is not None else directory / "figures"
+    out_console.print(f"wrote {len(paths) // 2} figure(s) to {target} (PNG and SVG)",
+                      markup=False)
 
 
 def _warn_gains(sc: object, names: list[str] | None) -> None:

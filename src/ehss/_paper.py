@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ._io import write_csv, write_json
-from ._plots import paper_figures
+from ._plots import paper_captions, paper_figures
 from ._run import settings_of
 from ._scenario import Scenario, load_scenario
 from ._simulate import SimulationResult, prepare, simulate
@@ -85,7 +85,8 @@ def run_paper(
     figs = paper_figures(results, out / "figures")
     tick("figures")
     (out / "table2.md").write_text(table2(doc), encoding="utf-8")
-    (out / "report.md").write_text(report(doc, sc, figs, out), encoding="utf-8")
+    (out / "report.md").write_text(report(doc, sc, figs, out, paper_captions(results)),
+                                   encoding="utf-8")
     tick("table and report")
     return doc
 
@@ -147,8 +148,10 @@ def table2(doc: dict[str, Any]) -> str:
     return "\n".join(text)
 
 
-def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> str:
-    """One page for a researcher: scenario, parameters, table, figures, what agrees, what not."""
+def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path,
+           captions: dict[str, str] | None = None) -> str:
+    """One page for a researcher: scenario, parameters, table, figures (each with its caption
+    from ``captions``, by file stem), what agrees, what not."""
     c = doc["controllers"]
     imp, paper = doc["improvement_pct"], doc["paper"]
     zero = doc["variants"]["C1_observers_zero_init"]
@@ -157,7 +160,9 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> st
     p = s["plant"]
     c1 = sc.controllers["C1"]
     pngs = [f.relative_to(out).as_posix() for f in figs if f.suffix == ".png"]
-    fig_md = "\n".join(f"![{Path(x).stem}]({x})" for x in pngs)
+    caps = captions or {}
+    fig_md = "\n\n".join(f"![{Path(x).stem}]({x})\n\n{caps.get(Path(x).stem, '')}".rstrip()
+                         for x in pngs)
     params = ", ".join(f"{k} = {v:g}" for k, v in p.items())
     agree, differ = _claims(doc)
     lines = [
