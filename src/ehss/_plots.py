@@ -166,6 +166,7 @@ def _estimates_figure(d: Series, title: str) -> plt.Figure:
             a.text(0.99, 0.05, "no estimate (this controller has no observer)", ha="right",
                    transform=a.transAxes, fontsize=8)
         a.set_ylabel(ylabel)
+        a.ticklabel_format(axis="y", useOffset=False)
         a.grid(alpha=0.3)
         a.legend(loc="upper left", fontsize=8)
     axes[-1].set_xlabel("time t [s]")
