@@ -278,7 +278,7 @@ class Expression:
 
     text: str
     expr: sp.Expr
-    signals: Mapping[str, Signal] = field(default_factory=dict, repr=False)
+    signals: Mapping[str, Signal] = field(default_factory=dict, repr=False, hash=False)
     _derivs: dict[int, sp.Expr] = field(default_factory=dict, repr=False, compare=False)
 
     def derivative_expr(self, order: int) -> sp.Expr:

@@ -32,8 +32,15 @@ Series = Mapping[str, FloatArray]
 COLORS = {"C1": "tab:blue", "C2": "tab:orange", "C3": "tab:green"}
 TITLES = {"C1": "C1 PPF-DESOs-RISE", "C2": "C2 RISE", "C3": "C3 PI"}
 MM = 1e3  # plots in mm: the errors are small
-#: the paper's inset: the first second of the run
+#: the paper's inset: the first second of the run (a quarter of a run shorter than 4 s)
 T_ZOOM = 1.0
+
+
+def zoom_end(t: FloatArray) -> float:
+    """End of the zoom on the start of a run, s: ``T_ZOOM``, or a quarter of a shorter run (a
+    zoom must not repeat the full panel)."""
+    span = float(t[-1] - t[0]) if len(t) else 0.0
+    return min(T_ZOOM, 0.25 * span) if span > 0 else T_ZOOM
 #: the steady band of e1 is its largest |e1| over the last half of the run; the transient ends
 #: when |e1| last leaves ``SETTLE_FACTOR`` times that band
 SETTLE_FACTOR = 2.0
@@ -90,27 +97,29 @@ def _error_panels(axes: Any, d: Series, name: str, label: str, status: str) -> N
     t, e = d["t"], d["e1"]
     color = COLORS.get(name, "k")
     funnel = _finite(d["ppf_upper"]) and _finite(d["ppf_lower"])
-    for a, sl in ((axes[0], slice(None)), (axes[1], t <= T_ZOOM)):
+    tz = zoom_end(t)
+    for a, sl in ((axes[0], slice(None)), (axes[1], t <= tz)):
         a.plot(t[sl], e[sl] * MM, color=color, lw=1.2, label="e1")
         if funnel:
             a.plot(t[sl], d["ppf_upper"][sl] * MM, "k--", lw=0.9, label="funnel  ϑ̄·μ(t)")
             a.plot(t[sl], d["ppf_lower"][sl] * MM, "k:", lw=0.9, label="funnel  −ϑ_·μ(t)")
         a.set_ylabel("tracking error e1 [mm]")
     if funnel:  # the zoom's y range follows e1 when the funnel is far wider
-        sl = t <= T_ZOOM
+        sl = t <= tz
         if np.any(sl):
             lim = 1.3 * float(np.max(np.abs(e[sl]))) * MM
             axes[1].set_ylim(-max(lim, 1e-9), max(lim, 1e-9))
     axes[0].set_title(f"{label}: e1 over the run")
-    axes[1].set_title(f"zoom: first {T_ZOOM:g} s")
+    axes[1].set_title(f"zoom: first {tz:.3g} s")
     t_tr = transient_end(t, e)
     if len(axes) < 3:  # the caller left the panel out: no steady state to show
         pass
     elif t_tr is None:
         a = axes[2]
-        a.text(0.5, 0.5, "no steady state: |e1| in the second half of the run\nis as large "
-               "as at any time (nothing to show\nafter a transient)", ha="center",
-               va="center", transform=a.transAxes, fontsize=9)
+        why = (f"the run stopped at t = {t[-1]:.3g} s ({status})" if status != "ok" else
+               "|e1| in the second half of the run\nis as large as at any time")
+        a.text(0.5, 0.5, f"no steady state: {why}\n(nothing to show after a transient)",
+               ha="center", va="center", transform=a.transAxes, fontsize=9)
         a.set_title("after the transient: none")
         a.set_xticks([])
         a.set_yticks([])
@@ -190,19 +199,20 @@ def run_figures(d: Series, name: str, status: str, u_max: float, directory: Path
     color = COLORS.get(name, "tab:blue")
     at = fig.add_subplot(grid[0, 0:2])
     az = fig.add_subplot(grid[0, 2])
-    for a, sl in ((at, slice(None)), (az, t <= T_ZOOM)):
+    tz = zoom_end(t)
+    for a, sl in ((at, slice(None)), (az, t <= tz)):
         a.plot(t[sl], d["x1d"][sl] * MM, "k", lw=2.0, label="x1d (reference)")
         a.plot(t[sl], d["x1"][sl] * MM, color=color, lw=1.1, ls="--", label="x1 (position)")
         a.set_ylabel("position [mm]")
         a.set_xlabel("time t [s]")
         a.grid(alpha=0.3)
     at.set_title(f"{name}: position x1 against the reference x1d")
-    az.set_title(f"zoom: first {T_ZOOM:g} s")
+    az.set_title(f"zoom: first {tz:.3g} s")
     at.legend(fontsize=8)
     _error_panels([fig.add_subplot(grid[1, i]) for i in range(3)], d, name, name, status)
     au = fig.add_subplot(grid[2, 0:2])
     auz = fig.add_subplot(grid[2, 2])
-    for a, sl in ((au, slice(None)), (auz, t <= T_ZOOM)):
+    for a, sl in ((au, slice(None)), (auz, t <= tz)):
         a.plot(t[sl], d["u"][sl], color=color, lw=1.0, label="u")
         for s in (1, -1):
             a.axhline(s * u_max, color="r", ls="--", lw=0.9,
@@ -211,7 +221,7 @@ def run_figures(d: Series, name: str, status: str, u_max: float, directory: Path
         a.set_xlabel("time t [s]")
         a.grid(alpha=0.3)
     au.set_title(f"{name}: valve input")
-    auz.set_title(f"zoom: first {T_ZOOM:g} s")
+    auz.set_title(f"zoom: first {tz:.3g} s")
     au.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     paths = save(fig, directory, name)
@@ -347,10 +357,11 @@ def _inputs_figure(results: Mapping[str, SimulationResult]) -> plt.Figure:
     the difference u_C2 − u_C1 on its own scale (offset panel): C1 and C2 differ little."""
     fig, (ax, az, ad) = plt.subplots(1, 3, figsize=(15, 3.9),
                                      gridspec_kw={"width_ratios": [3, 2, 3]})
+    tz = zoom_end(next(iter(results.values())).time)
     for name in ("C1", "C2", "C3"):
         if name in results:
             r = results[name]
-            for a, sl in ((ax, slice(None)), (az, r.time <= T_ZOOM)):
+            for a, sl in ((ax, slice(None)), (az, r.time <= tz)):
                 a.plot(r.time[sl], r.input[sl], color=COLORS[name], label=TITLES[name],
                        **_STYLE[name])  # type: ignore[arg-type]
     if "C1" in results and "C2" in results:
@@ -364,7 +375,7 @@ def _inputs_figure(results: Mapping[str, SimulationResult]) -> plt.Figure:
         a.grid(alpha=0.3)
     ax.set_ylabel("valve input u [V]")
     ax.set_title("Fig. 7 counterpart: control inputs")
-    az.set_title(f"zoom: first {T_ZOOM:g} s")
+    az.set_title(f"zoom: first {tz:.3g} s")
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
@@ -376,13 +387,14 @@ def _tracking_figure(results: Mapping[str, SimulationResult]) -> plt.Figure:
     fig, (ax, az, ad) = plt.subplots(1, 3, figsize=(15, 3.9),
                                      gridspec_kw={"width_ratios": [3, 2, 3]})
     any_r = next(iter(results.values()))
-    for a, sl in ((ax, slice(None)), (az, any_r.time <= T_ZOOM)):
+    tz = zoom_end(any_r.time)
+    for a, sl in ((ax, slice(None)), (az, any_r.time <= tz)):
         a.plot(any_r.time[sl], any_r.reference[sl] * MM, "k", lw=3.0, alpha=0.35,
                label="x1d (reference)")
     for name in ("C1", "C2", "C3"):
         if name in results:
             r = results[name]
-            for a, sl in ((ax, slice(None)), (az, r.time <= T_ZOOM)):
+            for a, sl in ((ax, slice(None)), (az, r.time <= tz)):
                 a.plot(r.time[sl], r.position[sl] * MM, color=COLORS[name],
                        label=f"x1, {TITLES[name]}", **_STYLE[name])  # type: ignore[arg-type]
     starts = [transient_end(results[n].time, results[n].error) for n in ("C1", "C2")
@@ -403,7 +415,7 @@ def _tracking_figure(results: Mapping[str, SimulationResult]) -> plt.Figure:
         a.grid(alpha=0.3)
     ax.set_ylabel("position [mm]")
     ax.set_title("Position x1 against the reference x1d")
-    az.set_title(f"zoom: first {T_ZOOM:g} s")
+    az.set_title(f"zoom: first {tz:.3g} s")
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
@@ -423,6 +435,7 @@ def paper_captions(results: Mapping[str, SimulationResult]) -> dict[str, str]:
                 f"exceeds {SETTLE_FACTOR:g}× its largest value over the second half of the "
                 "run, on its own scale.")
 
+    tz = zoom_end(next(iter(results.values())).time)
     caps = {}
     for num, name in ((3, "C1"), (4, "C2"), (5, "C3")):
         if name not in results:
@@ -432,17 +445,17 @@ def paper_captions(results: Mapping[str, SimulationResult]) -> dict[str, str]:
         caps[f"fig{num}_error_{name}"] = (
             f"**Fig. {num} counterpart, {TITLES[name]}.** Left: the tracking error e1 over the "
             f"run with {own}, −ϑ_μ(t) … ϑ̄μ(t) (dashed, dotted). Middle: the first "
-            f"{T_ZOOM:g} s, scaled to e1 (the funnel's start is off scale). " + after(name))
+            f"{tz:.3g} s, scaled to e1 (the funnel's start is off scale). " + after(name))
     caps["fig6_deso_estimates"] = (
         "**Fig. 6 counterpart, C1.** Top: the velocity estimate x̂2 of ESO 1 against the plant's "
         "x2. Middle: ESO 1's m·x̂e1 against Δ1. Bottom: ESO 2's x̂e2 against Δ2. Grey, on the "
         "right axis: estimate − true.")
     caps["fig7_inputs"] = (
         "**Fig. 7 counterpart: the valve inputs.** Left: u of C1 (wide), C2 (dashed) and C3 "
-        f"over the run; middle: the first {T_ZOOM:g} s; right: u of C2 − u of C1, the two RISE "
+        f"over the run; middle: the first {tz:.3g} s; right: u of C2 − u of C1, the two RISE "
         "laws differ by this little.")
     caps["tracking"] = (
         "**Position against the reference.** Left: x1 of each controller and x1d over the run; "
-        f"middle: the first {T_ZOOM:g} s; right: x1 − x1d of C1 and C2 after both transients "
+        f"middle: the first {tz:.3g} s; right: x1 − x1d of C1 and C2 after both transients "
         "(where they would be indistinguishable at the stroke's scale).")
     return caps
