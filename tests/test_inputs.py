@@ -322,3 +322,21 @@ def test_cli_bad_reference_file_one_line_exit_2(tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "reference.file:" in lines[0] and "line 4" in lines[0], p.stderr
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_campaign_resume_key_follows_the_file_contents(tmp_path):
+    """An edited trajectory file must not be mixed with the results of the old one."""
+    import tomli_w
+
+    from ehss._campaign import _fingerprint, load_campaign
+
+    _sampled(tmp_path, 0.01, duration=2.0)
+    (tmp_path / "s.toml").write_bytes(tomli_w.dumps(scenario({"file": "traj.csv"})).encode())
+    (tmp_path / "c.toml").write_text(
+        'name = "c"\nscenario = "s.toml"\ncontrollers = ["C1"]\nsamples = 2\nseed = 1\n'
+        '[[uncertain]]\nparam = "plant.m"\ndist = "uniform"\npct = 10\n')
+    key = _fingerprint(*load_campaign(tmp_path / "c.toml"))
+    assert key == _fingerprint(*load_campaign(tmp_path / "c.toml"))
+    text = (tmp_path / "traj.csv").read_text().replace("\n0.01,", "\n0.0100000001,", 1)
+    (tmp_path / "traj.csv").write_text(text)
+    assert _fingerprint(*load_campaign(tmp_path / "c.toml")) != key
