@@ -187,6 +187,10 @@ def test_smoothing_spline_recovers_derivatives_of_noisy_samples(tmp_path):
     # interpolating noise of 1e-6 m at h = 10 ms gives a third derivative off by ~noise/h³
     assert err3[0.0] > 1.0
     assert err3[noise] < 1e-3 * err3[0.0]
+    # a bound far below the noise cannot be met: said in one line, not a silent approximation
+    with pytest.raises(ehss.ScenarioError, match=r"reference\.file: .*smoothing = 1e-09 m: no "
+                                                 r"smoothing spline of x1d meets the bound"):
+        ehss.scenario_from_dict(scenario({"file": str(path), "smoothing": 1e-9}, 20.0))
 
 
 def test_file_and_expression_reference_give_the_same_closed_loop(tmp_path):

@@ -14,7 +14,7 @@ Interpolation (scipy B-splines):
   trajectory.  A measured trajectory carries noise, which interpolation turns into a third
   derivative of order noise/h³; ``smoothing = σ`` (m) fits instead the smoothest quintic spline
   whose residuals have an RMS of at most σ (FITPACK's condition Σ (s(tᵢ) − xᵢ)² ≤ n σ²,
-  :func:`scipy.interpolate.make_splrep`): set it to the sensor's noise level.
+  :func:`scipy.interpolate.splrep`): set it to the sensor's noise level.
 - a disturbance, of which no derivative is needed, **linearly**: no overshoot, and a recorded
   step stays a step (as steep as the sampling).
 
@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import BSpline, make_interp_spline, make_splrep
+from scipy.interpolate import BSpline, make_interp_spline, splrep
 
 __all__ = ["SampledSignal", "TrajectoryError", "load_signals"]
 
@@ -153,7 +153,16 @@ def _load(path: str, _mtime_ns: int, _size: int, wanted: tuple[str, ...], degree
     out = {}
     for name, x in cols.items():
         if smoothing > 0:
-            spl = make_splrep(t, x, k=degree, s=len(t) * smoothing**2)
+            # FITPACK's curfit through splrep: the compiled code, about 30× faster than the
+            # pure-Python make_splrep on 2e5 samples
+            tck, _fp, ier, msg = splrep(t, x, k=degree, s=len(t) * smoothing**2,
+                                        full_output=True)
+            if ier > 0:
+                raise TrajectoryError(
+                    f"{p}: smoothing = {smoothing:g} m: no smoothing spline of {name} meets "
+                    f"the bound (FITPACK: {' '.join(str(msg).split())}); below the samples' "
+                    "noise, use 0 (interpolation) or the noise level")
+            spl = BSpline(*tck, extrapolate=False)
         else:
             spl = make_interp_spline(t, x, k=degree)
         spl.extrapolate = False
