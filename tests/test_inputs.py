@@ -248,6 +248,8 @@ BAD_FILES = [
     ("t,x1d\n0,0.05\n0.1,abc\n", "line 3: column x1d is 'abc', not a number"),
     ("t,y\n0,0.05\n", "needs the columns t and x1d (its header: t,y)"),
     ("t,x1d [mm]\n0,50\n", "column x1d is in [mm]; ehss reads SI [m]"),
+    ("t,x1d\ns,mm\n0,50\n", "column x1d is in [mm]; ehss reads SI [m]"),
+    ("t,x1d\ns,m\n0,0.05\n0.1,oops\n", "line 4: column x1d is 'oops', not a number"),
     ("", "empty"),
     ("t,x1d\n" + "".join(f"{k / 10},{0.05 + 0.05 * k}\n" for k in range(30)),
      "the reference spans"),
@@ -262,6 +264,15 @@ def test_bad_reference_files_rejected_in_one_line(tmp_path, text, message):
     msg = str(info.value)
     assert "\n" not in msg and msg.startswith("x.toml: reference.file: ")
     assert message in msg, msg
+
+
+def test_units_in_the_header_or_a_units_row(tmp_path):
+    t = np.linspace(0.0, 2.0, 41)
+    body = "".join(f"{float(a)!r},{0.05 + 0.01 * float(a)!r}\n" for a in t)
+    for head in ("t [s],x1d [m]\n", "t,x1d\ns,m\n", "t,x1d\n[s],[m]\n"):
+        (tmp_path / "traj.csv").write_text(head + body)
+        sc = ehss.scenario_from_dict(scenario({"file": "traj.csv"}), base_dir=tmp_path)
+        assert sc.reference_expression(np.array([1.0]))[0] == pytest.approx(0.06)
 
 
 def test_reference_keys(tmp_path):

@@ -1,7 +1,8 @@
 """Signals sampled in a file: a measured reference trajectory x1d(t) or disturbance Δ1, Δ2.
 
 A CSV file with a header row names its columns (``t`` in s and e.g. ``x1d`` in m; a unit in
-brackets after a name, ``x1d [m]``, is allowed and must be the SI unit).  Other columns are
+brackets after a name, ``x1d [m]``, or a row of units under the header is allowed and must be
+the SI unit).  Other columns are
 ignored, so the time series ``ehss run`` writes (columns ``t``, ``x1d``, ``delta1``, ``delta2``,
 …) can be read back.  Blank lines and lines starting with ``#`` are skipped.
 
@@ -119,6 +120,13 @@ def _read(path: Path, wanted: Sequence[str]) -> tuple[FloatArray, dict[str, Floa
         raise TrajectoryError(f"{path}: needs the columns t and {' and/or '.join(wanted)} "
                               f"(its header: {','.join(header)})")
     idx = {c: header.index(c) for c in have}
+    if len(rows) > 1 and not any(_is_number(cell) for cell in rows[1]):  # a units row
+        for c, j in idx.items():
+            unit = rows[1][j].strip().strip("[]") if j < len(rows[1]) else ""
+            if unit and unit != UNITS[c]:
+                raise TrajectoryError(f"{path}: column {c} is in [{unit}]; ehss reads SI "
+                                      f"[{UNITS[c]}]")
+        rows, lines = rows[:1] + rows[2:], lines[:1] + lines[2:]
     data = {c: np.empty(len(rows) - 1) for c in have}
     for r, (row, (lineno, _)) in enumerate(zip(rows[1:], lines[1:], strict=True)):
         for c, j in idx.items():
@@ -138,6 +146,14 @@ def _read(path: Path, wanted: Sequence[str]) -> tuple[FloatArray, dict[str, Floa
         raise TrajectoryError(f"{path}: line {lines[i + 1][0]}: t is not strictly increasing "
                               f"(t = {t[i]:g} s after {t[i - 1]:g} s)")
     return t, data
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
 
 
 @lru_cache(maxsize=32)
