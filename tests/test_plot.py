@@ -135,3 +135,14 @@ def test_paper_inputs_and_tracking_show_c2_apart_from_c1(paper_results):
     ys = _lines(fig.axes[2])
     assert len(ys) == 2 and np.max(np.abs(ys[0])) < 100  # µm scale, both controllers
     plt.close(fig)
+
+
+def test_plot_into_an_unwritable_place_one_line_exit_2(run_dir, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    p = ehss_cli("plot", str(run_dir), "--out", str(blocker / "figs"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "cannot write the figures" in lines[0], p.stderr
+    p = ehss_cli("plot", str(run_dir), "--out", str(blocker))
+    assert p.returncode == 2 and "exists and is not a directory" in p.stderr

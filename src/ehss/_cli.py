@@ -79,6 +79,9 @@ def plot(
         paths, missing = plot_run_directory(directory, out)
     except RunDirectoryError as exc:
         raise _fail(str(exc)) from None
+    except OSError as exc:
+        raise _fail(f"{exc.filename or out or directory}: cannot write the figures "
+                    f"({exc.strerror})") from None
     for name in missing:
         print(f"note: {name}: no time series ({name}.csv or {name}.parquet) in {directory}; "
               "not plotted", file=sys.stderr)
