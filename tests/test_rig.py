@@ -409,3 +409,24 @@ def test_the_rig_scenario_without_its_sections_is_the_paper_scenario():
     assert ideal.plant == paper.plant and ideal.disturbance == paper.disturbance
     assert ideal.reference == paper.reference and ideal.simulation == paper.simulation
     assert ideal.initial == paper.initial
+
+
+def test_paper_metrics_are_those_committed_in_docs_paper():
+    """The redesign (rig, registry, generated loops) leaves the paper run's numbers as
+    `ehss paper --out docs/paper` committed them (to 1e-12 relative)."""
+    import json
+    from pathlib import Path
+
+    doc = json.loads((Path(__file__).parents[1] / "docs/paper/metrics.json").read_text())
+    sc = ehss.load_scenario("paper")
+    inputs = ehss.prepare(sc)
+    for name, committed in doc["controllers"].items():
+        now = ehss.simulate(sc, name, inputs=inputs, log=False).metrics
+        checked = 0
+        for key, value in committed.items():
+            if isinstance(value, float) and key in now:
+                assert now[key] == pytest.approx(value, rel=1e-12, abs=1e-300), (name, key)
+                checked += 1
+            elif isinstance(value, bool | int | str) and key in now and key != "message":
+                assert now[key] == value, (name, key)
+        assert checked >= 10
