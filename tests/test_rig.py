@@ -430,3 +430,44 @@ def test_paper_metrics_are_those_committed_in_docs_paper():
             elif isinstance(value, bool | int | str) and key in now and key != "message":
                 assert now[key] == value, (name, key)
         assert checked >= 10
+
+
+def test_campaign_cases_get_their_own_reproducible_noise(tmp_path):
+    import tomllib
+    from importlib import resources
+
+    import pandas as pd
+    import tomli_w
+
+    from ehss._campaign import run_campaign
+
+    sc = tomllib.loads((resources.files("ehss") / "scenarios" / "rig.toml").read_text())
+    sc["simulation"]["duration"] = 0.3
+    sc["sensors"]["position_noise"] = 2e-6
+    (tmp_path / "rig-short.toml").write_text(tomli_w.dumps(sc))
+    camp = {"name": "noise", "scenario": "rig-short.toml", "controllers": ["C2", "C3"],
+            "samples": 3, "seed": 5, "batch": 1,
+            "sweep": [{"param": "controllers.C3.kp", "values": [10.0]}]}
+    (tmp_path / "c.toml").write_text(tomli_w.dumps(camp))
+    tables = []
+    for run in ("a", "b"):
+        run_campaign(tmp_path / "c.toml", tmp_path / run, workers=0)
+        tables.append(pd.read_parquet(tmp_path / run / "results.parquet")
+                      .sort_values(["case", "controller"]).reset_index(drop=True))
+    assert tables[0]["std_e1"].tolist() == tables[1]["std_e1"].tolist()  # bit for bit
+    c2 = tables[0][tables[0]["controller"] == "C2"]["std_e1"]
+    assert c2.nunique() == 3  # the same parameters, a different noise per case
+
+
+def test_ehss_run_rig_writes_the_rig_columns(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "PYTHONPATH": str(Path(ehss.__file__).parents[1])}
+    p = subprocess.run([sys.executable, "-m", "ehss", "run", "rig", "--out", str(tmp_path),
+                        "-c", "C2d"], capture_output=True, text=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stderr
+    header = (tmp_path / "C2d.csv").read_text().splitlines()[0].split(",")
+    assert header[-5:] == ["xv", "friction", "y_meas", "P1_meas", "P2_meas"]
