@@ -30,7 +30,8 @@ NOISE_FACTORS = (0.0, 1.0, 3.0, 10.0)
 DELAYS = (0, 1, 2, 4, 8)
 VALVE_OMEGAS = (150.0, 300.0, 600.0, 1200.0)
 EFFECTS = ("valve", "friction", "end_stops", "sensors", "computation")
-COLORS = {"C1": "tab:blue", "C2": "tab:orange", "C2d": "tab:red", "C3": "tab:green"}
+COLORS = {"C1": "tab:blue", "C1v": "tab:purple", "C2": "tab:orange", "C2d": "tab:red",
+          "C3": "tab:green"}
 
 
 def _only(rig: Scenario, effect: str | None, name: str) -> Scenario:
@@ -232,7 +233,8 @@ def _claims(rows: dict[str, Any]) -> list[str]:
         if c1["status"] == "ok" and c2["status"] == "ok":
             gain = 100 * (1 - c1["std_e1"] / c2["std_e1"])
             out.append(f"- *{where}*: σ(e1) of C1 below C2's: "
-                       f"**{'yes' if gain > 0 else 'no'}** ({gain:+.1f} %).")
+                       f"**{'yes' if gain > 0 else 'no'}** ({abs(gain):.1f} % "
+                       f"{'below' if gain > 0 else 'above'}; the paper: 52.7 % below).")
         else:
             out.append(f"- *{where}*: σ(e1) of C1 below C2's: **not comparable** "
                        f"(C1 {c1['status']}, C2 {c2['status']}).")
@@ -240,6 +242,15 @@ def _claims(rows: dict[str, Any]) -> list[str]:
             gain3 = 100 * (1 - c1["std_e1"] / c3["std_e1"])
             out.append(f"- *{where}*: C1 far better than C3: **{'yes' if gain3 > 90 else 'no'}**"
                        f" ({gain3:.1f} % lower σ(e1)).")
+        for n, v in r.items():  # C1's variants (C1v: a velocity signal instead of ESO 1's x̂2)
+            if n.startswith("C1") and n != "C1":
+                ok = v["status"] == "ok" and bool(v["ppf_inside"])
+                vs = ""
+                if v["status"] == "ok" and c2["status"] == "ok":
+                    g = 100 * (1 - v["std_e1"] / c2["std_e1"])
+                    vs = f", σ(e1) {abs(g):.1f} % {'below' if g > 0 else 'above'} C2's"
+                out.append(f"- *{where}*: {n} keeps e1 inside the funnel: "
+                           f"**{'yes' if ok else 'no'}** ({_exit(v)}{vs}).")
     return out
 
 
@@ -300,9 +311,11 @@ def _markdown(rig: Scenario, rows: dict[str, Any], names: list[str], out: Path) 
         f"{s.end_stops.upper:g} m, a {s.sensors.position_resolution * 1e6:g} µm encoder, "
         f"pressure transducers (σ = {s.sensors.pressure_noise:g} Pa, "
         f"{s.sensors.pressure_resolution:g} Pa steps), a velocity signal with "
-        f"σ = {s.sensors.velocity_noise:g} m/s (C2 only) and {s.computation.delay} sample(s) of "
-        "delay.  *Ideal* is the same scenario with every rig section removed (the paper's "
-        "model).  C2d is C2 with the velocity from a filtered difference of the measured y.  "
+        f"σ = {s.sensors.velocity_noise:g} m/s (read by C1v and C2) and "
+        f"{s.computation.delay} sample(s) of delay.  *Ideal* is the same scenario with every "
+        "rig section removed (the paper's model).  C1v is C1 reading the velocity signal "
+        "instead of ESO 1's estimate x̂2; C2d "
+        "is C2 with the velocity from a filtered difference of the measured y.  "
         "Metrics use the true e1; TV(u) is the total variation of u per second (valve "
         "activity: chattering).",
         "",
