@@ -21,6 +21,7 @@ import inspect
 import os
 import sys
 import tempfile
+import threading
 import types
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ from . import _jit, _kernel
 __all__ = ["compiled"]
 
 _LOADED: dict[Any, types.ModuleType | types.SimpleNamespace] = {}
+_LOCK = threading.Lock()
 
 _STEP_AT = '''
 @njit(cache={cache}, nogil=True)
@@ -52,8 +54,11 @@ def compiled(step: Any) -> Any:
     """The module holding ``closed_loop`` and ``step_at`` compiled for ``step``."""
     mod = _LOADED.get(step)
     if mod is None:
-        mod = _build(step)
-        _LOADED[step] = mod
+        with _LOCK:  # threads of simulate_batch: one build per step
+            mod = _LOADED.get(step)
+            if mod is None:
+                mod = _build(step)
+                _LOADED[step] = mod
     return mod
 
 
