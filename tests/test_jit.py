@@ -33,3 +33,26 @@ def test_digest_changes_with_any_kernel_module(tmp_path, monkeypatch):
     path = tmp_path / "_controllers.py"  # a module the closed loop inlines
     path.write_text(path.read_text() + "\n# edited\n")
     assert _jit._digest() != before
+
+
+def test_a_generated_loop_is_loaded_from_the_cache_by_the_next_process():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import ehss
+
+    code = ("import dataclasses, ehss\n"
+            "from ehss._loops import compiled\n"
+            "from ehss._pi import pi_step\n"
+            "sc = ehss.load_scenario('paper')\n"
+            "sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, "
+            "duration=0.01))\n"
+            "ehss.simulate(sc, 'C3')\n"
+            "print(len(compiled(pi_step).closed_loop.stats.cache_hits))\n")
+    env = {**os.environ, "PYTHONPATH": str(Path(ehss.__file__).parents[1])}
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env=env, timeout=600) for _ in range(2)]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr
+    assert int(runs[1].stdout.split()[-1]) == 1  # the second process compiled nothing
