@@ -116,7 +116,8 @@ def paper(
 @app.command()
 def study(
     name: Annotated[str, typer.Argument(
-        help="convergence | observers | alpha2 | sensitivity | all")],
+        help="convergence | observers | alpha2 | sensitivity | initial_error | variants | all "
+             "(all but inverse) | inverse (the search for the paper's numbers, ~10 min)")],
     out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path(
         "out/study"),
     scenario: Annotated[str, typer.Option(help="base scenario")] = "paper",

@@ -26,9 +26,24 @@ def improvement(sigma_other: float | None, sigma_c1: float | None) -> float | No
     return (sigma_other - sigma_c1) / sigma_other * 100.0
 
 
-def _variant(scenario: Scenario, **changes: Any) -> Scenario:
-    c1 = dataclasses.replace(scenario.controllers["C1"], **changes)
-    return dataclasses.replace(scenario, controllers={"C1": c1})
+def _variant(scenario: Scenario, name: str = "C1", **changes: Any) -> Scenario:
+    c = dataclasses.replace(scenario.controllers[name], **changes)
+    return dataclasses.replace(scenario, controllers={name: c})
+
+
+#: C2 as the comparison may be run (keys of RiseController); the first is the bundled C2
+C2_VARIANTS: dict[str, dict[str, Any]] = {
+    "C2 (bundled: measured velocity, filtered-difference α̇2)": {},
+    "C2 with the analytic α̇2 (biased by Δ1/m; ehss 0.1.0 before issue 8)": {
+        "alpha2_dot": "analytic"},
+    "C2 started like C1 (α2s2(0) = x3(0))": {"integral_init": "rest"},
+    "C2 with a filtered-difference velocity (no velocity sensor)": {
+        "velocity": "filtered_difference"},
+}
+
+#: the metric definitions of the comparison table (metrics.json keys)
+COMPARISON_METRICS = ("std_e1", "std_e1_after_0.5s", "std_e1_after_1s", "std_e1_after_5s",
+                      "mean_abs_e1", "std_abs_e1", "max_abs_e1_after_1s")
 
 
 def run_paper(
@@ -58,6 +73,15 @@ def run_paper(
     # the open choice that decides whether C1 works with the paper's gains
     zero = simulate(_variant(sc, observer_init="zero"), "C1", inputs=inputs)
     tick("simulated C1 with zero-initialised observers")
+    # the corrected comparison beside the headline: C1 against each C2 variant, every metric
+    c2v = {label: (simulate(_variant(sc, "C2", **kw), "C2", inputs=inputs, log=False).metrics
+                   if kw else results["C2"].metrics) for label, kw in C2_VARIANTS.items()}
+    tick("simulated the C2 variants")
+    m1 = results["C1"].metrics
+    comparisons = {label: {k: (improvement(m[k], m1[k]) if m["status"] == "ok" else None)
+                           for k in COMPARISON_METRICS} for label, m in c2v.items()}
+    comparisons["C3"] = {k: improvement(results["C3"].metrics[k], m1[k])
+                         for k in COMPARISON_METRICS}
     tinputs = prepare(tsc)
     tuned_res = {n: simulate(tsc, n, inputs=tinputs, log=False) for n in ("C1", "C2")}
     tick("simulated the tuned configuration")
@@ -77,6 +101,8 @@ def run_paper(
             "C1_tuned": tuned_res["C1"].metrics,
             "C2_tuned_gains": tuned_res["C2"].metrics,
         },
+        "comparisons_pct": comparisons,
+        "c2_variants": {label: m for label, m in c2v.items()},
         "tuned_scenario": tsc.name,
         "zero_init_min_delta2_hat": float(min(zero.delta2_estimate, default=0.0)),
         "pi_crossover_rad_s": _pi_crossover(sc),
@@ -143,14 +169,35 @@ def table2(doc: dict[str, Any]) -> str:
             f"| C1 vs C2 | {_pct(imp['C1_vs_C2'])} | {_pct(imp1['C1_vs_C2'])} | "
             f"{paper['C1_vs_C2']:.2f} % |",
             f"| C1 vs C3 | {_pct(imp['C1_vs_C3'])} | {_pct(imp1['C1_vs_C3'])} | "
-            f"{paper['C1_vs_C3']:.2f} % |", ""]
+            f"{paper['C1_vs_C3']:.2f} % |", "",
+            *comparison_table(doc)]
     return "\n".join(text)
+
+
+def comparison_table(doc: dict[str, Any]) -> list[str]:
+    """C1's improvement over each C2 variant and C3 under each metric definition."""
+    comp = doc.get("comparisons_pct") or {}
+    if not comp:
+        return []
+    keys = list(next(iter(comp.values())))
+    lines = ["## The comparison corrected: C1 against each C2 variant, each metric", "",
+             "(m_other − m_C1)/m_other for the metric m of each column (metrics.json keys; "
+             "`_after_<t0>s`: over t ≥ t0).  The first row is the headline's C2.", "",
+             "| C1 vs | " + " | ".join(f"`{k}`" for k in keys) + " |",
+             "|---" * (1 + len(keys)) + "|"]
+    for label, row in comp.items():
+        lines.append(f"| {label} | " + " | ".join(_pct(row[k]) for k in keys) + " |")
+    lines.append("")
+    return lines
 
 
 def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> str:
     """One page for a researcher: scenario, parameters, table, figures, what agrees, what not."""
     c = doc["controllers"]
-    imp, paper = doc["improvement_pct"], doc["paper"]
+    imp, imp1, paper = doc["improvement_pct"], doc["improvement_pct_after_1s"], doc["paper"]
+    comp = list(doc["comparisons_pct"].values())
+    comp_biased, comp_rest = comp[1]["std_e1"], comp[2]["std_e1"]
+    c2t = doc["variants"]["C2_tuned_gains"]["std_e1_after_1s"]
     zero = doc["variants"]["C1_observers_zero_init"]
     tuned = doc["variants"]["C1_tuned"]
     s = doc["settings"]
@@ -200,11 +247,14 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> st
         *differ,
         f"- **C1 vs C2 is {_pct(imp['C1_vs_C2'])}, not {paper['C1_vs_C2']:.2f} %.** σ over the "
         "run is dominated by the first ~0.3 s, where both controllers remove the initial error "
-        "of 0.02 m with the same backstepping gains; near ζ = 0 the PPF's ħ cancels in α2 (38), "
-        "so the PPF changes the transient little.  After the transient the two differ more, but "
-        "C2 uses the plant's true velocity.  The plant parameters behind the paper's number "
-        "(Table 1) are lost; `docs/reproduction.md` shows the improvement stays far from 53 % "
-        "over plausible kt, βe, m, B.",
+        "of 0.02 m with the same backstepping gains and a saturated valve; near ζ = 0 the PPF's "
+        "ħ cancels in α2 (38), so the PPF changes the transient little.  After the first second "
+        f"C2 is better ({_pct(imp1['C1_vs_C2'])}): the PPF divides the β1 sign term of α2 by "
+        "ħ ≈ 1/μ and ESO 1's velocity estimate lags, while C2 uses the plant's velocity.  The "
+        "table above gives C1 against each C2 variant and metric: with the analytic α̇2 that "
+        f"ehss 0.1.0 gave C2 (biased by Δ1/m) it is {_pct(comp_biased)}, with C2 started like "
+        f"C1 {_pct(comp_rest)}.  `docs/reproduction.md` shows under which unknowns (initial "
+        "error, metric, plant) the paper's numbers are reached.",
         f"- **C1 vs C3 is {_pct(imp['C1_vs_C3'])}, above the paper's {paper['C1_vs_C3']:.2f} %.** "
         "With kp = 10 V/m the PI loop on our plant crosses over near kp·kv = "
         f"{doc['pi_crossover_rad_s']:.2g} "
@@ -222,8 +272,10 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> st
         f"σ(e1) after 1 s to {_f(tuned['std_e1_after_1s'])} m (paper gains: "
         f"{_f(c['C1']['std_e1_after_1s'])} m): the paper's z3 loop (double pole at −10 rad/s) "
         "is the bottleneck after the transient.  C2 with the same k3, kr2 reaches "
-        f"{_f(doc['variants']['C2_tuned_gains']['std_e1_after_1s'])} m: with the true velocity, "
-        "RISE alone is better still once the transient is over.",
+        f"{_f(c2t)} m: "
+        + ("with the true velocity, RISE alone is better still once the transient is over."
+           if c2t is not None and tuned["std_e1_after_1s"] is not None
+           and c2t < tuned["std_e1_after_1s"] else "the tuned C1 is better after the transient."),
         "",
     ]
     return "\n".join(lines)
@@ -242,8 +294,11 @@ def _claims(doc: dict[str, Any]) -> tuple[list[str], list[str]]:
         "Fig. 3).")
     better2 = (imp["C1_vs_C2"] or 0) > 0
     (holds if better2 else fails).append(
-        f"- C1 has a smaller σ(e1) than C2: {better2} ({_pct(imp['C1_vs_C2'])} over the run, "
-        f"{_pct(imp1['C1_vs_C2'])} after the first second).")
+        f"- C1 has a smaller σ(e1) than C2 over the run: {better2} ({_pct(imp['C1_vs_C2'])}).")
+    better2_1 = (imp1["C1_vs_C2"] or 0) > 0
+    (holds if better2_1 else fails).append(
+        f"- C1 has a smaller σ(e1) than C2 after the first second: {better2_1} "
+        f"({_pct(imp1['C1_vs_C2'])}).")
     better3 = (imp["C1_vs_C3"] or 0) > 0
     (holds if better3 else fails).append(
         f"- C1 has a much smaller σ(e1) than C3: {better3} ({_pct(imp['C1_vs_C3'])}; paper "

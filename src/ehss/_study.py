@@ -230,12 +230,24 @@ def _g(x: float | None, fmt: str = "{:.4e}") -> str:
     return "—" if x is None else fmt.format(x)
 
 
+#: one parameter at a time over the plausible ranges of ``ehss._inverse.UNKNOWNS`` (sources
+#: there); ``V0_scale`` multiplies V01 and V02 together
 SENSITIVITY: dict[str, list[float]] = {
-    "kt": [0.5e-8, 0.75e-8, 1.0e-8, 1.5e-8, 2.0e-8],
-    "beta_e": [3e8, 5e8, 7e8, 1.0e9, 1.4e9],
-    "m": [20.0, 40.0, 80.0, 160.0, 300.0],
-    "B": [40.0, 80.0, 200.0, 500.0, 1000.0],
+    "kt": [0.3e-8, 0.5e-8, 0.75e-8, 1.0e-8, 1.5e-8, 2.0e-8, 3.0e-8],
+    "beta_e": [2e8, 3e8, 5e8, 7e8, 1.0e9, 1.6e9],
+    "m": [5.0, 10.0, 20.0, 40.0, 80.0, 160.0, 300.0],
+    "B": [20.0, 40.0, 80.0, 200.0, 500.0, 1000.0, 2000.0],
+    "V0_scale": [0.5, 0.75, 1.0, 1.5, 2.0, 3.0],
+    "Ps": [3e6, 5e6, 7e6, 10e6, 14e6, 21e6],
 }
+_LABELS = {"kt": "kt [m³/(s·V·√Pa)]", "beta_e": "βe [Pa]", "m": "m [kg]", "B": "B [N·s/m]",
+           "V0_scale": "factor on V01, V02", "Ps": "Ps [Pa]"}
+
+
+def _plant_with(plant: Any, key: str, val: float) -> Any:
+    if key == "V0_scale":
+        return dataclasses.replace(plant, V01=plant.V01 * val, V02=plant.V02 * val)
+    return dataclasses.replace(plant, **{key: val})
 
 
 def sensitivity(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
@@ -247,7 +259,7 @@ def sensitivity(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
     rows = []
     for key, values in SENSITIVITY.items():
         for val in values:
-            plant = dataclasses.replace(sc.plant, **{key: val})
+            plant = _plant_with(sc.plant, key, val)
             m = _sigmas(dataclasses.replace(sc, plant=plant))
             s = {n: m[n]["std_e1"] if m[n]["status"] == "ok" else None for n in m}
             rows.append({"parameter": key, "value": val,
@@ -256,7 +268,8 @@ def sensitivity(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
                          "C1_vs_C2": improvement(s["C2"], s["C1"]),
                          "C1_vs_C3": improvement(s["C3"], s["C1"])})
         tick(f"sensitivity {key}")
-    fig, axes = plt.subplots(1, 4, figsize=(15, 3.6), sharey=True)
+    fig, axes2 = plt.subplots(2, 3, figsize=(14, 7), sharey=True)
+    axes = axes2.ravel()
     for ax, key in zip(axes, SENSITIVITY, strict=True):
         rs = [r for r in rows if r["parameter"] == key]
         x = [r["value"] for r in rs]
@@ -266,11 +279,11 @@ def sensitivity(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
                     label="C1 vs C3")
         ax.axhline(52.74, color="tab:blue", ls=":", lw=1)
         ax.axhline(96.97, color="tab:orange", ls=":", lw=1)
-        ax.axvline(getattr(sc.plant, key), color="0.5", lw=0.8)
-        ax.set_xlabel({"kt": "kt [m³/(s·V·√Pa)]", "beta_e": "βe [Pa]", "m": "m [kg]",
-                       "B": "B [N·s/m]"}[key])
+        ax.axvline(1.0 if key == "V0_scale" else getattr(sc.plant, key), color="0.5", lw=0.8)
+        ax.set_xlabel(_LABELS[key])
         ax.grid(alpha=0.3, which="both")
-    axes[0].set_ylabel("improvement of σ(e1) [%]")
+    for ax in axes2[:, 0]:
+        ax.set_ylabel("improvement of σ(e1) [%]")
     axes[0].legend(fontsize=8)
     fig.suptitle("Sensitivity of the improvements to the lost plant parameters "
                  "(dotted: the paper's 52.74 % and 96.97 %; grey: default)")
@@ -286,8 +299,145 @@ def sensitivity(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
     return {"rows": rows, "table": "\n".join(lines)}
 
 
+#: e1(0) of the initial-error study, m (the bundled scenario starts at −0.02 m)
+INITIAL_ERRORS = [0.0, -0.001, -0.002, -0.005, -0.01, -0.015, -0.02]
+
+#: the C2 variants compared (keys of RiseController); "fair" is the default
+C2_STUDY: list[tuple[str, dict[str, Any]]] = [
+    ("fair (measured v, filtered-difference α̇2)", {}),
+    ("biased (analytic α̇2, model acceleration)", {"alpha2_dot": "analytic"}),
+    ("rest start (α2s2(0) = x3(0))", {"integral_init": "rest"}),
+    ("filtered-difference velocity", {"velocity": "filtered_difference"}),
+]
+
+
+def _start_at(sc: Scenario, e1_0: float) -> Scenario:
+    x1d0 = float(sc.reference_expression(np.zeros(1), 0)[0])
+    return dataclasses.replace(sc, initial=dataclasses.replace(sc.initial, y=x1d0 + e1_0,
+                                                               P1=None, P2=None))
+
+
+def _early_variance_share(e: np.ndarray, t: np.ndarray, t1: float = 0.5) -> float:
+    d = (e - e.mean()) ** 2
+    return float(d[t < t1].sum() / d.sum())
+
+
+def initial_error(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """C1 vs each C2 variant and C3 as the initial error e1(0) goes from 0 to −20 mm."""
+    rows = []
+    inputs = prepare(sc)
+    for e0 in INITIAL_ERRORS:
+        s0 = _start_at(sc, e0)
+        r1 = simulate(s0, "C1", inputs=inputs)
+        m3 = simulate(s0, "C3", inputs=inputs, log=False).metrics
+        row: dict[str, Any] = {"e1_0": e0, "status_C1": r1.status,
+                               "std_e1_C1": r1.metrics["std_e1"],
+                               "early_variance_share_C1": _early_variance_share(r1.error, r1.time),
+                               "std_e1_C3": m3["std_e1"],
+                               "C1_vs_C3": improvement(m3["std_e1"], r1.metrics["std_e1"])}
+        for j, (_label, kw) in enumerate(C2_STUDY):
+            m2 = simulate(_with(s0, "C2", **kw), "C2", inputs=inputs, log=False).metrics
+            row[f"std_e1_C2_{j}"] = m2["std_e1"]
+            row[f"status_C2_{j}"] = m2["status"]
+            row[f"C1_vs_C2_{j}"] = improvement(m2["std_e1"], r1.metrics["std_e1"])
+        rows.append(row)
+        tick(f"initial error {e0 * 1e3:g} mm")
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    x = [-1e3 * r["e1_0"] for r in rows]
+    for j, (label, _kw) in enumerate(C2_STUDY):
+        ax.plot(x, [r[f"C1_vs_C2_{j}"] for r in rows], "o-", label=f"C1 vs C2 {label}")
+    ax.plot(x, [r["C1_vs_C3"] for r in rows], "s-", color="k", label="C1 vs C3")
+    ax.axhline(52.74, color="tab:blue", ls=":", lw=1)
+    ax.axhline(96.97, color="k", ls=":", lw=1)
+    ax.set_xlabel("initial error −e1(0) [mm]")
+    ax.set_ylabel("improvement of σ(e1) over the run [%]")
+    ax.set_title("Improvement vs initial error (dotted: the paper's 52.74 %, 96.97 %)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, out, "initial_error")
+    head = " | ".join(f"C1 vs C2 {label}" for label, _ in C2_STUDY)
+    lines = [f"| e1(0) [mm] | σ C1 [m] | share of C1's variance in t < 0.5 s | {head} | "
+             "C1 vs C3 |", "|---" * (4 + len(C2_STUDY)) + "|"]
+    for r in rows:
+        cells = " | ".join(_pct(r[f"C1_vs_C2_{j}"]) for j in range(len(C2_STUDY)))
+        lines.append(f"| {1e3 * r['e1_0']:g} | {_g(r['std_e1_C1'])} | "
+                     f"{100 * r['early_variance_share_C1']:.1f} % | {cells} | "
+                     f"{_pct(r['C1_vs_C3'])} |")
+    return {"rows": rows, "c2_variants": [lbl for lbl, _ in C2_STUDY],
+            "table": "\n".join(lines)}
+
+
+#: controller variants of the variants study: (controller, label, changes)
+VARIANTS: list[tuple[str, str, dict[str, Any]]] = [
+    ("C1", "C1 paper law (ESO velocity, rest start)", {}),
+    ("C1", "C1 true velocity x2 (as printed)", {"velocity": "measured"}),
+    ("C1", "C1 zero initial estimates", {"observer_init": "zero"}),
+    ("C1", "C1 printed ESO 1 gains (poles off −we1)", {"eso1_gains": "printed"}),
+    ("C1", "C1 without PPF", {"ppf": False}),
+    ("C1", "C1 without DESOs (true velocity)", {"desos": False, "velocity": "measured"}),
+    ("C1", "C1 anti-windup clamp", {"anti_windup": "clamp"}),
+    ("C1", "C1 anti-windup back-calculation", {"anti_windup": "back_calculation"}),
+    *[("C2", f"C2 {label}", kw) for label, kw in C2_STUDY],
+    ("C2", "C2 anti-windup clamp", {"anti_windup": "clamp"}),
+    ("C2", "C2 anti-windup back-calculation", {"anti_windup": "back_calculation"}),
+    ("C3", "C3 PI", {}),
+]
+
+#: the metric definitions compared: σ of e1, max |e1|, mean |e1|, σ of |e1|, over the run and
+#: after t0 (see docs/api.md)
+STUDY_METRICS = ["std_e1", "std_e1_after_0.5s", "std_e1_after_1s", "std_e1_after_2s",
+                 "std_e1_after_5s", "max_abs_e1", "max_abs_e1_after_1s", "mean_abs_e1",
+                 "mean_abs_e1_after_1s", "std_abs_e1", "std_abs_e1_after_1s"]
+
+
+def variants(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """Every controller variant under every metric definition, from e1(0) = −20 mm and 0."""
+    res: dict[str, Any] = {"metrics": STUDY_METRICS, "starts": {}}
+    inputs = prepare(sc)
+    lines: list[str] = []
+    for e0 in (-0.02, 0.0):
+        s0 = _start_at(sc, e0)
+        rows = []
+        for name, label, kw in VARIANTS:
+            m = simulate(_with(s0, name, **kw), name, inputs=inputs, log=False).metrics
+            rows.append({"controller": name, "label": label, **kw, "status": m["status"],
+                         **{k: m[k] for k in STUDY_METRICS}})
+            tick(f"variants e1(0)={e0 * 1e3:g} mm {label}")
+        c1 = rows[0]
+        for r in rows:  # only between runs that completed (a stopped run's σ is not σ)
+            both = r["status"] == "ok" and c1["status"] == "ok"
+            r["C1_improvement_pct"] = {k: improvement(r[k], c1[k]) if both else None
+                                       for k in STUDY_METRICS}
+        res["starts"][f"{e0:g}"] = rows
+        lines += [f"### e1(0) = {e0 * 1e3:g} mm", "",
+                  "| variant | status | " + " | ".join(f"`{k}` [m]" for k in STUDY_METRICS)
+                  + " |", "|---" * (2 + len(STUDY_METRICS)) + "|"]
+        for r in rows:
+            lines.append(f"| {r['label']} | {r['status']} | "
+                         + " | ".join(_g(r[k], "{:.3e}") for k in STUDY_METRICS) + " |")
+        lines += ["", f"Improvement of the C1 paper law over each variant, (m_variant − m_C1)/"
+                  f"m_variant, e1(0) = {e0 * 1e3:g} mm:", "",
+                  "| variant | " + " | ".join(f"`{k}`" for k in STUDY_METRICS) + " |",
+                  "|---" * (1 + len(STUDY_METRICS)) + "|"]
+        for r in rows[1:]:
+            lines.append(f"| {r['label']} | "
+                         + " | ".join(_pct(r["C1_improvement_pct"][k]) for k in STUDY_METRICS)
+                         + " |")
+        lines.append("")
+    return {**res, "table": "\n".join(lines)}
+
+
 def _pct(x: float | None) -> str:
     return "—" if x is None else f"{x:.2f} %"
+
+
+def inverse(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
+    """The inverse reproduction (``ehss._inverse``); writes its own inverse.json."""
+    from ._inverse import run_inverse
+
+    doc = run_inverse(out, sc, tick=tick)
+    return {**doc, "table": (out / "inverse.md").read_text(encoding="utf-8")}
 
 
 STUDIES: dict[str, Callable[[Scenario, Path, Progress], dict[str, Any]]] = {
@@ -295,7 +445,13 @@ STUDIES: dict[str, Callable[[Scenario, Path, Progress], dict[str, Any]]] = {
     "observers": observers,
     "alpha2": alpha2,
     "sensitivity": sensitivity,
+    "initial_error": initial_error,
+    "variants": variants,
+    "inverse": inverse,
 }
+#: studies left out of ``all`` (minutes, not seconds) and those that write their own files
+SLOW = ("inverse",)
+SELF_WRITING = ("inverse",)
 
 
 def run_study(name: str, out: Path, scenario: str = "paper",
@@ -304,10 +460,13 @@ def run_study(name: str, out: Path, scenario: str = "paper",
     sc = load_scenario(scenario)
     sc.require(("C1", "C2", "C3"), "ehss study")
     out.mkdir(parents=True, exist_ok=True)
-    names = list(STUDIES) if name == "all" else [name]
+    names = [n for n in STUDIES if n not in SLOW] if name == "all" else [name]
     docs = {}
     for n in names:
         res = STUDIES[n](sc, out, tick or (lambda _s: None))
+        if n in SELF_WRITING:
+            docs[n] = res
+            continue
         write_json({"study": n, "scenario": sc.name, **res}, out / f"{n}.json")
         (out / f"{n}.md").write_text(
             f"<!-- made by: ehss study {n} --out {out} -->\n{res['table']}\n", encoding="utf-8")
