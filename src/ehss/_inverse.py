@@ -340,15 +340,16 @@ def _figures(out: Path, base: Scenario, inputs: SimulationInputs, ok: list[dict[
             cs = ax.contour(xs, ys, g, levels=[lvl], colors="w", linewidths=1.5)
             ax.clabel(cs, fmt={lvl: f"paper {lvl:.2f} %"}, fontsize=7)
         ax.plot(b[kx], b[ky], "r*", ms=12, label="best configuration")
-        for a, k in ((ax.set_xscale, kx), (ax.set_yscale, ky)):
-            if UNKNOWNS[k][2]:
-                a("log")
-        ax.set_xlabel(kx)
-        ax.set_ylabel(ky)
-        ax.xaxis.set_major_formatter(_FMT)
-        ax.yaxis.set_major_formatter(_FMT)
-        ax.xaxis.set_minor_formatter(_NOFMT)
-        ax.yaxis.set_minor_formatter(_NOFMT)
+        for axis, k, vals, scale in ((ax.xaxis, kx, xs, ax.set_xscale),
+                                     (ax.yaxis, ky, ys, ax.set_yscale)):
+            if k == "e1_0":  # fine near 0, where the improvements change fastest
+                scale("symlog", linthresh=_E1_LINTHRESH)
+            elif UNKNOWNS[k][2]:
+                scale("log")
+            axis.set_ticks(vals[::2], [_tick(k, v) for v in vals[::2]])
+            axis.set_minor_locator(matplotlib.ticker.NullLocator())
+        ax.set_xlabel(_LABEL.get(kx, kx))
+        ax.set_ylabel(_LABEL.get(ky, ky))
         ax.set_title(f"{key}, metric {metric}, C2: {b['c2_variant']}", fontsize=9)
         ax.legend(fontsize=7, loc="lower right")
     fig.suptitle("Improvement over the two most influential unknowns of the paper-metric search "
@@ -358,12 +359,20 @@ def _figures(out: Path, base: Scenario, inputs: SimulationInputs, ok: list[dict[
     return files
 
 
-_FMT = matplotlib.ticker.FuncFormatter(lambda x, _pos: f"{x:.3g}")
-_NOFMT = matplotlib.ticker.NullFormatter()
+_E1_LINTHRESH = 2.5e-4  # m
+_LABEL = {"e1_0": "e1(0) [mm]", "m": "m [kg]", "kt": "kt [m³/(s·V·√Pa)]", "beta_e": "βe [Pa]",
+          "A_scale": "factor on A1, A2", "V0_scale": "factor on V01, V02", "Ps": "Ps [Pa]",
+          "B": "B [N·s/m]"}
+
+
+def _tick(key: str, v: float) -> str:
+    return f"{1e3 * v:.3g}" if key == "e1_0" else f"{v:.3g}"
 
 
 def _axis(key: str, n: int) -> np.ndarray:
     lo, hi, log, _ = UNKNOWNS[key]
+    if key == "e1_0":  # 0 and a geometric ladder down to lo
+        return np.concatenate([-np.geomspace(-lo, _E1_LINTHRESH, n - 1), [0.0]])
     return np.geomspace(lo, hi, n) if log else np.linspace(lo, hi, n)
 
 
