@@ -153,7 +153,9 @@ def paper(
 @app.command()
 def study(
     name: Annotated[str, typer.Argument(
-        help="convergence | observers | alpha2 | sensitivity | rig | all")],
+        help="convergence | observers | alpha2 | sensitivity | initial_error | variants | "
+             "all (all but inverse and rig) | inverse (the search for the paper's numbers, "
+             "~10 min) | rig (the rig: docs/rig.md)")],
     out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path(
         "out/study"),
     scenario: Annotated[str, typer.Option(help="base scenario")] = "paper",
