@@ -56,7 +56,8 @@ def filtered_pd_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, d
 @pytest.fixture
 def registered():
     spec = ehss.register_controller(FilteredPD, filtered_pd_step, n_state=3,
-                                    signals=("e1_dot_filtered",))
+                                    signals=("e1_dot_filtered",), units=("m/s",))
+    assert spec.units == ("m/s",)
     yield spec
     unregister_controller("test_filtered_pd")
 
@@ -155,6 +156,9 @@ def test_registration_checks_the_contract(registered):
     with pytest.raises(ValueError, match="signal names"):
         ehss.register_controller(FilteredPD, filtered_pd_step, n_state=3, signals=("u",),
                                  replace=True)
+    with pytest.raises(ValueError, match="units"):
+        ehss.register_controller(FilteredPD, filtered_pd_step, n_state=3, signals=("a",),
+                                 units=("m", "s"), replace=True)
     with pytest.raises(TypeError, match="pydantic dataclass"):
         ehss.register_controller(dict, filtered_pd_step, n_state=1)
 

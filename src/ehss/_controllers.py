@@ -429,9 +429,13 @@ def rise_family_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, d
     return rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag)
 
 
-#: the signals rise_step writes into ``diag``, in the order of the DG_* indices
+#: the signals rise_step writes into ``diag``, in the order of the DG_* indices, and their units
+#: (with the PPF, C1's z1 is the transformed error of (20), dimensionless, and z2 is in 1/s)
 RISE_SIGNALS = ("x2_hat", "delta1_hat", "delta2_hat", "z1", "z2", "z3", "alpha2", "alpha2_dot")
+RISE_UNITS = ("m/s", "N", "N/s", "m", "m/s", "N", "N", "N/s")
+PPF_RISE_UNITS = ("m/s", "N", "N/s", "1", "1/s", "N", "N", "N/s")
 
 register_controller(PpfDesoRiseController, rise_family_step, n_state=N_STATE,
-                    signals=RISE_SIGNALS)
-register_controller(RiseController, rise_family_step, n_state=N_STATE, signals=RISE_SIGNALS)
+                    signals=RISE_SIGNALS, units=PPF_RISE_UNITS)
+register_controller(RiseController, rise_family_step, n_state=N_STATE, signals=RISE_SIGNALS,
+                    units=RISE_UNITS)

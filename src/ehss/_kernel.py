@@ -34,6 +34,8 @@ COLUMNS = (
 #: the columns of the rig, kept only when the scenario has the section that makes them
 RIG_COLUMNS = {"xv": "valve", "friction": "friction", "y_meas": "sensors",
                "P1_meas": "sensors", "P2_meas": "sensors"}
+#: their SI units
+RIG_UNITS = {"xv": "V", "friction": "N", "y_meas": "m", "P1_meas": "Pa", "P2_meas": "Pa"}
 
 # run status
 STATUS_OK, STATUS_FUNNEL, STATUS_NONFINITE, STATUS_VOLUME, STATUS_CONTROLLER = range(5)

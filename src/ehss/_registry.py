@@ -79,6 +79,8 @@ class ControllerSpec:
         Length of the state array ``cs`` (zeros at t = 0).
     signals : tuple of str
         Names of the ``diag`` entries the step writes, logged as CSV columns.
+    units : tuple of str
+        The SI unit of each signal (``"1"``: dimensionless; ``""``: not given).
     """
 
     type: str
@@ -86,6 +88,7 @@ class ControllerSpec:
     step: Any
     n_state: int
     signals: tuple[str, ...]
+    units: tuple[str, ...]
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
@@ -104,7 +107,8 @@ def _type_tag(config: type) -> str:
 
 
 def register_controller(config: type, step: Any, *, n_state: int,
-                        signals: tuple[str, ...] = (), replace: bool = False) -> ControllerSpec:
+                        signals: tuple[str, ...] = (), units: tuple[str, ...] | None = None,
+                        replace: bool = False) -> ControllerSpec:
     """Register a controller (the one line a controller module adds).
 
     Parameters
@@ -117,6 +121,8 @@ def register_controller(config: type, step: Any, *, n_state: int,
         Length of its state array (≥ 1).
     signals : tuple of str
         Names of its logged signals (contract 3).
+    units : tuple of str, optional
+        The SI unit of each signal (for file headers), as many as ``signals``.
     replace : bool
         Allow replacing a registered type of the same name.
 
@@ -139,7 +145,10 @@ def register_controller(config: type, step: Any, *, n_state: int,
     if bad or len(set(signals)) != len(signals):
         raise ValueError(f"{tag}: signal names must be unique identifiers other than the "
                          f"simulator's columns (got {bad or signals})")
-    spec = ControllerSpec(tag, config, step, int(n_state), signals)
+    units = tuple(units) if units is not None else ("",) * len(signals)
+    if len(units) != len(signals):
+        raise ValueError(f"{tag}: {len(units)} units for {len(signals)} signals")
+    spec = ControllerSpec(tag, config, step, int(n_state), signals, units)
     _REGISTRY[tag] = spec
     for listener in _LISTENERS:
         listener()
