@@ -31,7 +31,6 @@ edit.
 from __future__ import annotations
 
 import builtins
-import dataclasses
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -187,9 +186,3 @@ def config_union() -> Any:
     if len(classes) == 1:
         return classes[0]
     return Annotated[typing.Union[classes], Field(discriminator="type")]  # noqa: UP007
-
-
-def is_config(obj: Any) -> bool:
-    """Whether ``obj`` is an instance of a registered configuration."""
-    return dataclasses.is_dataclass(obj) and any(isinstance(obj, s.config)
-                                                 for s in _REGISTRY.values())

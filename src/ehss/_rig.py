@@ -243,9 +243,8 @@ RIG_DTYPE = np.dtype([
 
 
 def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops | None,
-             sensors: Sensors | None, computation: Computation | None,
-             m: float) -> npt.NDArray[Any]:
-    """The rig as a one-element structured array of :data:`RIG_DTYPE` (``m``: true mass, kg)."""
+             sensors: Sensors | None, computation: Computation | None) -> npt.NDArray[Any]:
+    """The rig as a one-element record array of :data:`RIG_DTYPE`."""
     r = np.zeros(1, dtype=RIG_DTYPE)
     r["p_cav"] = P_CAVITATION
     if valve is not None:

@@ -48,7 +48,7 @@ def _ideal(rig: Scenario) -> Scenario:
     return _only(rig, None, "ideal")
 
 
-def _row(r: SimulationResult, duration: float) -> dict[str, Any]:
+def _row(r: SimulationResult) -> dict[str, Any]:
     m = r.metrics
     tv = m["tv_u"]
     return {
@@ -93,19 +93,18 @@ def rig_study(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
                             f"{', '.join(missing)}")
     rig.require(("C1", "C2", "C3"), "ehss study rig")
     names = list(rig.controllers)
-    T = rig.simulation.duration
     tick("rig: ideal plant and rig")
     ideal_runs = _runs(_ideal(rig), names, log=True)
     rig_runs = _runs(rig, names, log=True)
     rows: dict[str, Any] = {
-        "ideal": {n: _row(r, T) for n, r in ideal_runs.items()},
-        "rig": {n: _row(r, T) for n, r in rig_runs.items()},
+        "ideal": {n: _row(r) for n, r in ideal_runs.items()},
+        "rig": {n: _row(r) for n, r in rig_runs.items()},
         "one_effect": {},
         "noise": {}, "delay": {}, "valve_omega": {},
     }
     for effect in EFFECTS:
         tick(f"rig: only {effect}")
-        rows["one_effect"][effect] = {n: _row(r, T) for n, r in
+        rows["one_effect"][effect] = {n: _row(r) for n, r in
                                       _runs(_only(rig, effect, f"only {effect}"),
                                             names).items()}
     assert rig.sensors is not None and rig.computation is not None and rig.valve is not None
@@ -114,18 +113,18 @@ def rig_study(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
         sens = dataclasses.replace(rig.sensors, position_noise=rig.sensors.position_noise * f,
                                    pressure_noise=rig.sensors.pressure_noise * f,
                                    velocity_noise=rig.sensors.velocity_noise * f)
-        rows["noise"][f"{f:g}"] = {n: _row(r, T) for n, r in
+        rows["noise"][f"{f:g}"] = {n: _row(r) for n, r in
                                    _runs(dataclasses.replace(rig, sensors=sens), names).items()}
     for d in DELAYS:
         tick(f"rig: delay {d}")
         comp = dataclasses.replace(rig.computation, delay=d)
-        rows["delay"][str(d)] = {n: _row(r, T) for n, r in
+        rows["delay"][str(d)] = {n: _row(r) for n, r in
                                  _runs(dataclasses.replace(rig, computation=comp),
                                        names).items()}
     for w in VALVE_OMEGAS:
         tick(f"rig: valve omega {w:g}")
         valve = dataclasses.replace(rig.valve, omega=w)
-        rows["valve_omega"][f"{w:g}"] = {n: _row(r, T) for n, r in
+        rows["valve_omega"][f"{w:g}"] = {n: _row(r) for n, r in
                                          _runs(dataclasses.replace(rig, valve=valve),
                                                names).items()}
     figures = _figures(out / "rig", ideal_runs, rig_runs, rows, names)

@@ -175,7 +175,7 @@ def simulate(
     pt = true_plant.pack()
     sections = scenario.rig_sections
     rig = (pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
-                    scenario.computation, true_plant.m)
+                    scenario.computation)
            if any(sec is not None for sec in sections.values()) else None)
     noise = (scenario.sensors.noise(n + 1, sensor_seed) if scenario.sensors is not None
              else np.zeros((4, 0)))
