@@ -191,3 +191,28 @@ def test_a_step_that_cannot_be_imported_by_name_is_compiled_in_memory(tmp_path):
         assert not hasattr(compiled(local_step), "__file__")  # not a cached module
     finally:
         unregister_controller("test_local_p")
+
+
+def test_installed_plugins_are_loaded_through_entry_points(monkeypatch):
+    import importlib.metadata as md
+
+    from ehss import _registry
+
+    class EP:
+        def __init__(self, name, value, load):
+            self.name, self.value, self.load = name, value, load
+
+    loaded = []
+
+    def good():
+        loaded.append("good")
+
+    def bad():
+        raise ImportError("no module named 'missing'")
+
+    monkeypatch.setattr(md, "entry_points", lambda group: [EP("good", "pkg:mod", good),
+                                                           EP("bad", "other:mod", bad)]
+                        if group == _registry.ENTRY_POINT_GROUP else [])
+    with pytest.warns(UserWarning, match="plugin 'bad'"):
+        assert _registry.load_plugins() == ["good"]
+    assert loaded == ["good"]

@@ -186,3 +186,27 @@ def config_union() -> Any:
     if len(classes) == 1:
         return classes[0]
     return Annotated[typing.Union[classes], Field(discriminator="type")]  # noqa: UP007
+
+
+#: the entry-point group through which an installed package adds controllers
+ENTRY_POINT_GROUP = "ehss.controllers"
+
+
+def load_plugins() -> list[str]:
+    """Import every module registered under the entry-point group ``ehss.controllers`` (their
+    ``register_controller`` lines run on import), so that the CLI and campaign workers know an
+    installed package's controllers.  A plugin that fails to import is skipped with a one-line
+    warning naming it.  Returns the names loaded."""
+    import warnings
+    from importlib.metadata import entry_points
+
+    loaded = []
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            ep.load()
+        except Exception as exc:  # noqa: BLE001 - a broken plugin must not break ehss
+            warnings.warn(f"ehss controller plugin {ep.name!r} ({ep.value}) not loaded: "
+                          f"{type(exc).__name__}: {exc}", stacklevel=2)
+            continue
+        loaded.append(ep.name)
+    return loaded

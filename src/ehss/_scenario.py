@@ -487,6 +487,7 @@ def _rebuild() -> None:
 
 
 _registry.on_change(_rebuild)
+_registry.load_plugins()  # installed packages' controllers (entry points "ehss.controllers")
 
 
 def _format_error(exc: ValidationError) -> str:
