@@ -296,6 +296,7 @@ def test_quantization_is_exact():
                    sensors={"position_resolution": q_y, "pressure_resolution": q_p})
     r = _run(sc)
     assert np.array_equal(r.data["y_meas"], q_y * np.floor(r.data["x1"] / q_y + 0.5))
+    assert r.position_measured is r.data["y_meas"]  # the public vocabulary
     assert np.array_equal(r.data["P1_meas"], q_p * np.floor(r.data["P1"] / q_p + 0.5))
     assert np.array_equal(r.data["P2_meas"], q_p * np.floor(r.data["P2"] / q_p + 0.5))
     assert np.unique(r.data["y_meas"]).size > 100

@@ -41,6 +41,11 @@ VOCABULARY = {
     "delta2_estimate": "delta2_hat",
     "funnel_lower": "ppf_lower",
     "funnel_upper": "ppf_upper",
+    "valve_state": "xv",
+    "friction_force": "friction",
+    "position_measured": "y_meas",
+    "pressure1_measured": "P1_meas",
+    "pressure2_measured": "P2_meas",
 }
 
 
