@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import ehss
-from ehss._rig import LUGRE_SIGMA0, P_CAVITATION
+from ehss._rig import P_CAVITATION, lugre_sigmas
 from ehss._scenario import ScenarioError, scenario_from_dict
 
 PLANT = ehss.PlantParameters()
@@ -50,8 +50,6 @@ def _hydraulics(y, v, P1, P2, xv, force, d1, d2, p=PLANT):
 
 def _reference_rhs(ui, valve=None, friction=None, stops=None, d1=lambda t: 0.0,
                    d2=lambda t: 0.0, p=PLANT):
-    sigma1 = 2 * math.sqrt(LUGRE_SIGMA0 * p.m)
-
     def rhs(t, x):
         y, v, P1, P2, xv, xvd, z = x
         if valve is None or valve["model"] == "ideal":
@@ -66,8 +64,10 @@ def _reference_rhs(ui, valve=None, friction=None, stops=None, d1=lambda t: 0.0,
         if friction is not None:
             Fc, Fs, vs = friction["coulomb"], friction["static"], friction["stribeck_velocity"]
             g = Fc + (Fs - Fc) * math.exp(-((v / vs) ** 2))
-            dz = v - LUGRE_SIGMA0 * abs(v) * z / g
-            force -= LUGRE_SIGMA0 * z + sigma1 * dz
+            sigma0 = Fs / 5e-5  # docs/rig.md: presliding displacement 50 µm at breakaway
+            sigma1 = Fs / vs  # docs/rig.md: damping force Fs at the Stribeck velocity
+            dz = v - sigma0 * abs(v) * z / g
+            force -= sigma0 * z + sigma1 * math.exp(-((v / vs) ** 2)) * dz
         if stops is not None:
             k, c = stops["stiffness"], stops["damping"]
             if y < stops["lower"]:
@@ -172,7 +172,7 @@ def test_first_order_valve_with_dead_band_and_bias_matches_solve_ivp():
 
 
 def test_lugre_friction_plant_with_stick_and_slip_matches_solve_ivp():
-    fr = {"coulomb": 150.0, "static": 200.0, "stribeck_velocity": 0.01}
+    fr = {"coulomb": 150.0, "static": 300.0, "stribeck_velocity": 0.005}
     # a slow push (~1 mm/s, below the Stribeck velocity) against the oil's compliance: the
     # classic stick-slip limit cycle of the falling Stribeck curve
     sc = _scenario(u="0.05", duration=1.5, friction=fr)
@@ -242,10 +242,11 @@ def test_lugre_steady_state_is_the_stribeck_curve():
     fr = {"coulomb": 120.0, "static": 260.0, "stribeck_velocity": 0.004}
     r = np.zeros(1, dtype=RIG_DTYPE)
     r["Fc"], r["Fs"], r["vs"] = fr["coulomb"], fr["static"], fr["stribeck_velocity"]
-    r["sigma0"], r["sigma1"] = LUGRE_SIGMA0, 2 * math.sqrt(LUGRE_SIGMA0 * 40)
-    rec = r[0]
+    r["sigma0"], r["sigma1"] = lugre_sigmas(fr["static"], fr["stribeck_velocity"])
+    assert r["sigma0"][0] == fr["static"] / 5e-5
+    rec = r.view(np.recarray)[0]
     for v in (-0.05, -0.01, -0.003, -1e-4, 2e-4, 0.002, 0.004, 0.02, 0.1):
-        T = 30 * fr["static"] / (LUGRE_SIGMA0 * abs(v))  # 30 time constants of z
+        T = 30 * fr["static"] / (r["sigma0"][0] * abs(v))  # 30 time constants of z
         sol = solve_ivp(lambda t, z, v=v: [lugre(v, z[0], rec)[0]], (0, T), [0.0],
                         method="Radau", rtol=1e-12, atol=1e-18)
         F = lugre(v, sol.y[0, -1], rec)[1]
@@ -295,6 +296,7 @@ def test_quantization_is_exact():
                    sensors={"position_resolution": q_y, "pressure_resolution": q_p})
     r = _run(sc)
     assert np.array_equal(r.data["y_meas"], q_y * np.floor(r.data["x1"] / q_y + 0.5))
+    assert r.position_measured is r.data["y_meas"]  # the public vocabulary
     assert np.array_equal(r.data["P1_meas"], q_p * np.floor(r.data["P1"] / q_p + 0.5))
     assert np.array_equal(r.data["P2_meas"], q_p * np.floor(r.data["P2"] / q_p + 0.5))
     assert np.unique(r.data["y_meas"]).size > 100
@@ -395,3 +397,78 @@ def test_noise_streams_are_spawned_without_mutating_the_seed_sequence():
     for i, child in enumerate(children):  # channel i is child i of SeedSequence.spawn
         assert np.array_equal(a[i], np.random.default_rng(child).standard_normal(100))
     assert not np.array_equal(a, sens.noise(100, np.random.SeedSequence(5, spawn_key=(18,))))
+
+
+def test_the_rig_scenario_without_its_sections_is_the_paper_scenario():
+    from ehss._rig_study import _ideal
+
+    rig = ehss.load_scenario("rig")
+    paper = ehss.load_scenario("paper")
+    ideal = _ideal(rig)
+    for name in ("C1", "C2", "C3"):
+        assert ideal.controllers[name] == paper.controllers[name]
+    assert ideal.plant == paper.plant and ideal.disturbance == paper.disturbance
+    assert ideal.reference == paper.reference and ideal.simulation == paper.simulation
+    assert ideal.initial == paper.initial
+
+
+def test_paper_metrics_are_those_committed_in_docs_paper():
+    """The redesign (rig, registry, generated loops) leaves the paper run's numbers as
+    `ehss paper --out docs/paper` committed them (to 1e-12 relative)."""
+    import json
+    from pathlib import Path
+
+    doc = json.loads((Path(__file__).parents[1] / "docs/paper/metrics.json").read_text())
+    sc = ehss.load_scenario("paper")
+    inputs = ehss.prepare(sc)
+    for name, committed in doc["controllers"].items():
+        now = ehss.simulate(sc, name, inputs=inputs, log=False).metrics
+        checked = 0
+        for key, value in committed.items():
+            if isinstance(value, float) and key in now:
+                assert now[key] == pytest.approx(value, rel=1e-12, abs=1e-300), (name, key)
+                checked += 1
+            elif isinstance(value, bool | int | str) and key in now and key != "message":
+                assert now[key] == value, (name, key)
+        assert checked >= 10
+
+
+def test_campaign_cases_get_their_own_reproducible_noise(tmp_path):
+    import tomllib
+    from importlib import resources
+
+    import pandas as pd
+    import tomli_w
+
+    from ehss._campaign import run_campaign
+
+    sc = tomllib.loads((resources.files("ehss") / "scenarios" / "rig.toml").read_text())
+    sc["simulation"]["duration"] = 0.3
+    sc["sensors"]["position_noise"] = 2e-6
+    (tmp_path / "rig-short.toml").write_text(tomli_w.dumps(sc))
+    camp = {"name": "noise", "scenario": "rig-short.toml", "controllers": ["C2", "C3"],
+            "samples": 3, "seed": 5, "batch": 1,
+            "sweep": [{"param": "controllers.C3.kp", "values": [10.0]}]}
+    (tmp_path / "c.toml").write_text(tomli_w.dumps(camp))
+    tables = []
+    for run in ("a", "b"):
+        run_campaign(tmp_path / "c.toml", tmp_path / run, workers=0)
+        tables.append(pd.read_parquet(tmp_path / run / "results.parquet")
+                      .sort_values(["case", "controller"]).reset_index(drop=True))
+    assert tables[0]["std_e1"].tolist() == tables[1]["std_e1"].tolist()  # bit for bit
+    c2 = tables[0][tables[0]["controller"] == "C2"]["std_e1"]
+    assert c2.nunique() == 3  # the same parameters, a different noise per case
+
+
+def test_ehss_run_rig_writes_the_rig_columns(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "PYTHONPATH": str(Path(ehss.__file__).parents[1])}
+    p = subprocess.run([sys.executable, "-m", "ehss", "run", "rig", "--out", str(tmp_path),
+                        "-c", "C2d"], capture_output=True, text=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stderr
+    header = (tmp_path / "C2d.csv").read_text().splitlines()[0].split(",")
+    assert header[-5:] == ["xv", "friction", "y_meas", "P1_meas", "P2_meas"]

@@ -31,7 +31,6 @@ edit.
 from __future__ import annotations
 
 import builtins
-import dataclasses
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -79,6 +78,8 @@ class ControllerSpec:
         Length of the state array ``cs`` (zeros at t = 0).
     signals : tuple of str
         Names of the ``diag`` entries the step writes, logged as CSV columns.
+    units : tuple of str
+        The SI unit of each signal (``"1"``: dimensionless; ``""``: not given).
     """
 
     type: str
@@ -86,6 +87,7 @@ class ControllerSpec:
     step: Any
     n_state: int
     signals: tuple[str, ...]
+    units: tuple[str, ...]
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
@@ -104,7 +106,8 @@ def _type_tag(config: type) -> str:
 
 
 def register_controller(config: type, step: Any, *, n_state: int,
-                        signals: tuple[str, ...] = (), replace: bool = False) -> ControllerSpec:
+                        signals: tuple[str, ...] = (), units: tuple[str, ...] | None = None,
+                        replace: bool = False) -> ControllerSpec:
     """Register a controller (the one line a controller module adds).
 
     Parameters
@@ -117,6 +120,8 @@ def register_controller(config: type, step: Any, *, n_state: int,
         Length of its state array (≥ 1).
     signals : tuple of str
         Names of its logged signals (contract 3).
+    units : tuple of str, optional
+        The SI unit of each signal (for file headers), as many as ``signals``.
     replace : bool
         Allow replacing a registered type of the same name.
 
@@ -139,7 +144,10 @@ def register_controller(config: type, step: Any, *, n_state: int,
     if bad or len(set(signals)) != len(signals):
         raise ValueError(f"{tag}: signal names must be unique identifiers other than the "
                          f"simulator's columns (got {bad or signals})")
-    spec = ControllerSpec(tag, config, step, int(n_state), signals)
+    units = tuple(units) if units is not None else ("",) * len(signals)
+    if len(units) != len(signals):
+        raise ValueError(f"{tag}: {len(units)} units for {len(signals)} signals")
+    spec = ControllerSpec(tag, config, step, int(n_state), signals, units)
     _REGISTRY[tag] = spec
     for listener in _LISTENERS:
         listener()
@@ -180,7 +188,25 @@ def config_union() -> Any:
     return Annotated[typing.Union[classes], Field(discriminator="type")]  # noqa: UP007
 
 
-def is_config(obj: Any) -> bool:
-    """Whether ``obj`` is an instance of a registered configuration."""
-    return dataclasses.is_dataclass(obj) and any(isinstance(obj, s.config)
-                                                 for s in _REGISTRY.values())
+#: the entry-point group through which an installed package adds controllers
+ENTRY_POINT_GROUP = "ehss.controllers"
+
+
+def load_plugins() -> list[str]:
+    """Import every module registered under the entry-point group ``ehss.controllers`` (their
+    ``register_controller`` lines run on import), so that the CLI and campaign workers know an
+    installed package's controllers.  A plugin that fails to import is skipped with a one-line
+    warning naming it.  Returns the names loaded."""
+    import warnings
+    from importlib.metadata import entry_points
+
+    loaded = []
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            ep.load()
+        except Exception as exc:  # noqa: BLE001 - a broken plugin must not break ehss
+            warnings.warn(f"ehss controller plugin {ep.name!r} ({ep.value}) not loaded: "
+                          f"{type(exc).__name__}: {exc}", stacklevel=2)
+            continue
+        loaded.append(ep.name)
+    return loaded

@@ -26,8 +26,11 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
         "plant": asdict(scenario.plant),
         "true_plant": asdict(scenario.true_plant) if scenario.true_plant is not None else None,
         "initial_state": {"y": y, "v": v, "P1": P1, "P2": P2},
-        "reference": scenario.reference.expr,
-        "disturbance": asdict(scenario.disturbance),
+        "reference": scenario.reference_expression.text,
+        "disturbance": {**asdict(scenario.disturbance),
+                        "delta1": scenario.disturbance_expressions[0].text,
+                        "delta2": scenario.disturbance_expressions[1].text},
+        "input_files_sha256": scenario.input_files(),
         # the rig (docs/rig.md): every effect, None where the section is absent (paper's ideal)
         **{key: asdict(sec) if sec is not None else None
            for key, sec in scenario.rig_sections.items()},
