@@ -222,7 +222,7 @@ _CSS = """
 body{font-family:system-ui,sans-serif;margin:1.5em auto;max-width:1200px;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:13px}
 th,td{border:1px solid #ccc;padding:3px 7px;text-align:right}
-td:nth-child(2),td:nth-child(3),td:nth-child(4){text-align:left}
+td.t{text-align:left}
 th{background:#eef;cursor:pointer;user-select:none;position:relative}
 th.asc::after{content:" ▲"}th.desc::after{content:" ▼"}
 tr.failed td{color:#a00}img{max-width:100%;border:1px solid #ddd}
@@ -272,11 +272,12 @@ document.addEventListener('DOMContentLoaded', function () {
 """
 
 
-def _cell(text: str, value: Any) -> str:
+def _cell(text: str, value: Any, left: bool = False) -> str:
     v = value
     if isinstance(v, float) and not math.isfinite(v):
         v = ""
-    return f'<td data-v="{html.escape(str(v))}">{html.escape(text)}</td>'
+    cls = ' class="t"' if left else ""
+    return f'<td data-v="{html.escape(str(v))}"{cls}>{html.escape(text)}</td>'
 
 
 def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
@@ -301,8 +302,9 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
                      + "</tr></thead><tbody>")
         for i, (_, r) in enumerate(ranked(table, scen).iterrows(), 1):
             cls = "" if r["completed"] else " class=\"failed\""
-            parts.append(f"<tr{cls}>" + _cell(str(i), i) + _cell(r["controller"], r["controller"])
-                         + _cell(r["type"], r["type"]) + _cell(_status(r), _status(r))
+            parts.append(f"<tr{cls}>" + _cell(str(i), i)
+                         + _cell(r["controller"], r["controller"], True)
+                         + _cell(r["type"], r["type"], True) + _cell(_status(r), _status(r), True)
                          + "".join(_cell(_fmt(r[c], s, f), float(r[c]) * s)
                                    for c, _, s, f in COLUMNS) + "</tr>")
         parts.append("</tbody></table>")
@@ -319,7 +321,7 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
                      + "".join(f"<th>{e(h)}</th>" for _, h, _, _ in UNC_COLUMNS)
                      + "</tr></thead><tbody>")
         for i, r in enumerate(uncertainty_summary(table), 1):
-            parts.append("<tr>" + _cell(str(i), i) + _cell(r["controller"], r["controller"])
+            parts.append("<tr>" + _cell(str(i), i) + _cell(r["controller"], r["controller"], True)
                          + "".join(_cell(f.format(r[c]) if s is None else _fmt(r[c], s, f),
                                          r[c] if s is None else float(r[c]) * s)
                                    for c, _, s, f in UNC_COLUMNS) + "</tr>")
