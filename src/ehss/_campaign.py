@@ -311,14 +311,25 @@ def _context(spec: dict[str, Any]) -> tuple[Campaign, Scenario, Any]:
     return _WORKER_CACHE[key]
 
 
-def run_cases(spec: dict[str, Any], cases: Sequence[int]) -> list[dict[str, Any]]:
-    """Compute ``cases``: one row per case and controller.  Never raises for a bad case."""
+def run_cases(spec: dict[str, Any], cases: Sequence[int],
+              overrides: dict[str, float] | None = None,
+              tv_u: bool = False) -> list[dict[str, Any]]:
+    """Compute ``cases``: one row per case and controller.  Never raises for a bad case.
+
+    ``overrides`` (parameter path → value, e.g. ``{"controllers.C1.k3": 30.0}``) are applied
+    on top of every case's values (the gains of a tuning trial).  ``tv_u`` adds the column
+    ``tv_u``, the total variation Σ|u_k − u_(k−1)| of the valve input over the run (V), taken
+    from the logged input: the scenario must log every sample (``output_period`` equal to
+    ``control_period``).
+    """
     from ._simulate import simulate
 
     camp, sc, inputs = _context(spec)
+    if tv_u and sc.simulation.log_every != 1:
+        raise ValueError("tv_u needs a scenario that logs every control sample")
     rows = []
     for case in cases:
-        values = case_values(camp, sc, case)
+        values = {**case_values(camp, sc, case), **(overrides or {})}
         base = {"case": case, **{k: values.get(k, math.nan) for k in camp.parameters()}}
         try:
             csc = case_scenario(sc, values)
@@ -332,14 +343,18 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int]) -> list[dict[str, Any]
                              **dict.fromkeys(METRIC_COLUMNS)})
                 continue
             try:
-                m = simulate(csc, name, inputs=inputs, log=False).metrics
+                res = simulate(csc, name, inputs=inputs, log=tv_u)
             except (ValueError, ValidationError) as exc:
                 rows.append({**row, "status": "invalid_parameters",
                              "message": " ".join(str(exc).split())[:300],
                              **dict.fromkeys(METRIC_COLUMNS)})
                 continue
+            m = res.metrics
             rows.append({**row, "status": m["status"], "message": m["message"],
                          **{c: m[c] for c in METRIC_COLUMNS}})
+            if tv_u:
+                u = res.input[np.isfinite(res.input)]
+                rows[-1]["tv_u"] = float(np.abs(np.diff(u)).sum()) if len(u) > 1 else None
     return rows
 
 

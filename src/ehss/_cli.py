@@ -235,6 +235,95 @@ def campaign(
 
 
 @app.command()
+def tune(
+    scenario: Annotated[str, typer.Argument(help="scenario file (.toml) or bundled name")],
+    controller: Annotated[str, typer.Option("--controller", "-c",
+                                            help="the controller of the scenario to tune")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="output directory (resumable)")],
+    campaign: Annotated[Path | None, typer.Option(
+        help="campaign file whose uncertainty the gains must hold over (default: ±20 % on "
+        "m, beta_e, B, kt, Ct)")] = None,
+    space: Annotated[Path | None, typer.Option(
+        help="TOML overriding the search space (docs/tuning.md)")] = None,
+    samples: Annotated[int, typer.Option(help="training cases per trial")] = 32,
+    trials: Annotated[int, typer.Option(help="finished trials in all (a resumed run counts "
+                                        "the earlier ones)")] = 50,
+    timeout: Annotated[float | None, typer.Option(
+        help="start no new trial after S seconds")] = None,
+    seed: Annotated[int, typer.Option(help="the sampler's seed")] = 0,
+    workers: Annotated[int | None, typer.Option(
+        help="local Dask worker processes (default: the cores; 0: in this process)")] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        help="address of an existing Dask scheduler, e.g. tcp://host:8786")] = None,
+    objective: Annotated[str, typer.Option(
+        help="cvar95 | mean | quantile:Q | worst, over the cases' σ(e1) + penalties")
+    ] = "cvar95",
+    effort: Annotated[str | None, typer.Option(help="rms_u | tv_u: valve effort term")] = None,
+    effort_weight: Annotated[float | None, typer.Option(
+        help="weight of the effort term, m/V")] = None,
+    pareto: Annotated[bool, typer.Option(
+        help="Pareto front of tracking vs effort (two objectives)")] = False,
+    sampler: Annotated[str, typer.Option(help="tpe | cmaes | random | nsga2 (--pareto)")
+                       ] = "tpe",
+    holdout_samples: Annotated[int, typer.Option(help="held-out cases")] = 64,
+    holdout_seed: Annotated[int | None, typer.Option(
+        help="seed of the held-out cases (default: the campaign's seed + 1)")] = None,
+    funnel_penalty: Annotated[float, typer.Option(
+        help="added to a case's σ(e1) when it leaves the funnel, m")] = 0.01,
+    fail_penalty: Annotated[float, typer.Option(
+        help="score of a run that diverges or cannot run, m")] = 1.0,
+) -> None:
+    """Tune a controller's gains over a seeded campaign with Optuna: best.toml,
+    trials.parquet, report.md, figures.
+
+    Interrupted, the same command resumes: finished trials are kept."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ._tune import TuneError, prepare_tune, run_tune
+
+    try:
+        settings = prepare_tune(
+            scenario, controller, campaign=campaign, space=space, samples=samples,
+            holdout_samples=holdout_samples, holdout_seed=holdout_seed, objective=objective,
+            effort=effort, effort_weight=effort_weight, pareto=pareto,
+            funnel_penalty=funnel_penalty, fail_penalty=fail_penalty, sampler=sampler,
+            seed=seed)
+    except TuneError as exc:
+        raise _fail(str(exc)) from None
+    command = "ehss tune " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
+    with Progress(TextColumn("[bold]tune[/]"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("trials  best {task.fields[best]}"), TimeElapsedColumn(),
+                  console=err) as bar:
+        task = bar.add_task("tune", total=trials, best="—")
+
+        def progress(done: int, total: int, best: float | None) -> None:
+            bar.update(task, completed=done, total=total,
+                       best="—" if best is None else f"{best:.4g}")
+
+        try:
+            summary = run_tune(settings, out, trials=trials, timeout=timeout, workers=workers,
+                               scheduler=scheduler, progress=progress, command=command)
+        except TuneError as exc:
+            raise _fail(str(exc)) from None
+        except KeyboardInterrupt:
+            err.print(f"interrupted: every finished trial is kept in {out}; run the same "
+                      "command again to resume", markup=False)
+            raise typer.Exit(130) from None
+    best = summary.get("best")
+    if best is None:
+        out_console.print("no feasible finished trial: no best gains", markup=False)
+    else:
+        h = summary["holdout"]
+        out_console.print(
+            f"best: trial {best['trial']}, objective {best['value']:.4g} on the training cases; "
+            f"held-out {h['tuned']['value']:.4g} (starting gains {h['start']['value']:.4g})",
+            markup=False)
+    out_console.print(f"{summary['trials_complete']} trials ({summary['trials_computed_this_run']}"
+                      f" computed now, {summary['trials_reused']} reused); wrote {out}/best.toml, "
+                      "trials.parquet, report.md, figures/", markup=False)
+
+
+@app.command()
 def scenarios() -> None:
     """List the bundled scenarios."""
     from ._scenario import bundled_scenarios, load_scenario
