@@ -30,6 +30,7 @@ from ._scenario import (
     scenario_from_dict,
 )
 from ._simulate import SimulationInputs, SimulationResult, prepare, simulate
+from ._tune import TuneObjective, robust_objective
 
 __version__ = "0.1.0"
 
@@ -50,6 +51,7 @@ __all__ = [
     "SimulationInputs",
     "SimulationResult",
     "SimulationSettings",
+    "TuneObjective",
     "Variant",
     "__version__",
     "bundled_scenarios",
@@ -57,6 +59,7 @@ __all__ = [
     "load_scenario",
     "parse_expression",
     "prepare",
+    "robust_objective",
     "scenario_from_dict",
     "simulate",
     "simulate_batch",

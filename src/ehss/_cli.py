@@ -279,9 +279,10 @@ def tune(
     Interrupted, the same command resumes: finished trials are kept."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ._tune import TuneError, prepare_tune, run_tune
+    from ._tune import TuneError, check_budget, prepare_tune, run_tune
 
     try:
+        check_budget(trials, timeout)
         settings = prepare_tune(
             scenario, controller, campaign=campaign, space=space, samples=samples,
             holdout_samples=holdout_samples, holdout_seed=holdout_seed, objective=objective,

@@ -46,8 +46,8 @@ from ._controllers import PIController, PpfDesoRiseController, RiseController
 from ._params import CONFIG, Finite
 from ._scenario import Scenario, ScenarioError, _format_error
 
-__all__ = ["DEFAULT_BOUNDS", "GainBound", "TuneError", "TuneSettings", "prepare_tune",
-           "robust_objective", "run_tune"]
+__all__ = ["DEFAULT_BOUNDS", "GainBound", "TuneError", "TuneObjective", "TuneSettings",
+           "prepare_tune", "robust_objective", "run_tune"]
 
 Text = Annotated[str, Strict()]
 
@@ -115,7 +115,7 @@ N_STARTUP = 8
 
 
 @dataclass(frozen=True, config=CONFIG)
-class Objective:
+class TuneObjective:
     """How a trial is scored (docs/tuning.md, "The objective").
 
     Parameters
@@ -166,7 +166,7 @@ def parse_statistic(text: str) -> tuple[str, float | None]:
     raise TuneError(f"--objective {text}: unknown (one of {', '.join(STATISTICS)})")
 
 
-def case_scores(table: Any, objective: Objective) -> np.ndarray:
+def case_scores(table: Any, objective: TuneObjective) -> np.ndarray:
     """One score per row (case) of ``table``, m: σ(e1), plus ``funnel_penalty`` when the run
     left the funnel (or stopped at its edge), or ``fail_penalty`` for a run that diverged or
     could not run."""
@@ -199,7 +199,7 @@ def _left_funnel(table: Any) -> np.ndarray:
                      for st, x in zip(status, inside, strict=True)], dtype=bool)
 
 
-def _statistic(x: np.ndarray, objective: Objective) -> float:
+def _statistic(x: np.ndarray, objective: TuneObjective) -> float:
     if objective.statistic == "mean":
         return float(np.mean(x))
     if objective.statistic == "worst":
@@ -211,7 +211,7 @@ def _statistic(x: np.ndarray, objective: Objective) -> float:
     return float(np.mean(np.sort(x)[-k:]))
 
 
-def robust_objective(table: Any, objective: Objective | None = None,
+def robust_objective(table: Any, objective: TuneObjective | None = None,
                      controller: str | None = None) -> dict[str, Any]:
     """The tuning objective of one controller's rows of a campaign table.
 
@@ -220,8 +220,8 @@ def robust_objective(table: Any, objective: Objective | None = None,
     table : pandas.DataFrame
         ``results.parquet`` of a campaign (one row per case and controller), or the rows of a
         tuning trial.
-    objective : Objective, optional
-        Default: ``Objective()`` (cvar95 of σ(e1), funnel penalty 0.01 m, fail penalty 1 m).
+    objective : TuneObjective, optional
+        Default: ``TuneObjective()`` (cvar95 of σ(e1), funnel penalty 0.01 m, fail penalty 1 m).
     controller : str, optional
         The controller whose rows are scored (default: the table's only controller).
 
@@ -232,7 +232,7 @@ def robust_objective(table: Any, objective: Objective | None = None,
         (V, or None), ``cases``, ``funnel_exits``, ``failed``, ``std_e1_mean`` and
         ``std_e1_median`` (over all cases, m).
     """
-    objective = objective or Objective()
+    objective = objective or TuneObjective()
     if controller is not None:
         table = table[table["controller"] == controller]
     elif table["controller"].nunique() > 1:
@@ -278,7 +278,7 @@ class TuneSettings:
     campaign: Campaign
     campaign_file: str | None
     holdout: Campaign
-    objective: Objective
+    objective: TuneObjective
     sampler: str
     seed: int
 
@@ -453,7 +453,7 @@ def prepare_tune(
             raise TuneError(f"{flag} {pen}: must be a finite number ≥ 0")
     if fail_penalty == 0:
         raise TuneError("--fail-penalty 0: must be positive")
-    obj = Objective(statistic=stat, q=q, funnel_penalty=float(funnel_penalty),  # type: ignore[arg-type]
+    obj = TuneObjective(statistic=stat, q=q, funnel_penalty=float(funnel_penalty),  # type: ignore[arg-type]
                     fail_penalty=float(fail_penalty), effort=effort,  # type: ignore[arg-type]
                     effort_weight=float(effort_weight or 0.0), pareto=pareto)
     if campaign is None:
@@ -533,7 +533,9 @@ class _Engine:
             return
         key = spec["key"]
         if key not in self._specs:
-            self._specs[key] = self.client.scatter(spec, broadcast=True)
+            # a list, not the dict itself: a scattered dict's keys name the futures, and the
+            # training and held-out specs have the same keys
+            self._specs[key] = self.client.scatter([spec], broadcast=True)[0]
         futs = [self.client.submit(run_cases, self._specs[key], list(cases[i:i + batch]),
                                    overrides, tv_u, pure=False, retries=3)
                 for i in range(0, len(cases), batch)]
@@ -637,14 +639,25 @@ def _open_study(s: TuneSettings, out: Path, parallel: bool) -> Any:
             study.enqueue_trial(s.start(), user_attrs={"role": "start"})
         return study
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        # left running by an interrupted tuning: it is re-run once, with the same gains
+        # left running by an interrupted tuning: it is re-run once, with the same gains; one
+        # interrupted while its gains were being drawn had not started and is dropped
         storage.set_trial_user_attr(t._trial_id, "interrupted", True)
         storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+        if set(t.params) != set(s.space):
+            continue
         attrs = {"rerun_of": t.number}
         if t.user_attrs.get("role"):
             attrs["role"] = t.user_attrs["role"]
         study.enqueue_trial(t.params, user_attrs=attrs)
     return study
+
+
+def check_budget(trials: int, timeout: float | None) -> None:
+    """Raise :class:`TuneError` for a budget that is no budget."""
+    if trials < 1:
+        raise TuneError(f"--trials {trials}: must be at least 1")
+    if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
+        raise TuneError(f"--timeout {timeout}: must be positive")
 
 
 def run_tune(
@@ -680,10 +693,7 @@ def run_tune(
     """
     from optuna.trial import TrialState
 
-    if trials < 1:
-        raise TuneError(f"--trials {trials}: must be at least 1")
-    if timeout is not None and not timeout > 0:
-        raise TuneError(f"--timeout {timeout}: must be positive")
+    check_budget(trials, timeout)
     fp = s.fingerprint()
     stamp = out / "tune.json"
     if stamp.exists():

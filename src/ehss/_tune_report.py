@@ -155,7 +155,7 @@ def write_outputs(s: TuneSettings, out: Path, study: Any, engine: Any,
             f"over {s.campaign.n_cases} cases of {s.campaign.name}")
     header = [f"{s.scenario.name} with {s.controller}'s gains tuned by `ehss tune` "
               f"(trial {best.number}); every other setting as in {s.scenario_ref}.",
-              f"Objective {s.objective.label} on the {s.campaign.n_cases} training cases "
+              f"TuneObjective {s.objective.label} on the {s.campaign.n_cases} training cases "
               f"(campaign {s.campaign.name}, seed {s.campaign.seed}): {value_best:.6g}; "
               f"on {s.holdout.n_cases} held-out cases (seed {s.holdout.seed}): "
               f"{hold_res['tuned']['value']:.6g} (starting gains: "
@@ -193,7 +193,9 @@ def write_outputs(s: TuneSettings, out: Path, study: Any, engine: Any,
         "pareto_front": [{"trial": t.number, "tracking": t.values[0], "effort": t.values[1]}
                          for t in front],
     })
-    figs = _figures(s, out, table, study, front, hold)
+    imp = _importances(study, s)
+    summary["importances"] = imp
+    figs = _figures(s, out, table, imp, front, hold)
     (out / "report.md").write_text(_report(s, summary, table, figs, front, command, out),
                                    encoding="utf-8")
     return clean_json(summary)
@@ -207,12 +209,13 @@ def _importances(study: Any, s: TuneSettings) -> dict[str, float]:
         return {}
     try:
         return dict(optuna.importance.get_param_importances(
-            study, target=(lambda t: t.values[0]) if s.objective.pareto else None))
+            study, evaluator=optuna.importance.PedAnovaImportanceEvaluator(),
+            target=(lambda t: t.values[0]) if s.objective.pareto else None))
     except (RuntimeError, ValueError):
         return {}
 
 
-def _figures(s: TuneSettings, out: Path, table: Any, study: Any, front: list[Any],
+def _figures(s: TuneSettings, out: Path, table: Any, imp: dict[str, float], front: list[Any],
              hold: dict[str, Any]) -> list[Path]:
     fdir = out / "figures"
     figs: list[Path] = []
@@ -240,12 +243,11 @@ def _figures(s: TuneSettings, out: Path, table: Any, study: Any, front: list[Any
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     figs += save(fig, fdir, "history")
-    imp = _importances(study, s)
     if imp:
         fig, ax = plt.subplots(figsize=(6, 0.35 * len(imp) + 1.2))
         names = list(imp)[::-1]
         ax.barh(names, [imp[n] for n in names], color="tab:blue")
-        ax.set_xlabel("importance (fANOVA, share of the objective's variance)")
+        ax.set_xlabel("importance (PED-ANOVA, normalised)")
         ax.set_title(f"{s.controller}: parameter importances")
         ax.grid(alpha=0.3, axis="x")
         figs += save(fig, fdir, "importances")
@@ -369,6 +371,14 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
             lines.append(f"| {t.number} | {t.values[0]:.4g} | {t.values[1]:.4g} | "
                          f"`pareto/trial-{t.number:04d}.toml` |")
         lines += ["", "best.toml is the front's point with the lowest tracking objective.", ""]
+    if summary.get("importances"):
+        lines += ["## Parameter importances", "",
+                  "PED-ANOVA (Optuna's `PedAnovaImportanceEvaluator`) over the finished trials: "
+                  "how much each gain's distribution in the best 10 % of the trials differs "
+                  "from its distribution over all of them (normalised to sum to 1).",
+                  "", "| gain | importance |", "|---|---|"]
+        lines += [f"| {g} | {v:.3f} |" for g, v in summary["importances"].items()]
+        lines.append("")
     lines += ["## Figures", ""]
     lines += [f"![{f.stem}]({f.relative_to(out).as_posix()})" for f in figs]
     lines.append("")
