@@ -92,6 +92,14 @@ def test_objective_by_hand():
     assert eff["value"] == pytest.approx(scores.mean() + 1.5e-3)
 
 
+def test_objective_on_another_metric():
+    t = _table([1.0, 1.0, 1.0], ["ok", "funnel_exit", "ok"], [True, False, True],
+               std_e1_after_1s=[2e-5, math.nan, 4e-5])
+    r = robust_objective(t, TuneObjective(statistic="mean", metric="std_e1_after_1s"))
+    # the run that stopped at the funnel before 1 s: no value after 1 s, the penalty only
+    assert r["value"] == pytest.approx((2e-5 + 0.01 + 4e-5) / 3)
+
+
 def test_no_funnel_no_penalty():
     t = _table([1e-3, 2e-3], ["ok", "ok"], [None, None])
     assert robust_objective(t, TuneObjective(statistic="mean"))["value"] == pytest.approx(1.5e-3)
@@ -158,6 +166,7 @@ def test_bad_inputs(files, tmp_path):
         (["-c", "C1", "--objective", "cvar99"], "--objective cvar99: unknown"),
         (["-c", "C1", "--objective", "quantile:1.5"], "the quantile must be a number in (0, 1)"),
         (["-c", "C1", "--effort", "rms_u"], "give --effort-weight"),
+        (["-c", "C1", "--metric", "sigma"], "--metric sigma: unknown"),
         (["-c", "C1", "--sampler", "cmaes", "--pareto"], "single-objective only"),
         (["-c", "C1", "--samples", "0"], "--samples 0"),
         (["-c", "C1", "--trials", "0", "--workers", "0"], "--trials 0"),

@@ -539,7 +539,7 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
         if scheduler is None:
             client.wait_for_workers(workers or os.cpu_count() or 1)
             t_ready = time.perf_counter()
-        spec_f = client.scatter(spec, broadcast=True)
+        spec_f = client.scatter([spec], broadcast=True)[0]  # one future (a dict: one per key)
         futures = [client.submit(run_cases, spec_f, b, pure=False, retries=3) for b in batches]
         for fut in as_completed(futures):
             rows = fut.result()

@@ -256,8 +256,11 @@ def tune(
     scheduler: Annotated[str | None, typer.Option(
         help="address of an existing Dask scheduler, e.g. tcp://host:8786")] = None,
     objective: Annotated[str, typer.Option(
-        help="cvar95 | mean | quantile:Q | worst, over the cases' σ(e1) + penalties")
+        help="cvar95 | mean | quantile:Q | worst, over the cases' metric + penalties")
     ] = "cvar95",
+    metric: Annotated[str, typer.Option(
+        help="std_e1 | rms_e1 | max_abs_e1 | std_e1_after_1s | max_abs_e1_after_1s")
+    ] = "std_e1",
     effort: Annotated[str | None, typer.Option(help="rms_u | tv_u: valve effort term")] = None,
     effort_weight: Annotated[float | None, typer.Option(
         help="weight of the effort term, m/V")] = None,
@@ -286,6 +289,7 @@ def tune(
         settings = prepare_tune(
             scenario, controller, campaign=campaign, space=space, samples=samples,
             holdout_samples=holdout_samples, holdout_seed=holdout_seed, objective=objective,
+            metric=metric,
             effort=effort, effort_weight=effort_weight, pareto=pareto,
             funnel_penalty=funnel_penalty, fail_penalty=fail_penalty, sampler=sampler,
             seed=seed)

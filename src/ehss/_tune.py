@@ -98,6 +98,7 @@ DEFAULT_BOUNDS: dict[type, dict[str, GainBound]] = {
 }
 
 STATISTICS = ("cvar95", "mean", "quantile:Q", "worst")
+METRICS = ("std_e1", "rms_e1", "max_abs_e1", "std_e1_after_1s", "max_abs_e1_after_1s")
 EFFORTS = ("rms_u", "tv_u")
 SAMPLERS = ("tpe", "cmaes", "random", "nsga2")
 #: samplers that take Theorem 2's conditions (57) as constraints (the others: a penalty)
@@ -122,6 +123,8 @@ class TuneObjective:
     ----------
     statistic : {"cvar95", "mean", "quantile", "worst"}
         Robust statistic over the cases' scores.
+    metric : {"std_e1", "rms_e1", "max_abs_e1", "std_e1_after_1s", "max_abs_e1_after_1s"}
+        The per-case error measure, m (as in metrics.json).
     q : float, optional
         The quantile, for ``statistic = "quantile"``.
     funnel_penalty : float
@@ -138,6 +141,8 @@ class TuneObjective:
     """
 
     statistic: Literal["cvar95", "mean", "quantile", "worst"] = "cvar95"
+    metric: Literal["std_e1", "rms_e1", "max_abs_e1", "std_e1_after_1s",
+                    "max_abs_e1_after_1s"] = "std_e1"
     q: Annotated[float, Strict(), Field(gt=0.0, lt=1.0)] | None = None
     funnel_penalty: Annotated[float, Strict(), Field(ge=0.0)] = 0.01
     fail_penalty: Annotated[float, Strict(), Field(gt=0.0)] = 1.0
@@ -148,7 +153,7 @@ class TuneObjective:
     @property
     def label(self) -> str:
         stat = f"quantile:{self.q:g}" if self.statistic == "quantile" else self.statistic
-        return f"{stat}(σ(e1) + penalties)"
+        return f"{stat}({self.metric} + penalties)"
 
 
 def parse_statistic(text: str) -> tuple[str, float | None]:
@@ -167,11 +172,12 @@ def parse_statistic(text: str) -> tuple[str, float | None]:
 
 
 def case_scores(table: Any, objective: TuneObjective) -> np.ndarray:
-    """One score per row (case) of ``table``, m: σ(e1), plus ``funnel_penalty`` when the run
-    left the funnel (or stopped at its edge), or ``fail_penalty`` for a run that diverged or
-    could not run."""
+    """One score per row (case) of ``table``, m: the error metric (σ(e1) by default), plus
+    ``funnel_penalty`` when the run left the funnel (or stopped at its edge; the metric then
+    covers the run up to there, 0 if it has no value), or ``fail_penalty`` for a run that
+    diverged or could not run."""
     status = table["status"].astype(str).to_numpy()
-    std = table["std_e1"].astype(float).to_numpy()
+    std = table[objective.metric].astype(float).to_numpy()
     left = _left_funnel(table)
     out = np.empty(len(table))
     for i in range(len(table)):
@@ -396,6 +402,7 @@ def prepare_tune(
     holdout_samples: int = 64,
     holdout_seed: int | None = None,
     objective: str = "cvar95",
+    metric: str = "std_e1",
     effort: str | None = None,
     effort_weight: float | None = None,
     pareto: bool = False,
@@ -430,6 +437,8 @@ def prepare_tune(
     if sampler not in SAMPLERS:
         raise TuneError(f"--sampler {sampler}: unknown (one of {', '.join(SAMPLERS)})")
     stat, q = parse_statistic(objective)
+    if metric not in METRICS:
+        raise TuneError(f"--metric {metric}: unknown (one of {', '.join(METRICS)})")
     if effort is not None and effort not in EFFORTS:
         raise TuneError(f"--effort {effort}: unknown (one of {', '.join(EFFORTS)})")
     if pareto:
@@ -453,7 +462,8 @@ def prepare_tune(
             raise TuneError(f"{flag} {pen}: must be a finite number ≥ 0")
     if fail_penalty == 0:
         raise TuneError("--fail-penalty 0: must be positive")
-    obj = TuneObjective(statistic=stat, q=q, funnel_penalty=float(funnel_penalty),  # type: ignore[arg-type]
+    obj = TuneObjective(statistic=stat, q=q, metric=metric,  # type: ignore[arg-type]
+                        funnel_penalty=float(funnel_penalty),
                     fail_penalty=float(fail_penalty), effort=effort,  # type: ignore[arg-type]
                     effort_weight=float(effort_weight or 0.0), pareto=pareto)
     if campaign is None:

@@ -300,7 +300,7 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
                  f" + {ob.effort_weight:g} m/V × mean {ob.effort}" if ob.effort and
                  not ob.pareto else "") + (
                  f"; second objective mean {ob.effort} (V): Pareto front" if ob.pareto else ""),
-             f"- case score: σ(e1) over the run; + {ob.funnel_penalty:g} m when the run leaves "
+             f"- case score: `{ob.metric}` of the run; + {ob.funnel_penalty:g} m when it leaves "
              f"the prescribed funnel; {ob.fail_penalty:g} m for a run that diverges or cannot "
              "run",
              f"- training cases: {camp.n_cases} of `{camp.name}` (seed {camp.seed}), the same "
