@@ -410,3 +410,22 @@ def test_dask_engine_matches_in_process(files, tmp_path):
     # trial 0 is the starting gains in both: the same cases give the same objective
     assert ta.loc[ta["number"] == 0, "value"].item() == tb.loc[tb["number"] == 0, "value"].item()
     assert a["holdout"]["start"]["value"] == b["holdout"]["start"]["value"]
+
+
+# ---------------------------------------------------------------- the bundled tuned scenario
+
+
+def test_paper_robust_carries_the_documented_tunings():
+    """`paper-robust` = `paper` with the controllers of docs/tuning/C1..C3/best.toml."""
+    docs = Path(__file__).parents[1] / "docs" / "tuning"
+    robust = ehss.load_scenario("paper-robust")
+    paper = ehss.load_scenario("paper")
+    for key in ("simulation", "plant", "true_plant", "initial", "reference", "disturbance"):
+        assert getattr(robust, key) == getattr(paper, key), key
+    for name in ("C1", "C2", "C3"):
+        best = ehss.load_scenario(docs / name / "best.toml")
+        assert robust.controllers[name] == best.controllers[name], name
+    for name in ("C1", "C2"):
+        assert all(robust.controllers[name].stability_conditions().values())
+    r = ehss.simulate(robust, "C1")
+    assert r.status == "ok" and r.metrics["ppf_inside"]

@@ -9,6 +9,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ._campaign import _ADAPTER as _CAMPAIGN_ADAPTER
 from ._campaign_report import _strip_none
 from ._io import clean_json
@@ -193,12 +195,39 @@ def write_outputs(s: TuneSettings, out: Path, study: Any, engine: Any,
         "pareto_front": [{"trial": t.number, "tracking": t.values[0], "effort": t.values[1]}
                          for t in front],
     })
+    summary["holdout_details"] = {k: _details(v, s) for k, v in hold.items()}
     imp = _importances(study, s)
     summary["importances"] = imp
     figs = _figures(s, out, table, imp, front, hold)
     (out / "report.md").write_text(_report(s, summary, table, figs, front, command, out),
                                    encoding="utf-8")
     return clean_json(summary)
+
+
+def _details(t: Any, s: TuneSettings) -> dict[str, Any]:
+    """Held-out statistics of one set of gains: σ(e1) of the runs that completed, the error
+    after the transient, the effort, and the worst case with its drawn parameters."""
+    from ._tune import case_scores
+
+    t = t.sort_values("case", kind="stable")
+    ok = t[t["status"] == "ok"]
+
+    def q(col: str, p: float) -> float | None:
+        x = ok[col].astype(float).dropna()
+        return float(np.percentile(x, p)) if len(x) else None
+
+    scores = case_scores(t, s.objective)
+    i = int(np.argmax(scores))
+    worst = t.iloc[i]
+    params = {p: float(worst[p]) for p in s.holdout.parameters() if p in t}
+    return {"runs_ok": int(len(ok)), "std_e1_median": q("std_e1", 50),
+            "std_e1_p95": q("std_e1", 95), "std_e1_max": q("std_e1", 100),
+            "std_e1_after_1s_median": q("std_e1_after_1s", 50),
+            "std_e1_after_1s_max": q("std_e1_after_1s", 100),
+            "max_abs_e1_after_1s_max": q("max_abs_e1_after_1s", 100),
+            "rms_u_mean": float(ok["rms_u"].astype(float).mean()) if len(ok) else None,
+            "worst_case": {"case": int(worst["case"]), "score": float(scores[i]),
+                           "status": str(worst["status"]), "parameters": params}}
 
 
 def _importances(study: Any, s: TuneSettings) -> dict[str, float]:
@@ -350,7 +379,28 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
                if summary["holdout_improved"] else
                "**The tuned gains do not improve the held-out objective over the starting "
                "gains.**")
-    lines += ["", verdict, "", "| gain | start | tuned |", "|---|---|---|"]
+    lines += ["", verdict, ""]
+    d = summary.get("holdout_details")
+    if d:
+        a, b = d["start"], d["tuned"]
+        lines += [f"On the {h['start']['cases']} held-out cases, runs that completed (status "
+                  "ok):", "", "| held-out | starting gains | tuned |", "|---|---|---|"]
+        for label, key in (("runs ok", "runs_ok"), ("σ(e1) median [m]", "std_e1_median"),
+                           ("σ(e1) p95 [m]", "std_e1_p95"), ("σ(e1) max [m]", "std_e1_max"),
+                           ("σ(e1), t ≥ 1 s, median [m]", "std_e1_after_1s_median"),
+                           ("σ(e1), t ≥ 1 s, max [m]", "std_e1_after_1s_max"),
+                           ("max abs e1, t ≥ 1 s, max [m]", "max_abs_e1_after_1s_max"),
+                           ("RMS u, mean [V]", "rms_u_mean")):
+            lines.append(f"| {label} | {_g(a[key])} | {_g(b[key])} |")
+        for who, x in (("starting gains", a), ("tuned gains", b)):
+            w = x["worst_case"]
+            drawn = ", ".join(f"{k.split('.')[-1]} = {v:.4g}" for k, v in
+                              w["parameters"].items())
+            lines.append("")
+            lines.append(f"Worst held-out case of the {who}: case {w['case']} ({drawn}): "
+                         f"{w['status']}, score {w['score']:.4g} m.")
+        lines.append("")
+    lines += ["| gain | start | tuned |", "|---|---|---|"]
     for g in s.space:
         lines.append(f"| {g} | {summary['start'][g]:.6g} | {best['gains'][g]:.6g} |")
     lines += ["", "Replay (each writes results.parquet with the per-case σ(e1); the objective "
