@@ -429,3 +429,13 @@ def test_paper_robust_carries_the_documented_tunings():
         assert all(robust.controllers[name].stability_conditions().values())
     r = ehss.simulate(robust, "C1")
     assert r.status == "ok" and r.metrics["ppf_inside"]
+
+
+def test_effort_term_tv_u(files, tmp_path):
+    """--effort tv_u: the objective is tracking + W × mean total variation of u."""
+    s = _settings(files, effort="tv_u", effort_weight=1e-6)
+    run_tune(s, tmp_path / "o", trials=2, workers=0)
+    t = pd.read_parquet(tmp_path / "o" / "trials.parquet")
+    c = t[t["state"] == "COMPLETE"]
+    assert (c["effort"] > 0).all()
+    assert np.allclose(c["value"], c["tracking"] + 1e-6 * c["effort"], rtol=1e-12, atol=0)
