@@ -439,3 +439,9 @@ def test_effort_term_tv_u(files, tmp_path):
     c = t[t["state"] == "COMPLETE"]
     assert (c["effort"] > 0).all()
     assert np.allclose(c["value"], c["tracking"] + 1e-6 * c["effort"], rtol=1e-12, atol=0)
+
+
+def test_timeout_stops_early_and_says_so(files, tmp_path):
+    summary = run_tune(_settings(files), tmp_path / "o", trials=500, timeout=1.0, workers=0)
+    assert 1 <= summary["trials_complete"] < 500 and summary["stopped_by_timeout"]
+    assert "Stopped before the budget" in (tmp_path / "o" / "report.md").read_text()

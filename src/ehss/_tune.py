@@ -762,7 +762,7 @@ def run_tune(
         elapsed = time.perf_counter() - t0
         from ._tune_report import write_outputs
 
-        summary = write_outputs(s, out, study, engine, command)
+        summary = write_outputs(s, out, study, engine, command, trials)
     finally:
         engine.close()
     summary.update({"trials_asked_for": trials, "trials_complete": n_complete(),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -96,9 +97,10 @@ def _campaign_file(path: Path, camp: Any, scenario_file: str, name: str,
     _write_toml(path, data, ["written by ehss tune: the cases of a tuning, for `ehss campaign`"])
 
 
-def write_outputs(s: TuneSettings, out: Path, study: Any, engine: Any,
-                  command: str) -> dict[str, Any]:
-    """Write every output of a tuning into ``out``; returns the summary."""
+def write_outputs(s: TuneSettings, out: Path, study: Any, engine: Any, command: str,
+                  trials: int) -> dict[str, Any]:
+    """Write every output of a tuning into ``out`` (``trials``: the budget asked for);
+    returns the summary."""
     import pandas as pd
 
     table = _trials_table(study, s)
@@ -112,7 +114,7 @@ def write_outputs(s: TuneSettings, out: Path, study: Any, engine: Any,
         "controller": s.controller, "objective": s.objective.label,
         "trials_feasible": int(complete["feasible"].sum()) if len(complete) else 0,
         "trials_violating_57": int((~complete["feasible"]).sum()) if len(complete) else 0,
-        "start": start, "start_outside_space": s.start_in_space(),
+        "start": start, "start_outside_space": s.start_in_space(), "trials_budget": trials,
     }
     if best is None:
         summary["best"] = None
@@ -237,9 +239,11 @@ def _importances(study: Any, s: TuneSettings) -> dict[str, float]:
     if len(ok) < 3 or len(s.space) < 2:
         return {}
     try:
-        return dict(optuna.importance.get_param_importances(
+        with warnings.catch_warnings():  # PED-ANOVA's note that it ranks for low values
+            warnings.simplefilter("ignore", UserWarning)
+            return dict(optuna.importance.get_param_importances(
             study, evaluator=optuna.importance.PedAnovaImportanceEvaluator(),
-            target=(lambda t: t.values[0]) if s.objective.pareto else None))
+                target=(lambda t: t.values[0]) if s.objective.pareto else None))
     except (RuntimeError, ValueError):
         return {}
 
@@ -354,8 +358,11 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
                   + "; ".join(summary["start_outside_space"]) + "): they were not a trial."]
     c = table[table["state"] == "COMPLETE"]
     n_int = int(table["interrupted"].sum()) if len(table) else 0
+    short = (f"**Stopped before the budget: {len(c)} of {summary['trials_budget']} trials "
+             "(--timeout); the same command goes on.**  " if len(c) < summary["trials_budget"]
+             else "")
     lines += ["", "## Trials", "",
-              f"{len(c)} finished trials ({summary['trials_feasible']} satisfy (57), "
+              f"{short}{len(c)} finished trials ({summary['trials_feasible']} satisfy (57), "
               f"{summary['trials_violating_57']} violate it); {n_int} interrupted and re-run "
               "with the same gains.  All trials: `trials.parquet`."]
     best = summary.get("best")
