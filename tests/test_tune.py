@@ -302,33 +302,42 @@ def test_resume_after_sigkill_of_the_cli(tmp_path):
            "--samples", "12", "--holdout-samples", "2", "--trials", "5", "--workers", "0",
            "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(Path(ehss.__file__).parents[1])}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
     def load():
         return optuna.load_study(study_name=STUDY_NAME, storage=optuna.storages.JournalStorage(
             optuna.storages.journal.JournalFileBackend(str(out / "study.journal"))))
 
-    killed = False
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.02)
-        if not (out / "study.journal").exists():
-            continue
+    def kill_mid_trial(n_complete):
+        """Start the command, SIGKILL it while a trial with all its gains is running."""
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 120
         try:
-            trials = load().trials
-        except Exception:  # noqa: BLE001 - the journal is being created
-            continue
-        states = [t.state.name for t in trials]
-        if states.count("COMPLETE") >= 2 and any(t.state.name == "RUNNING" and
-                                                 len(t.params) == 10 for t in trials):
-            proc.send_signal(signal.SIGKILL)
-            killed = True
+            while time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.02)
+                if not (out / "study.journal").exists():
+                    continue
+                try:
+                    trials = load().trials
+                except Exception:  # noqa: BLE001 - the journal is being created
+                    continue
+                if sum(t.state.name == "COMPLETE" for t in trials) >= n_complete and any(
+                        t.state.name == "RUNNING" and len(t.params) == 10 for t in trials):
+                    proc.send_signal(signal.SIGKILL)
+                    break
+        finally:
+            proc.kill()
+            proc.wait(timeout=60)
+
+    # the trial seen running may finish before the kill lands: try again (resuming) then
+    for attempt in range(4):
+        kill_mid_trial(2 + attempt)
+        running = [t for t in load().trials if t.state.name == "RUNNING"]
+        if running:
             break
-    proc.wait(timeout=60)
-    assert killed, "the tuning finished before it could be killed"
+    assert len(running) == 1, "no trial could be killed while running"
     before = {t.number: (t.params, t.value) for t in load().trials if t.state.name == "COMPLETE"}
-    running = [t for t in load().trials if t.state.name == "RUNNING"]
-    assert len(running) == 1
+    assert len(before) < 5
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     t = pd.read_parquet(out / "trials.parquet")
@@ -343,8 +352,7 @@ def test_resume_after_sigkill_of_the_cli(tmp_path):
     rerun = c[c["rerun_of"] == running[0].number]
     assert len(rerun) == 1
     assert all(rerun[g].item() == v for g, v in running[0].params.items())
-    space = [g for g in running[0].params]
-    assert not c.duplicated(subset=space).any()
+    assert not c.duplicated(subset=list(running[0].params)).any()
     doc = json.loads((out / "tune.json").read_text())
     assert doc["summary"]["trials_reused"] == len(before)
 
