@@ -295,6 +295,9 @@ def _figures(s: TuneSettings, out: Path, table: Any, imp: dict[str, float], fron
             ax.plot(st["tracking"], st["effort"], "s", color="tab:orange", ms=8,
                     label="starting gains")
         ax.set_xscale("log")
+        eff = feas["effort"].astype(float)
+        if eff.min() > 0 and eff.max() > 10 * eff.min():
+            ax.set_yscale("log")
         ax.set_xlabel("tracking objective [m]")
         ax.set_ylabel(f"effort: mean {s.objective.effort} over the cases [V]")
         ax.set_title(f"{s.controller}: tracking vs valve effort")
