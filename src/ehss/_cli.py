@@ -334,24 +334,30 @@ def tune(
     except TuneError as exc:
         raise _fail(str(exc)) from None
     command = "ehss tune " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
-    with Progress(TextColumn("[bold]tune[/]"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("trials  best {task.fields[best]}"), TimeElapsedColumn(),
-                  console=err) as bar:
-        task = bar.add_task("tune", total=trials, best="—")
+    # the bar starts with the first trial report, so that an error before it (a cluster that
+    # cannot be reached) stays one line
+    bar = Progress(TextColumn("[bold]tune[/]"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("trials  best {task.fields[best]}"), TimeElapsedColumn(),
+                   console=err)
+    task = bar.add_task("tune", total=trials, best="—")
 
-        def progress(done: int, total: int, best: float | None) -> None:
-            bar.update(task, completed=done, total=total,
-                       best="—" if best is None else f"{best:.4g}")
+    def progress(done: int, total: int, best: float | None) -> None:
+        bar.start()
+        bar.update(task, completed=done, total=total,
+                   best="—" if best is None else f"{best:.4g}")
 
-        try:
-            summary = run_tune(settings, out, trials=trials, timeout=timeout, workers=workers,
-                               scheduler=scheduler, progress=progress, command=command)
-        except TuneError as exc:
-            raise _fail(str(exc)) from None
-        except KeyboardInterrupt:
-            err.print(f"interrupted: every finished trial is kept in {out}; run the same "
-                      "command again to resume", markup=False)
-            raise typer.Exit(130) from None
+    try:
+        summary = run_tune(settings, out, trials=trials, timeout=timeout, workers=workers,
+                           scheduler=scheduler, progress=progress, command=command)
+    except TuneError as exc:
+        bar.stop()
+        raise _fail(str(exc)) from None
+    except KeyboardInterrupt:
+        bar.stop()
+        err.print(f"interrupted: every finished trial is kept in {out}; run the same "
+                  "command again to resume", markup=False)
+        raise typer.Exit(130) from None
+    bar.stop()
     best = summary.get("best")
     if best is None:
         out_console.print("no feasible finished trial: no best gains", markup=False)
