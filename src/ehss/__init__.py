@@ -33,6 +33,7 @@ from ._scenario import (
 )
 from ._smc import SlidingModeController
 from ._simulate import SimulationInputs, SimulationResult, metric_names, prepare, simulate
+from ._tune import TuneObjective, robust_objective
 
 __version__ = "0.1.0"
 
@@ -64,6 +65,7 @@ __all__ = [
     "Sensors",
     "SimulationSettings",
     "Valve",
+    "TuneObjective",
     "Variant",
     "__version__",
     "bundled_scenarios",
@@ -74,6 +76,7 @@ __all__ = [
     "prepare",
     "register_controller",
     "registered_controllers",
+    "robust_objective",
     "scenario_from_dict",
     "simulate",
     "simulate_batch",
