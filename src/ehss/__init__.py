@@ -28,6 +28,7 @@ from ._scenario import (
     scenario_from_dict,
 )
 from ._simulate import SimulationInputs, SimulationResult, metric_names, prepare, simulate
+from ._tune import TuneObjective, robust_objective
 
 __version__ = "0.1.0"
 
@@ -53,6 +54,7 @@ __all__ = [
     "SimulationResult",
     "Sensors",
     "SimulationSettings",
+    "TuneObjective",
     "Valve",
     "Variant",
     "__version__",
@@ -64,6 +66,7 @@ __all__ = [
     "prepare",
     "register_controller",
     "registered_controllers",
+    "robust_objective",
     "scenario_from_dict",
     "simulate",
     "simulate_batch",
