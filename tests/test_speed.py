@@ -67,13 +67,13 @@ def test_realtime_step_reproduces_the_simulator(paper, name):
     ref = ehss.simulate(sc, name)
     inputs = ehss.prepare(sc)
     pt = sc.plant.pack()
-    rt = ehss.RealTimeController(sc, name)
+    rt = ehss.RealTimeController(sc, name, measured_velocity=True)
     y, v, P1, P2 = sc.initial_state()
     Ts, h, n_sub = sim.control_period, sim.plant_step, sim.n_sub
     d = inputs.dist
     us = []
     for k in range(sim.n_control + 1):
-        u = rt.step(k * Ts, y, P1, P2, v=v)  # v is used by C2 only
+        u = rt.step(k * Ts, y, P1, P2, v=v)  # v is read by C2 only
         us.append(u)
         if k == sim.n_control:
             break

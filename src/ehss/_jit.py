@@ -21,8 +21,8 @@ from pathlib import Path
 __all__ = ["cache_dir", "install"]
 
 _PKG = Path(__file__).resolve().parent
-_KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_kernel.py",
-                   "_bench.py")
+_KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_faults.py",
+                   "_kernel.py", "_bench.py")
 
 
 def _digest() -> str:
