@@ -152,12 +152,13 @@ BAD = [
     ({"controllers": ["C9"]}, "no controller 'C9'"),
     ({"uncertain": [{"param": "plant.mass", "dist": "uniform", "pct": 5}]},
      "uncertain[0].param: 'plant.mass': the plant has no parameter 'mass'"),
-    ({"uncertain": [{"param": "plant.m", "dist": "gamma"}]}, "uncertain.0.dist"),
+    ({"uncertain": [{"param": "plant.m", "dist": "gamma"}]},
+     "uncertain[0].dist: unknown distribution 'gamma'"),
     ({"uncertain": [{"param": "plant.m", "dist": "uniform"}]}, "give pct, or low and high"),
     ({"uncertain": [{"param": "plant.m", "dist": "loguniform", "low": 2.0, "high": 1.0}]},
      "low must be below high"),
     ({"uncertain": [{"param": "plant.m", "dist": "normal", "sigma": -1.0}]},
-     "uncertain.0.sigma: Input should be greater than 0"),
+     "uncertain[0].sigma: Input should be greater than 0"),
     ({"sweep": [{"param": "controllers.C1.we1", "values": []}]}, "values"),
     ({"sweep": [{"param": "controllers.C1.type", "values": [1.0]}]}, "no parameter 'type'"),
 ]
@@ -172,4 +173,25 @@ def test_bad_campaigns(tmp_path, changes, expected):
     p = subprocess.run([sys.executable, "-m", "ehss", "campaign", str(f), "--out",
                         str(tmp_path / "o"), "--workers", "0"], capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert p.stderr.strip().startswith("error: ") and expected in p.stderr
+    assert p.stderr.count("\n") == 1  # one line: no progress bar after the error
+    assert p.stderr.startswith("error: ") and expected in p.stderr
+
+
+def test_ctrl_c_of_a_dask_campaign_is_one_line(tmp_path):
+    # Ctrl-C in a terminal signals the whole process group, the Dask workers included
+    f = _write(tmp_path, duration=1.0, samples=50)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "ehss", "campaign", str(f), "--out", str(out),
+                          "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "parts").glob("part-*.parquet"))) < 2:
+        time.sleep(0.01)
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    text = err.decode()
+    assert p.returncode == 130
+    assert "Traceback" not in text
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("interrupted: every finished case is kept"), \
+        text

@@ -92,9 +92,12 @@ def test_cli_run_end_to_end(tmp_path):
             assert key in m
         text = (out / f"{name}.csv").read_text()
         header = text.splitlines()[0].split(",")
-        for col in ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "x2_hat", "delta1",
-                    "delta1_hat", "delta2", "delta2_hat", "ppf_lower", "ppf_upper"):
-            assert col in header
+        for col, unit in (("t", "s"), ("x1d", "m"), ("x1", "m"), ("e1", "m"), ("u", "V"),
+                          ("P1", "Pa"), ("P2", "Pa"), ("x3", "N"), ("x2", "m/s"),
+                          ("x2_hat", "m/s"), ("delta1", "N"), ("delta1_hat", "N"),
+                          ("delta2", "N/s"), ("delta2_hat", "N/s"), ("ppf_lower", "m"),
+                          ("ppf_upper", "m")):
+            assert f"{col} [{unit}]" in header
         assert "nan" not in text.lower()
     assert "settings" in doc
     q = subprocess.run([sys.executable, "-m", "ehss", "run", "paper", "--out", str(out),

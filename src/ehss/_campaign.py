@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import os
 import time
@@ -34,7 +35,7 @@ from pydantic.dataclasses import dataclass
 from ._params import CONFIG, Finite, Positive
 from ._scenario import Scenario, ScenarioError, _format_error, load_scenario
 
-__all__ = ["Campaign", "CampaignError", "load_campaign", "run_campaign"]
+__all__ = ["Campaign", "CampaignError", "check_campaign", "load_campaign", "run_campaign"]
 
 Text = Annotated[str, Strict()]
 Count = Annotated[int, Strict(), Field(ge=1, le=10_000_000)]
@@ -228,7 +229,7 @@ def load_campaign(path: str | Path, samples: int | None = None) -> tuple[Campaig
     try:
         camp = _ADAPTER.validate_python(data)
     except ValidationError as exc:
-        raise CampaignError(f"{p}: {_format_error(exc)}") from None
+        raise CampaignError(f"{p}: {_format_error(exc, Campaign)}") from None
     sc_path = p.parent / camp.scenario
     try:
         sc = load_scenario(sc_path if sc_path.suffix == ".toml" else camp.scenario)
@@ -356,12 +357,9 @@ class Store:
         self._last_consolidated = time.monotonic()
         self.out = out
         self.parts = out / "parts"
+        check_results_dir(out, fingerprint)
         self.parts.mkdir(parents=True, exist_ok=True)
-        stamp = out / "campaign.fingerprint"
-        if stamp.exists() and stamp.read_text().strip() != fingerprint:
-            raise CampaignError(f"{out}: holds results of a different campaign (file, scenario "
-                                "or sample count changed); use another --out")
-        stamp.write_text(fingerprint + "\n")
+        (out / "campaign.fingerprint").write_text(fingerprint + "\n")
 
     def done_cases(self) -> set[int]:
         import pyarrow.parquet as pq
@@ -405,6 +403,23 @@ class Store:
         return df
 
 
+def check_results_dir(out: Path, fingerprint: str) -> None:
+    """Raise :class:`CampaignError` if ``out`` holds the results of another campaign."""
+    stamp = out / "campaign.fingerprint"
+    if stamp.exists() and stamp.read_text().strip() != fingerprint:
+        raise CampaignError(f"{out}: holds results of a different campaign (file, scenario "
+                            "or sample count changed); use another --out")
+
+
+def check_campaign(path: str | Path, out: Path,
+                   samples: int | None = None) -> tuple[Campaign, Scenario]:
+    """Everything :func:`run_campaign` validates before it writes or starts anything: the
+    campaign file, its scenario and parameters, and that ``out`` may take its results."""
+    camp, sc = load_campaign(path, samples)
+    check_results_dir(out, _fingerprint(camp, sc))
+    return camp, sc
+
+
 def _fingerprint(camp: Campaign, sc: Scenario) -> str:
     blob = json.dumps({"campaign": _ADAPTER.dump_python(camp, mode="json"),
                        "scenario": sc.to_dict()}, sort_keys=True)
@@ -446,7 +461,7 @@ def run_campaign(
     progress : callable, optional
         Called with (cases done, cases in all) as batches finish.
     """
-    camp, sc = load_campaign(path, samples)
+    camp, sc = check_campaign(path, out, samples)
     fp = _fingerprint(camp, sc)
     store = Store(out, fp)
     done = store.done_cases()
@@ -489,7 +504,10 @@ def run_campaign(
     })
     from ._campaign_report import write_outputs
 
-    write_outputs(out, camp, sc, table, summary, Path(path))
+    command = f"ehss campaign {path} --out {out}"
+    if samples is not None:
+        command += f" --samples {samples}"
+    write_outputs(out, camp, sc, table, summary, command)
     return summary
 
 
@@ -501,17 +519,47 @@ def _engine_name(scheduler: str | None, workers: int | None) -> str:
     return f"dask LocalCluster, {workers or os.cpu_count()} worker processes"
 
 
+def _local_cluster(n_workers: int) -> Any:
+    """A LocalCluster whose worker processes ignore SIGINT.
+
+    Ctrl-C in a terminal goes to the whole process group: workers that took it would die
+    printing their tracebacks while this process shuts the cluster down.  A process started
+    while SIGINT is ignored keeps ignoring it (Python installs its handler only over the
+    default), so the workers are started with SIGINT ignored; this process alone handles it.
+    Dask's own loggers are silenced below ERROR, and during shutdown below CRITICAL.
+    """
+    import signal
+    import threading
+
+    from dask.distributed import LocalCluster
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=logging.ERROR)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _quiet_dask() -> None:
+    """Silence distributed's loggers (used while shutting down after an interrupt)."""
+    for name in list(logging.root.manager.loggerDict):
+        if name.startswith(("distributed", "tornado", "asyncio")):
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
 def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
               scheduler: str | None, workers: int | None, n_done: int, n_all: int,
               report: Callable[[int, int], None]) -> tuple[int, int, float]:
     """Run the batches on Dask; returns (cases computed, cases done, seconds from the cluster
     being ready to the last result)."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address=None, silence_logs=40)
+        cluster = _local_cluster(workers or os.cpu_count() or 1)
         client = Client(cluster)
     else:
         try:
@@ -534,6 +582,9 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
             n_done += k
             report(n_done, n_all)
         t_done = time.perf_counter()
+    except BaseException:
+        _quiet_dask()  # interrupted or failed: no shutdown noise over the one-line message
+        raise
     finally:
         client.close()
         if cluster is not None:

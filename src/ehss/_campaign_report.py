@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ._io import clean_json, write_json
+from ._io import clean_json, write_json, write_text
 from ._plots import plt, save
 from ._scenario import Scenario
 
@@ -45,7 +45,9 @@ def _nan(x: Any) -> bool:
 
 
 def write_outputs(out: Path, camp: Any, sc: Scenario, table: Any, summary: dict[str, Any],
-                  campaign_file: Path) -> None:
+                  command: str) -> None:
+    """Write summary.json, figures/, report.md and the worst cases' scenario files;
+    ``command`` is the command line that reproduces the results (for the report)."""
     import tomli_w
 
     from ._campaign import case_scenario, case_values
@@ -61,7 +63,7 @@ def write_outputs(out: Path, camp: Any, sc: Scenario, table: Any, summary: dict[
                 data = _strip_none(csc.to_dict())
                 data["name"] = f"{camp.name}-case-{w['case']}"
                 data["description"] = f"case {w['case']} of campaign {camp.name}"
-                f.write_bytes(tomli_w.dumps(data).encode())
+                write_text(tomli_w.dumps(data), f)
             except ValueError:
                 continue
         w["scenario_file"] = str(f)
@@ -69,8 +71,7 @@ def write_outputs(out: Path, camp: Any, sc: Scenario, table: Any, summary: dict[
     summary["worst_cases"] = worst
     write_json(summary, out / "summary.json")
     figs = _figures(out, camp, table)
-    (out / "report.md").write_text(_report(camp, sc, summary, figs, out, campaign_file),
-                                   encoding="utf-8")
+    write_text(_report(camp, sc, summary, figs, out, command), out / "report.md")
 
 
 def _figures(out: Path, camp: Any, table: Any) -> list[Path]:
@@ -127,7 +128,7 @@ def _figures(out: Path, camp: Any, table: Any) -> list[Path]:
 
 
 def _report(camp: Any, sc: Scenario, summary: dict[str, Any], figs: list[Path], out: Path,
-            campaign_file: Path) -> str:
+            command: str) -> str:
     def g(x: Any) -> str:
         return "—" if x is None else f"{x:.4g}"
 
@@ -137,7 +138,7 @@ def _report(camp: Any, sc: Scenario, summary: dict[str, Any], figs: list[Path], 
              f"seed {camp.seed}; controllers {', '.join(camp.controllers)}.  Done: "
              f"{summary['cases_done']} cases ({summary['cases_computed_this_run']} computed in "
              f"the last run, {summary['cases_reused']} reused) on {summary['engine']}.", "",
-             f"Command: `ehss campaign {campaign_file} --out {out}`", "",
+             f"Command: `{command}`", "",
              "## Uncertain parameters", ""]
     for u in camp.uncertain:
         lines.append(f"- `{u.param}`: {u.dist} " + ", ".join(

@@ -1,10 +1,17 @@
-"""The ``ehss`` command line."""
+"""The ``ehss`` command line.
+
+Every error a user can cause is one line on stderr (``error: …``), exit status 2, no traceback,
+and nothing half-written: inputs and the output path are validated before anything is created,
+and each output file is written under a temporary name and renamed into place.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
+from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -23,34 +30,125 @@ err = Console(stderr=True, highlight=False)
 out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
 
 
+class SeriesFormat(StrEnum):
+    """File format of the time series."""
+
+    csv = "csv"
+    parquet = "parquet"
+
+
 def _fail(message: str) -> typer.Exit:
     print(f"error: {message}", file=sys.stderr)  # one unwrapped line
     return typer.Exit(2)
 
 
-@app.command()
-def run(
-    scenario: Annotated[str, typer.Argument(help="scenario file (.toml) or bundled name")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")],
-    controller: Annotated[list[str] | None, typer.Option(
-        "--controller", "-c", help="controller name in the scenario (repeatable; default all)")
-    ] = None,
-) -> None:
-    """Simulate a scenario: writes OUT/metrics.json and OUT/NAME.csv per controller."""
-    from ._run import run_scenario
+def _out_dir(value: str, flag: str = "--out") -> Path:
+    """The output directory ``value``, checked before anything is written: not empty, not an
+    existing file, under a writable directory.  Nothing is created here."""
+    if not value.strip():
+        raise _fail(f"{flag} {value!r}: an empty path; give a directory")
+    p = Path(value)
+    if p.exists() and not p.is_dir():
+        raise _fail(f"{flag} {value}: exists and is not a directory")
+    anc = p
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise _fail(f"{flag} {value}: {anc} is a file, not a directory")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise _fail(f"{flag} {value}: {anc} is not writable")
+    return p
+
+
+def _series(csv: bool, fmt: SeriesFormat | None) -> str | None:
+    if not csv and fmt is not None:
+        raise _fail(f"--no-csv writes no time series; it cannot be combined with --format "
+                    f"{fmt.value}")
+    series = None if not csv else (fmt or SeriesFormat.csv).value
+    if series == "parquet":
+        from ._io import _pyarrow
+
+        try:
+            _pyarrow()
+        except RuntimeError as exc:
+            raise _fail(str(exc)) from None
+    return series
+
+
+def _load(scenario: str, need: tuple[str, ...] = (), what: str = "") -> Any:
     from ._scenario import ScenarioError, load_scenario
 
     try:
         sc = load_scenario(scenario)
+        if need:
+            sc.require(need, what)
     except ScenarioError as exc:
         raise _fail(str(exc)) from None
-    _warn_gains(sc, controller)
+    return sc
+
+
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        print(f"ehss {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True, help="print the version and exit")
+    ] = False,
+) -> None:
+    """ehss: position control of electrohydraulic servo systems."""
+
+
+FORMAT_HELP = "time-series file format: csv (header 'name [unit]') or parquet (needs pyarrow)"
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="scenario file (.toml) or bundled name")],
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")],
+    controller: Annotated[list[str] | None, typer.Option(
+        "--controller", "-c", help="controller name in the scenario (repeatable; default all)")
+    ] = None,
+    fmt: Annotated[SeriesFormat | None, typer.Option("--format", help=FORMAT_HELP)] = None,
+    csv: Annotated[bool, typer.Option(
+        "--csv/--no-csv", help="write the time series (--no-csv: metrics.json only)")] = True,
+) -> None:
+    """Simulate a scenario: OUT/metrics.json and OUT/NAME.csv (or .parquet) per controller."""
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+    from ._run import check_controllers, run_scenario
+
+    out_path = _out_dir(out)
+    series = _series(csv, fmt)
+    sc = _load(scenario)
     try:
-        doc, _ = run_scenario(sc, controller, out)
+        names = check_controllers(sc, controller)
     except KeyError as exc:
         raise _fail(str(exc.args[0])) from None
+    _warn_gains(sc, names)
+    T = sc.simulation.duration
+    with Progress(TextColumn("[bold]ehss run[/] {task.description}"), BarColumn(),
+                  TaskProgressColumn(), TimeElapsedColumn(),
+                  console=err, disable=not err.is_terminal,
+                  transient=True) as bar:
+        tasks = {n: bar.add_task(f"{n} (0 of {T:g} s)", total=1.0) for n in names}
+
+        def progress(name: str, fraction: float) -> None:
+            bar.update(tasks[name], completed=fraction,
+                       description=f"{name} ({fraction * T:.4g} of {T:g} s)")
+
+        try:
+            doc, _ = run_scenario(sc, names, out_path, progress, series=series)
+        except ValueError as exc:  # a reference or disturbance not finite on the grid
+            raise _fail(f"{scenario}: {exc}") from None
     _print_metrics(doc["controllers"])
-    out_console.print(f"wrote {out}/metrics.json and {len(doc['controllers'])} CSV file(s)")
+    files = "" if series is None else f" and {len(names)} {series.upper()} file(s)"
+    out_console.print(f"wrote {out_path}/metrics.json{files}", markup=False)
 
 
 def _warn_gains(sc: object, names: list[str] | None) -> None:
@@ -82,88 +180,103 @@ def _print_metrics(metrics: dict) -> None:
 
 @app.command()
 def paper(
-    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path("out/paper"),
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")] = "out/paper",
     scenario: Annotated[str, typer.Option(help="scenario with C1, C2, C3")] = "paper",
     tuned: Annotated[str, typer.Option(help="scenario with the tuned C1")] = "paper-tuned",
-    csv: Annotated[bool, typer.Option(help="write the C1/C2/C3 time series as CSV")] = True,
+    fmt: Annotated[SeriesFormat | None, typer.Option("--format", help=FORMAT_HELP)] = None,
+    csv: Annotated[bool, typer.Option(
+        "--csv/--no-csv", help="write the C1/C2/C3 time series")] = True,
 ) -> None:
-    """Reproduce Section 5 of the paper: metrics.json, table2.md, report.md, figures/, CSVs."""
+    """Reproduce Section 5 of the paper: metrics, Table 2, report, figures, time series."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ._paper import run_paper
-    from ._scenario import ScenarioError
 
+    out_path = _out_dir(out)
+    series = _series(csv, fmt)
+    _load(scenario, ("C1", "C2", "C3"), "ehss paper")
+    _load(tuned, ("C1", "C2"), "the tuned scenario of ehss paper")
     with Progress(TextColumn("[bold]ehss paper[/] {task.description}"), BarColumn(),
                   TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                  console=err, transient=False) as bar:
+                  console=err, disable=not err.is_terminal, transient=False) as bar:
         task = bar.add_task("compiling and simulating", total=7)
 
         def step(what: str) -> None:
             bar.update(task, advance=1, description=what)
 
-        try:
-            doc = run_paper(out, scenario, tuned, step, csv=csv)
-        except ScenarioError as exc:
-            raise _fail(str(exc)) from None
+        doc = run_paper(out_path, scenario, tuned, step, series=series)
     _print_metrics(doc["controllers"])
     imp, paper_ = doc["improvement_pct"], doc["paper"]
     out_console.print(
         f"improvement of σ(e1): C1 vs C2 {imp['C1_vs_C2']:.2f} % (paper {paper_['C1_vs_C2']} %), "
         f"C1 vs C3 {imp['C1_vs_C3']:.2f} % (paper {paper_['C1_vs_C3']} %)", markup=False)
-    out_console.print(f"wrote {out}/report.md, table2.md, metrics.json, figures/", markup=False)
+    out_console.print(f"wrote {out_path}/report.md, table2.md, metrics.json, figures/",
+                      markup=False)
 
 
 @app.command()
 def study(
     name: Annotated[str, typer.Argument(
         help="convergence | observers | alpha2 | sensitivity | all")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path(
-        "out/study"),
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")] = "out/study",
     scenario: Annotated[str, typer.Option(help="base scenario")] = "paper",
 ) -> None:
     """The studies of docs/reproduction.md: NAME.json, NAME.md and figures in OUT."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from ._scenario import ScenarioError
     from ._study import STUDIES, run_study
 
     if name != "all" and name not in STUDIES:
-        raise _fail(f"study {name!r}: unknown (one of {', '.join(STUDIES)}, all)")
+        from ._scenario import did_you_mean
+
+        hint = did_you_mean(name, [*STUDIES, "all"])
+        raise _fail(f"study {name!r}: unknown (one of {', '.join(STUDIES)}, all){hint}")
+    out_path = _out_dir(out)
+    _load(scenario, ("C1", "C2", "C3"), "ehss study")
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
-                  console=err) as bar:
+                  console=err, disable=not err.is_terminal) as bar:
         task = bar.add_task(f"study {name}")
-        try:
-            docs = run_study(name, out, scenario,
-                             lambda s: bar.update(task, description=s))
-        except ScenarioError as exc:
-            raise _fail(str(exc)) from None
+        docs = run_study(name, out_path, scenario, lambda s: bar.update(task, description=s))
     for n, res in docs.items():
         out_console.print(f"\n[bold]{n}[/]")
         out_console.print(res["table"], markup=False)
-    out_console.print(f"\nwrote {out}/", markup=False)
+    out_console.print(f"\nwrote {out_path}/", markup=False)
 
 
 @app.command()
 def plant(
     scenario: Annotated[str, typer.Argument(help="scenario file or bundled name")] = "paper",
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="print the raw numbers and the verdicts as JSON")] = False,
 ) -> None:
-    """Check a scenario's plant: volumes over the stroke, valve flow margin, ωh."""
+    """Check a scenario's plant: a verdict per check; exit status 1 if one fails.
+
+    Volumes over the reference's range, valve flow margin, plant step and sampling against
+    the hydraulic natural frequency ωh (docs/parameters.md)."""
     import json
 
     from ._io import clean_json
-    from ._scenario import ScenarioError, load_scenario
 
-    try:
-        sc = load_scenario(scenario)
-    except ScenarioError as exc:
-        raise _fail(str(exc)) from None
-    out_console.print(json.dumps(clean_json(sc.plant_checks()), indent=2), markup=False)
+    sc = _load(scenario)
+    verdicts = sc.plant_verdicts()
+    if as_json:
+        doc = {**sc.plant_checks(), "checks": verdicts}
+        out_console.print(json.dumps(clean_json(doc), indent=2), markup=False)
+    else:
+        out_console.print(f"plant of scenario {sc.name!r}", markup=False)
+        width = max(len(v["check"]) for v in verdicts)
+        for v in verdicts:
+            mark = "pass" if v["passed"] else "FAIL"
+            out_console.print(f"{mark}  {v['check']:<{width}}  {v['detail']}", markup=False)
+        n_ok = sum(v["passed"] for v in verdicts)
+        out_console.print(f"{n_ok} of {len(verdicts)} checks pass", markup=False)
+    if not all(v["passed"] for v in verdicts):
+        raise typer.Exit(1)
 
 
 @app.command()
 def bench(
-    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")] = Path(
-        "out/bench"),
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")] = "out/bench",
     quick: Annotated[bool, typer.Option(help="a shorter benchmark (under a minute)")] = False,
 ) -> None:
     """Benchmarks against scipy solve_ivp and python-control: OUT/bench.json, OUT/bench.md."""
@@ -171,17 +284,19 @@ def bench(
 
     from ._bench import run_bench
 
+    out_path = _out_dir(out)
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
-                  console=err) as bar:
+                  console=err, disable=not err.is_terminal) as bar:
         task = bar.add_task("benchmark: start-up (compiling in a fresh process)")
-        run_bench(out, quick, lambda s: bar.update(task, description=f"benchmark: {s} done"))
-    out_console.print((out / "bench.md").read_text(), markup=False)
+        run_bench(out_path, quick,
+                  lambda s: bar.update(task, description=f"benchmark: {s} done"))
+    out_console.print((out_path / "bench.md").read_text(), markup=False)
 
 
 @app.command()
 def campaign(
     file: Annotated[Path, typer.Argument(help="campaign file (docs/campaigns.md)")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="results directory")],
+    out: Annotated[str, typer.Option("--out", "-o", help="results directory")],
     workers: Annotated[int | None, typer.Option(
         help="local Dask worker processes (default: the cores; 0: in this process)")] = None,
     scheduler: Annotated[str | None, typer.Option(
@@ -200,11 +315,22 @@ def campaign(
         TimeRemainingColumn,
     )
 
-    from ._campaign import CampaignError, run_campaign
+    from ._campaign import CampaignError, check_campaign, run_campaign
 
+    if workers is not None and workers < 0:
+        raise _fail(f"--workers {workers}: must be ≥ 0 (0 computes in this process)")
+    if samples is not None and samples < 1:
+        raise _fail(f"--samples {samples}: must be ≥ 1")
+    out_path = _out_dir(out)
+    try:
+        check_campaign(file, out_path, samples)  # every file error before the progress bar
+    except CampaignError as exc:
+        raise _fail(str(exc)) from None
     with Progress(TextColumn("[bold]campaign[/]"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("cases"), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
-                  TextColumn("ETA"), TimeRemainingColumn(), console=err) as bar:
+                  TextColumn("ETA"), TimeRemainingColumn(),
+                  console=err, disable=not err.is_terminal,
+                  transient=True) as bar:
         task = bar.add_task("campaign", total=None, rate="")
         state: dict[str, float] = {}
 
@@ -220,36 +346,82 @@ def campaign(
                        rate=f"{rate:.1f} cases/s" if rate else "")
 
         try:
-            summary = run_campaign(file, out, workers=workers, scheduler=scheduler,
+            summary = run_campaign(file, out_path, workers=workers, scheduler=scheduler,
                                    samples=samples, progress=progress)
         except CampaignError as exc:
+            bar.stop()
             raise _fail(str(exc)) from None
         except KeyboardInterrupt:
-            err.print(f"interrupted: every finished case is kept in {out}; run the same "
-                      "command again to resume", markup=False)
+            bar.stop()
+            print(f"interrupted: every finished case is kept in {out_path}; run the same "
+                  "command again to resume", file=sys.stderr)
             raise typer.Exit(130) from None
     out_console.print(f"{summary['cases_done']} of {summary['cases']} cases done "
                       f"({summary['cases_computed_this_run']} computed now, "
-                      f"{summary['cases_reused']} reused); wrote {out}/results.parquet, "
+                      f"{summary['cases_reused']} reused); wrote {out_path}/results.parquet, "
                       "summary.json, report.md, figures/", markup=False)
 
 
 @app.command()
-def scenarios() -> None:
-    """List the bundled scenarios."""
+def scenarios(
+    show: Annotated[str | None, typer.Option(
+        "--show", help="print the bundled scenario NAME as TOML (a file to start from)",
+        metavar="NAME")] = None,
+) -> None:
+    """List the bundled scenarios, or print one of them (--show NAME)."""
+    from importlib import resources
+
     from ._scenario import bundled_scenarios, load_scenario
 
-    for name in bundled_scenarios():
-        sc = load_scenario(name)
-        out_console.print(f"{name:14s} {sc.description}", markup=False)
+    names = bundled_scenarios()
+    if show is None:
+        for name in names:
+            sc = load_scenario(name)
+            out_console.print(f"{name:14s} {sc.description}", markup=False)
+        return
+    if show not in names:
+        from ._scenario import did_you_mean
+
+        raise _fail(f"--show {show}: no bundled scenario of that name (bundled: "
+                    f"{', '.join(names)}){did_you_mean(show, names)}")
+    res = resources.files("ehss") / "scenarios" / f"{show}.toml"
+    sys.stdout.write(f"# bundled scenario {show!r}, from {res}\n")
+    sys.stdout.write(res.read_text("utf-8"))
+
+
+def _click_exceptions() -> Any:
+    """The exception module of the click that typer runs on (typer ≥ 0.22 vendors one)."""
+    try:
+        from typer._click import exceptions
+    except ImportError:  # pragma: no cover - typer on the click package
+        from click import exceptions  # type: ignore[no-redef]
+    return exceptions
 
 
 def main() -> None:
+    """Entry point: one line and exit 2 for every usage error, 130 for Ctrl-C."""
+    ex = _click_exceptions()
+    no_args = getattr(ex, "NoArgsIsHelpError", ())
     try:
-        app()
-    except KeyboardInterrupt:
-        err.print("interrupted")
+        rv = typer.main.get_command(app).main(prog_name="ehss", standalone_mode=False)
+    except no_args:  # `ehss` alone: the help
+        typer.main.get_command(app).main(args=["--help"], prog_name="ehss")
+    except ex.UsageError as exc:
+        msg = exc.format_message().replace("Value error, ", "")
+        hint = f" (see {exc.ctx.command_path} --help)" if exc.ctx else ""
+        print(f"error: {' '.join(msg.split())}{hint}", file=sys.stderr)
+        sys.exit(2)
+    except ex.ClickException as exc:
+        print(f"error: {' '.join(exc.format_message().split())}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except (KeyboardInterrupt, ex.Abort, typer.Abort):
+        print("interrupted", file=sys.stderr)
         sys.exit(130)
+    except OSError as exc:  # a file system error while writing the outputs
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(rv if isinstance(rv, int) else 0)
 
 
 if __name__ == "__main__":

@@ -48,7 +48,7 @@ N_METRICS = 18
 
 @njit(cache=True, nogil=True)
 def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
-                n_sub, funnel_grid, t_after, log_every, log, diag, met):
+                n_sub, funnel_grid, t_after, log_every, log, diag, met, done):
     """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
 
     Parameters
@@ -77,6 +77,9 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         metrics-only run).
     diag, met : ndarray
         Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, zeroed).
+    done : ndarray, shape (1,)
+        Progress: ``done[0]`` is set to the samples computed every 1024 samples (a caller's
+        thread may poll it while this loop runs without the GIL).
 
     Returns
     -------
@@ -114,6 +117,8 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     um = pt[pl.U_MAX]
     p_lo, p_hi = pt[pl.PR], pt[pl.PS]
     for k in range(n_ctrl + 1):
+        if k & 1023 == 0:
+            done[0] = k
         t = k * Ts
         xd = ref[0, k]
         u, st = controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, ref[1, k], ref[2, k],

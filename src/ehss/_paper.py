@@ -7,9 +7,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ._io import write_csv, write_json
+from ._io import write_json, write_series, write_text
 from ._plots import paper_figures
-from ._run import settings_of
+from ._run import settings_of, units_of
 from ._scenario import Scenario, load_scenario
 from ._simulate import SimulationResult, prepare, simulate
 
@@ -36,9 +36,10 @@ def run_paper(
     scenario: str = "paper",
     tuned: str = "paper-tuned",
     step: Callable[[str], None] | None = None,
-    csv: bool = True,
+    series: str | None = "csv",
 ) -> dict[str, Any]:
-    """Run the study and write metrics.json, table2.md, report.md, figures/ and CSVs to ``out``.
+    """Run the study and write metrics.json, table2.md, report.md, figures/ and the time series
+    (``series``: ``"csv"``, ``"parquet"`` or None) to ``out``.
 
     ``step`` is called with a short description after each unit of work (progress bars).
     """
@@ -52,8 +53,8 @@ def run_paper(
     results: dict[str, SimulationResult] = {}
     for name in ("C1", "C2", "C3"):
         results[name] = simulate(sc, name, inputs=inputs)
-        if csv:
-            write_csv(results[name], out / f"{name}.csv")
+        if series is not None:
+            write_series(results[name], out, series)
         tick(f"simulated {name}")
     # the open choice that decides whether C1 works with the paper's gains
     zero = simulate(_variant(sc, observer_init="zero"), "C1", inputs=inputs)
@@ -67,6 +68,7 @@ def run_paper(
         "scenario": sc.name,
         "controllers": {n: r.metrics for n, r in results.items()},
         "settings": settings_of(sc),
+        "units": units_of(results),
         "improvement_pct": {"C1_vs_C2": improvement(sig["C2"], sig["C1"]),
                             "C1_vs_C3": improvement(sig["C3"], sig["C1"])},
         "paper": dict(PAPER_CLAIMS),
@@ -84,8 +86,8 @@ def run_paper(
     write_json(doc, out / "metrics.json")
     figs = paper_figures(results, out / "figures")
     tick("figures")
-    (out / "table2.md").write_text(table2(doc), encoding="utf-8")
-    (out / "report.md").write_text(report(doc, sc, figs, out), encoding="utf-8")
+    write_text(table2(doc), out / "table2.md")
+    write_text(report(doc, sc, figs, out), out / "report.md")
     tick("table and report")
     return doc
 

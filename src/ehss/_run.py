@@ -1,4 +1,4 @@
-"""``ehss run``: simulate controllers of a scenario and write metrics.json and CSVs."""
+"""``ehss run``: simulate controllers of a scenario and write metrics.json and time series."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ._io import write_csv, write_json
+from ._io import SERIES_FORMATS, write_json, write_series
 from ._scenario import Scenario
-from ._simulate import SimulationResult, prepare, simulate
+from ._simulate import METRIC_UNITS, SimulationResult, prepare, simulate
 
-__all__ = ["run_scenario", "settings_of"]
+__all__ = ["check_controllers", "run_scenario", "settings_of", "units_of"]
 
 
 def settings_of(scenario: Scenario) -> dict[str, Any]:
@@ -32,34 +32,59 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
     }
 
 
-def run_scenario(
-    scenario: Scenario,
-    controllers: Sequence[str] | None,
-    out: Path,
-    progress: Callable[[str], None] | None = None,
-) -> tuple[dict[str, Any], dict[str, SimulationResult]]:
-    """Run ``controllers`` (all of the scenario's when None) and write the output files.
+def units_of(results: dict[str, SimulationResult]) -> dict[str, Any]:
+    """The ``units`` block of metrics.json: the SI unit of every time-series column (per
+    controller: z1, z2 differ with the PPF) and of every numeric metric."""
+    return {"series": {n: r.units for n, r in results.items()}, "metrics": dict(METRIC_UNITS)}
 
-    Returns the metrics document and the results by controller name.
-    """
+
+def check_controllers(scenario: Scenario, controllers: Sequence[str] | None) -> list[str]:
+    """The controllers to run (all of the scenario's when None); ``KeyError`` for an unknown
+    name, with a one-line message."""
+    from ._scenario import did_you_mean
+
     names = list(controllers) if controllers else list(scenario.controllers)
     for name in names:
         if name not in scenario.controllers:
             have = ", ".join(scenario.controllers) or "none"
             raise KeyError(f"--controller {name}: not in scenario {scenario.name!r} "
-                           f"(it has: {have})")
-    out.mkdir(parents=True, exist_ok=True)
+                           f"(it has: {have}){did_you_mean(name, list(scenario.controllers))}")
+    return names
+
+
+def run_scenario(
+    scenario: Scenario,
+    controllers: Sequence[str] | None,
+    out: Path,
+    progress: Callable[[str, float], None] | None = None,
+    *,
+    series: str | None = "csv",
+) -> tuple[dict[str, Any], dict[str, SimulationResult]]:
+    """Run ``controllers`` (all of the scenario's when None) and write the output files.
+
+    Every run is simulated before anything is written; ``out`` is created only then, and each
+    file is written atomically.  ``series`` is the time-series format (``"csv"``,
+    ``"parquet"``) or None for metrics.json only.  ``progress(name, fraction)`` is called while
+    each controller runs.  Returns the metrics document and the results by controller name.
+    """
+    names = check_controllers(scenario, controllers)
+    if series is not None and series not in SERIES_FORMATS:
+        raise ValueError(f"--format {series}: one of {', '.join(SERIES_FORMATS)}")
     inputs = prepare(scenario)
     results: dict[str, SimulationResult] = {}
     for name in names:
-        results[name] = simulate(scenario, name, inputs=inputs)
-        write_csv(results[name], out / f"{name}.csv")
-        if progress is not None:
-            progress(name)
+        tick = None if progress is None else (lambda f, name=name: progress(name, f))
+        results[name] = simulate(scenario, name, inputs=inputs, log=series is not None,
+                                 progress=tick)
     doc = {
         "scenario": scenario.name,
         "controllers": {n: r.metrics for n, r in results.items()},
         "settings": settings_of(scenario),
+        "units": units_of(results),
     }
+    out.mkdir(parents=True, exist_ok=True)
+    if series is not None:
+        for r in results.values():
+            write_series(r, out, series)
     write_json(doc, out / "metrics.json")
     return doc, results

@@ -6,11 +6,16 @@ A scenario is a frozen, validated object.  Loading a file or a bundled name eith
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import math
 import tomllib
+import types
+import typing
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Union
 
 import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError, model_validator
@@ -22,7 +27,7 @@ from ._params import CONFIG, Finite, Positive
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
 
-__all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "load_scenario"]
+__all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "did_you_mean", "load_scenario"]
 
 #: converged defaults (docs/reproduction.md, "Convergence"): σ(e1) of every controller changes by
 #: less than 0.5 % when both are halved.
@@ -149,6 +154,10 @@ class Scenario:
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
+        if not self.controllers:
+            raise ValueError("[controllers] none given; a scenario needs at least one "
+                             "[controllers.NAME] table with a type (ppf_deso_rise, rise, pi, "
+                             "open_loop)")
         try:
             self.reference_expression  # noqa: B018 - parse now, fail early
         except ExpressionError as exc:
@@ -272,6 +281,50 @@ class Scenario:
             "y_mid_m": y_mid,
         }
 
+    def plant_verdicts(self) -> list[dict[str, Any]]:
+        """The checks of :meth:`plant_checks` as verdicts (docs/parameters.md).
+
+        Each is ``{"check", "passed", "value", "bound", "detail"}``: the reference inside the
+        stroke; both chamber volumes positive over the reference's range; the valve's flow at
+        full input at least the flow the reference needs, extending and retracting; the RK4
+        plant step stable on the hydraulic mode (ωh,max·h < 2√2); at least 10 control samples
+        per period of the hydraulic mode (ωh,max·Ts ≤ 2π/10).
+        """
+        c = self.plant_checks()
+        (y_lo, y_hi), (s_lo, s_hi) = c["reference_range_m"], c["stroke_with_positive_volumes_m"]
+        w_max = c["omega_h_range_rad_s"][1]
+        h, Ts = self.simulation.plant_step, self.simulation.control_period
+        out = [
+            {"check": "reference inside the stroke", "passed": s_lo < y_lo and y_hi < s_hi,
+             "value": [y_lo, y_hi], "bound": [s_lo, s_hi],
+             "detail": f"x1d spans {y_lo:.4g} … {y_hi:.4g} m within ({s_lo:.4g}, {s_hi:.4g}) m"},
+        ]
+        for key, label in (("min_V1_m3", "V1"), ("min_V2_m3", "V2")):
+            v = c[key]
+            out.append({"check": f"smallest {label} over the reference's range > 0",
+                        "passed": v > 0, "value": v, "bound": 0.0,
+                        "detail": f"{label} = {v:.3e} m³ {'>' if v > 0 else '≤'} 0"})
+        for way in ("extend", "retract"):
+            m = c["flow_margin"][way]
+            q, need = c["valve_flow_full_input_m3_s"][way], c["flow_needed_m3_s"][way]
+            ok = m is None or m >= 1.0
+            detail = (f"valve {q:.3e} m³/s at ±u_max for {need:.3e} m³/s needed: "
+                      f"×{m:.3g} {'≥' if ok else '<'} 1"
+                      if m is not None else "the reference never moves this way")
+            out.append({"check": f"valve flow margin, {way}ing", "passed": ok, "value": m,
+                        "bound": 1.0, "detail": detail})
+        rk, rk_ok = w_max * h, w_max * h < 2.0 * math.sqrt(2.0)
+        out.append({"check": "RK4 plant step stable on the hydraulic mode", "passed": rk_ok,
+                    "value": rk, "bound": 2.0 * math.sqrt(2.0),
+                    "detail": f"ωh,max·h = {w_max:.4g} rad/s · {h:g} s = {rk:.3g} "
+                              f"{'<' if rk_ok else '≥'} 2√2 = 2.83"})
+        ws, ws_ok = w_max * Ts, w_max * Ts <= 2.0 * math.pi / 10.0
+        out.append({"check": "≥ 10 control samples per hydraulic period", "passed": ws_ok,
+                    "value": ws, "bound": 2.0 * math.pi / 10.0,
+                    "detail": f"ωh,max·Ts = {ws:.3g} {'≤' if ws_ok else '>'} 2π/10 = 0.628 "
+                              f"({2.0 * math.pi / ws:.0f} samples per period)"})
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         """The scenario as plain data (what a TOML file of it would hold)."""
         return _ADAPTER.dump_python(self, mode="json")
@@ -285,31 +338,124 @@ class _DisturbanceError(Exception):
 _ADAPTER = TypeAdapter(Scenario)
 
 
-def _format_error(exc: ValidationError) -> str:
+def _unwrap(tp: Any) -> Any:
+    """``tp`` without ``Annotated`` and ``| None``."""
+    while True:
+        if typing.get_origin(tp) is Annotated:
+            tp = typing.get_args(tp)[0]
+            continue
+        args = typing.get_args(tp)
+        if typing.get_origin(tp) in (Union, types.UnionType) and type(None) in args:
+            rest = [a for a in args if a is not type(None)]
+            if len(rest) == 1:
+                tp = rest[0]
+                continue
+        return tp
+
+
+def _union_member(tp: Any, tag: str) -> Any:
+    """The dataclass of a tagged union whose tag field (``type``, ``dist``) is ``tag``."""
+    for member in typing.get_args(tp):
+        member = _unwrap(member)
+        if not dataclasses.is_dataclass(member):
+            continue
+        hints = typing.get_type_hints(member, include_extras=True)
+        for key in ("type", "dist"):
+            if key in hints and tag in typing.get_args(_unwrap(hints[key])):
+                return member
+    return None
+
+
+def _keys_at(root: Any, loc: tuple[Any, ...]) -> list[str] | None:
+    """The keys allowed in the table at ``loc`` (a pydantic location, tags included) of the
+    model ``root``; None when the location does not name a table of known keys."""
+    tp: Any = root
+    for part in loc:
+        tp = _unwrap(tp)
+        origin = typing.get_origin(tp)
+        if dataclasses.is_dataclass(tp):
+            tp = typing.get_type_hints(tp, include_extras=True).get(str(part))
+            if tp is None:
+                return None
+        elif origin is dict:
+            tp = typing.get_args(tp)[1]
+        elif origin is list:
+            tp = typing.get_args(tp)[0]
+        elif origin in (Union, types.UnionType):
+            tp = _union_member(tp, str(part))
+            if tp is None:
+                return None
+        else:
+            return None
+    tp = _unwrap(tp)
+    return [f.name for f in dataclasses.fields(tp)] if dataclasses.is_dataclass(tp) else None
+
+
+#: what the tag of a tagged union selects, for messages
+_TAG_WORDS = {"type": "controller type", "dist": "distribution"}
+#: every tag of ehss's tagged unions (pydantic puts the tag into error locations)
+_TAGS = {"ppf_deso_rise", "rise", "pi", "open_loop", "uniform", "normal", "loguniform"}
+
+
+def did_you_mean(word: str, options: list[str]) -> str:
+    """``"; did you mean 'X'?"`` for the option closest to ``word`` (difflib, ignoring case),
+    or ``""`` when none is close."""
+    lower = {o.lower(): o for o in options}
+    close = difflib.get_close_matches(word.lower(), list(lower), n=1, cutoff=0.6)
+    return f"; did you mean {lower[close[0]]!r}?" if close else ""
+
+
+def _key_path(loc: list[Any]) -> str:
+    """``a.b[0].c``: names joined by dots, list indices in brackets."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out or "(top level)"
+
+
+def _format_error(exc: ValidationError, root: Any = None) -> str:
+    """One line for the first error of ``exc``: the key path, the problem, a "did you mean"
+    for a misspelt key or tag.  ``root`` is the validated model (keys for the suggestion)."""
     err = exc.errors(include_url=False)[0]
-    loc = [str(x) for x in err["loc"]]
-    # drop the discriminator tag pydantic puts into the location of a tagged union
-    tags = {"ppf_deso_rise", "rise", "pi", "open_loop", "uniform", "normal", "loguniform"}
-    loc = [x for i, x in enumerate(loc)
-           if not (i == 2 and loc[0] in ("controllers", "uncertain") and x in tags)]
+    raw = tuple(err["loc"])
+    # drop the tag pydantic puts into the location of a tagged union
+    loc: list[Any] = [x for i, x in enumerate(raw)
+                      if not (i > 0 and isinstance(x, str) and x in _TAGS
+                              and isinstance(raw[i - 1], str | int))]
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
     if msg.startswith("[") and "] " in msg:  # a cross-field check names its own key
         sub, msg = msg[1:].split("] ", 1)
         loc = [*loc, *sub.split(".")]
-    key = ".".join(loc) if loc else "(top level)"
+    key = _key_path(loc)
     typ = err["type"]
+    ctx = err.get("ctx") or {}
     if typ == "missing":
         return f"{key}: missing required value"
     if typ in ("extra_forbidden", "unexpected_keyword_argument"):
-        return f"{key}: unknown key"
-    tag = str((err.get("ctx") or {}).get("discriminator", "type")).strip("'")
+        known = _keys_at(root, raw[:-1]) if root is not None else None
+        if not known:
+            return f"{key}: unknown key"
+        hint = did_you_mean(str(raw[-1]), known)
+        return f"{key}: unknown key" + (hint or f" (keys: {', '.join(known)})")
+    tag = str(ctx.get("discriminator", "type")).strip("'")
+    expected = [x.strip().strip("'") for x in str(ctx.get("expected_tags", "")).split(",")
+                if x.strip()]
     if typ == "union_tag_invalid":
-        return f"{key}.{tag}: {msg}"
+        given = str(ctx.get("tag", ""))
+        return (f"{key}.{tag}: unknown {_TAG_WORDS.get(tag, tag)} {given!r} "
+                f"(one of: {', '.join(expected)}){did_you_mean(given, expected)}")
     if typ == "union_tag_not_found":
         return f"{key}: missing '{tag}'"
     given = err.get("input")
+    if typ == "literal_error" and isinstance(given, str):
+        options = [x.strip().strip("'") for x in
+                   str(ctx.get("expected", "")).replace(" or ", ", ").split(",") if x.strip()]
+        return f"{key}: {msg} (got {given!r}){did_you_mean(given, options)}"
     if typ not in ("value_error", "assertion_error") and not isinstance(given, dict | list):
         return f"{key}: {msg} (got {given!r})"
     return f"{key}: {msg}"
@@ -320,7 +466,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenar
     try:
         return _ADAPTER.validate_python(data)
     except ValidationError as exc:
-        raise ScenarioError(f"{source}: {_format_error(exc)}") from None
+        raise ScenarioError(f"{source}: {_format_error(exc, Scenario)}") from None
 
 
 def bundled_scenarios() -> list[str]:
@@ -342,7 +488,8 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
         name = str(path_or_name)
         if name not in bundled_scenarios():
             raise ScenarioError(f"{name}: no such file and no bundled scenario of that name "
-                                f"(bundled: {', '.join(bundled_scenarios())})")
+                                f"(bundled: {', '.join(bundled_scenarios())})"
+                                f"{did_you_mean(name, bundled_scenarios())}")
         text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
         source = f"{name} (bundled)"
     else:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +43,27 @@ VOCABULARY = {
     "funnel_upper": "ppf_upper",
 }
 
+#: SI unit of every logged column ("1": dimensionless); z1, z2 as for a law without PPF (C2)
+UNITS = {
+    "t": "s", "x1d": "m", "x1": "m", "e1": "m", "u": "V", "P1": "Pa", "P2": "Pa", "x3": "N",
+    "x2": "m/s", "x2_hat": "m/s", "delta1": "N", "delta1_hat": "N", "delta2": "N/s",
+    "delta2_hat": "N/s", "ppf_lower": "m", "ppf_upper": "m", "z1": "m", "z2": "m/s", "z3": "N",
+    "alpha2": "N", "alpha2_dot": "N/s",
+}
+#: with the PPF (C1) z1 is the transformed error of (20), dimensionless, and z2 = ż1 + k1 z1
+PPF_UNITS = {**UNITS, "z1": "1", "z2": "1/s"}
+
+#: units of the numeric metrics of metrics.json
+METRIC_UNITS = {
+    "std_e1": "m", "rms_e1": "m", "mean_e1": "m", "max_abs_e1": "m", "max_abs_e1_after_1s": "m",
+    "std_e1_after_1s": "m", "final_abs_e1": "m", "u_max_abs": "V", "rms_u": "V",
+    "funnel_margin_min": "m", "funnel_exit_time": "s", "t_end": "s", "samples": "1",
+    "plant_steps": "1", "saturated_fraction": "1", "pressure_out_of_range_samples": "1",
+}
+
+#: how often the compiled loop reports the samples done (``progress`` of :func:`simulate`), s
+PROGRESS_POLL_S = 0.1
+
 
 @dataclass(frozen=True)
 class SimulationInputs:
@@ -72,6 +95,14 @@ def prepare(scenario: Scenario) -> SimulationInputs:
                             t_samples=tk)
 
 
+def _series(column: str, doc: str) -> property:
+    def get(self: SimulationResult) -> FloatArray:
+        return self.data[column]
+
+    get.__doc__ = f"{doc} (CSV column ``{column}``)."
+    return property(get)
+
+
 @dataclass(frozen=True)
 class SimulationResult:
     """One closed-loop run.
@@ -90,6 +121,13 @@ class SimulationResult:
         Entries a controller does not have (estimates of C2/C3) are NaN.
     metrics : dict
         The metrics of ``metrics.json`` (finite numbers, booleans, strings or None).
+    units : dict of str to str
+        The SI unit of each column of ``data`` (``"1"``: dimensionless).
+
+    The time series are also properties named in the public vocabulary (docs/api.md):
+    ``time``, ``reference``, ``position``, ``error``, ``input``, ``pressure1``, ``pressure2``,
+    ``force``, ``velocity``, ``velocity_estimate``, ``delta1``, ``delta1_estimate``, ``delta2``,
+    ``delta2_estimate``, ``funnel_lower``, ``funnel_upper``.
     """
 
     scenario: str
@@ -98,15 +136,39 @@ class SimulationResult:
     message: str
     data: dict[str, FloatArray] = field(repr=False)
     metrics: dict[str, Any]
+    units: dict[str, str] = field(default_factory=lambda: dict(UNITS), repr=False)
 
-    def __getattr__(self, name: str) -> FloatArray:
-        col = VOCABULARY.get(name)
-        if col is None:
+    time = _series("t", "Sample times, s")
+    reference = _series("x1d", "Reference position x1d, m")
+    position = _series("x1", "Measured position y = x1, m")
+    error = _series("e1", "Tracking error e1 = x1 − x1d of (13), m")
+    input = _series("u", "Valve input, held over the sample period, V")
+    pressure1 = _series("P1", "Pressure of chamber 1, Pa")
+    pressure2 = _series("P2", "Pressure of chamber 2, Pa")
+    force = _series("x3", "Hydraulic force x3 = A1 P1 − A2 P2 of (9), N")
+    velocity = _series("x2", "True velocity x2 = ẏ, m/s")
+    velocity_estimate = _series("x2_hat", "x̂2 of ESO 1 (C1 only; NaN otherwise), m/s")
+    delta1 = _series("delta1", "Disturbance Δ1, N")
+    delta1_estimate = _series("delta1_hat", "m·x̂e1, the estimate of Δ1 (C1 only), N")
+    delta2 = _series("delta2", "Disturbance Δ2, N/s")
+    delta2_estimate = _series("delta2_hat", "x̂e2, the estimate of Δ2 (C1 only), N/s")
+    funnel_lower = _series("ppf_lower", "Lower funnel bound −ϑ_ μ(t) (NaN without a funnel), m")
+    funnel_upper = _series("ppf_upper", "Upper funnel bound ϑ̄ μ(t) (NaN without a funnel), m")
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached for a name that is not an attribute: say which one was meant
+        if name.startswith("__"):
             raise AttributeError(name)
-        return self.data[col]
+        from ._scenario import did_you_mean
+
+        known = [n for n in dir(type(self)) if not n.startswith("_")]
+        known += ["scenario", "controller", "status", "message", "data", "metrics", "units"]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}"
+                             f"{did_you_mean(name, known)}", name=name, obj=self)
 
     @property
     def ok(self) -> bool:
+        """Whether the run completed (``status == "ok"``)."""
         return self.status == "ok"
 
 
@@ -124,6 +186,7 @@ def simulate(
     disturbance_scale: tuple[float, float] | None = None,
     controller_config: ControllerConfig | None = None,
     initial: tuple[float, float, float, float] | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
     """Simulate one controller of a scenario in closed loop.
 
@@ -146,6 +209,9 @@ def simulate(
         Replaces the configuration of ``controller`` (gain studies, campaigns).
     initial : (y, v, P1, P2), optional
         Replaces the initial plant state (m, m/s, Pa, Pa).
+    progress : callable, optional
+        Called with the fraction of the run done (0 … 1) about every 0.1 s while the compiled
+        loop runs (in a thread: it releases the GIL), and with 1.0 at the end.
 
     Returns
     -------
@@ -178,16 +244,44 @@ def simulate(
     logbuf = np.empty((kn.N_COLUMNS, n_log))
     met = np.zeros(kn.N_METRICS)
     diag = np.zeros(N_DIAG)
-    status, k_end, t_event, v_event, n_logged = kn.closed_loop(
-        kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
-        float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
-        s.plant_step, n, n_sub, funnel, T_AFTER, s.log_every, logbuf, diag, met)
+    done = np.zeros(1)
+    args = (kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
+            float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
+            s.plant_step, n, n_sub, funnel, T_AFTER, s.log_every, logbuf, diag, met, done)
+    if progress is None:
+        status, k_end, t_event, v_event, n_logged = kn.closed_loop(*args)
+    else:
+        status, k_end, t_event, v_event, n_logged = _run_polled(args, done, n, progress)
     data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)}
     status_name = kn.STATUS_NAMES[status]
     message = _message(status_name, t_event, v_event, s.duration)
     metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
                        t_event)
-    return SimulationResult(scenario.name, controller, status_name, message, data, metrics)
+    units = dict(PPF_UNITS if isinstance(cfg, PpfDesoRiseController) else UNITS)
+    return SimulationResult(scenario.name, controller, status_name, message, data, metrics,
+                            units)
+
+
+def _run_polled(args: tuple[Any, ...], done: FloatArray, n: int,
+                progress: Callable[[float], None]) -> tuple[int, int, float, float, int]:
+    """Run the compiled loop in a thread (it holds no GIL) and report ``done[0] / n``."""
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["out"] = kn.closed_loop(*args)
+        except BaseException as exc:  # re-raised in the caller's thread
+            box["exc"] = exc
+
+    th = threading.Thread(target=target, name="ehss-closed-loop", daemon=True)
+    th.start()
+    while th.is_alive():
+        th.join(PROGRESS_POLL_S)
+        progress(min(float(done[0]) / max(n, 1), 1.0))
+    if "exc" in box:
+        raise box["exc"]
+    progress(1.0)
+    return box["out"]  # type: ignore[no-any-return]
 
 
 def _message(status: str, t: float, value: float, duration: float) -> str:
