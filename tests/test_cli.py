@@ -232,6 +232,9 @@ def test_csv_units_header_parquet_and_no_csv(work, monkeypatch, capsys):
     doc = json.loads((work / "a" / "metrics.json").read_text())
     assert doc["units"]["series"]["C1"]["delta2"] == "N/s"
     assert doc["units"]["metrics"]["std_e1"] == "m"
+    numeric = {k for k, v in doc["controllers"]["C1"].items()
+               if isinstance(v, int | float) and not isinstance(v, bool)}
+    assert numeric <= set(doc["units"]["metrics"])  # every number of metrics.json has a unit
     # the same numbers in both formats (CSV keeps 12 significant digits); NaN never written
     r = ehss.simulate(ehss.load_scenario("s.toml"), "C2")
     for name in ("C1", "C2", "C3"):

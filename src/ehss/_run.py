@@ -9,7 +9,7 @@ from typing import Any
 
 from ._io import SERIES_FORMATS, write_json, write_series
 from ._scenario import Scenario
-from ._simulate import METRIC_UNITS, SimulationResult, prepare, simulate
+from ._simulate import SimulationResult, metric_units, prepare, simulate
 
 __all__ = ["check_controllers", "run_scenario", "settings_of", "units_of"]
 
@@ -35,7 +35,9 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
 def units_of(results: dict[str, SimulationResult]) -> dict[str, Any]:
     """The ``units`` block of metrics.json: the SI unit of every time-series column (per
     controller: z1, z2 differ with the PPF) and of every numeric metric."""
-    return {"series": {n: r.units for n, r in results.items()}, "metrics": dict(METRIC_UNITS)}
+    first = next(iter(results.values()), None)
+    return {"series": {n: r.units for n, r in results.items()},
+            "metrics": metric_units(first.metrics) if first is not None else {}}
 
 
 def check_controllers(scenario: Scenario, controllers: Sequence[str] | None) -> list[str]:
