@@ -60,6 +60,18 @@ def test_velocity_requirement_follows_the_config(paper):
     assert reads_measured_velocity(paper.controllers["C2"])
     assert not reads_measured_velocity(paper.controllers["C1"])
     assert not reads_measured_velocity(paper.controllers["C3"])
+    # C2 on a rig without a velocity sensor needs no v; C1 told to use a measured one does
+    c2 = dataclasses.replace(paper.controllers["C2"], velocity="filtered_difference")
+    c1 = dataclasses.replace(paper.controllers["C1"], velocity="measured")
+    sc = dataclasses.replace(paper, controllers={"C1": c1, "C2": c2})
+    rt = ehss.RealTimeController(sc, "C2")
+    y, _, P1, P2 = sc.initial_state()
+    assert math.isfinite(rt.step(0.0, y, P1, P2)) and rt.status == "ok"  # no v given
+    with pytest.raises(ValueError, match="reads the measured velocity"):
+        ehss.RealTimeController(sc, "C1")
+    rt1 = ehss.RealTimeController(sc, "C1", measured_velocity=True)
+    assert rt1.step(0.0, y, P1, P2) == 0.0 and rt1.status == "fault"  # v missing: a fault
+    assert rt1.message.startswith("v = nan m/s is not finite at t = 0 s")
 
 
 @pytest.mark.parametrize("safe", [math.nan, math.inf, 10.5, -11.0])
