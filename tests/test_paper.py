@@ -52,9 +52,11 @@ def _numbers(obj):
 
 
 def _read_csv(path):
+    """The columns of an ehss CSV file by name (headers ``name [unit]``; empty cells NaN)."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
-    head, body = rows[0], rows[1:]
+    head = [h.split(" [")[0] for h in rows[0]]
+    body = rows[1:]
     return {h: np.array([float(r[i]) if r[i] else math.nan for r in body])
             for i, h in enumerate(head)}
 

@@ -16,6 +16,7 @@ written once.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -586,6 +587,10 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
         _quiet_dask()  # interrupted or failed: no shutdown noise over the one-line message
         raise
     finally:
+        if cluster is not None:
+            # the local workers may log heartbeat errors while the cluster shuts down
+            with contextlib.suppress(Exception):
+                client.run(_quiet_dask)
         client.close()
         if cluster is not None:
             cluster.close()
