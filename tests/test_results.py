@@ -24,6 +24,15 @@ def test_time_series_are_documented_properties(paper_results):
     assert paper_results["C2"].units["z1"] == "m"
 
 
+def test_z1_unit_follows_the_ppf_option(paper):
+    sim = dataclasses.replace(paper.simulation, duration=0.01)
+    c1 = dataclasses.replace(paper.controllers["C1"], ppf=False)
+    sc = dataclasses.replace(paper, simulation=sim, controllers={"C1": c1})
+    r = ehss.simulate(sc, "C1")
+    assert r.units["z1"] == "m" and r.units["z2"] == "m/s"
+    np.testing.assert_array_equal(r.data["z1"], r.error)  # without the PPF z1 = e1, in m
+
+
 @pytest.mark.parametrize(("typo", "meant"), [("eror", "error"), ("Time", "time"),
                                              ("velocity_estimat", "velocity_estimate"),
                                              ("metric", "metrics")])

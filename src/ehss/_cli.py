@@ -104,7 +104,7 @@ def _main(
     """ehss: position control of electrohydraulic servo systems."""
 
 
-FORMAT_HELP = "time-series file format: csv (header 'name [unit]') or parquet (needs pyarrow)"
+FORMAT_HELP = r"time-series file format: csv (headers like 'e1 \[m]') or parquet (needs pyarrow)"
 
 
 @app.command()

@@ -270,7 +270,8 @@ def simulate(
     message = _message(status_name, t_event, v_event, s.duration)
     metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
                        t_event)
-    units = dict(PPF_UNITS if isinstance(cfg, PpfDesoRiseController) else UNITS)
+    with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
+    units = dict(PPF_UNITS if with_ppf else UNITS)
     return SimulationResult(scenario.name, controller, status_name, message, data, metrics,
                             units)
 
