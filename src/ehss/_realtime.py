@@ -65,8 +65,8 @@ class RealTimeController:
         Length of the reference table, s (default: the scenario's duration).
     measured_velocity : bool
         The caller gives a measured velocity ``v`` (m/s) to every step.  Required (else
-        ``ValueError`` here) for a controller that reads it: C2, whose classical RISE law uses
-        the measured velocity (:func:`reads_measured_velocity`).
+        ``ValueError`` here) for a configuration that reads it (:func:`reads_measured_velocity`:
+        C2 with its default ``velocity = "measured"``, C1 with ``velocity = "measured"``).
     safe_output : float
         The valve input returned in the fault state and at a funnel exit, V (default 0 V, the
         valve centred); finite and within ±u_max of the scenario's plant.
@@ -98,7 +98,9 @@ class RealTimeController:
     nothing) until :meth:`reset`.
 
     **Funnel exit.**  When C1's error reaches the funnel's edge the law (20) is undefined:
-    ``step`` returns ``safe_output`` with ``status == "funnel_exit"`` and the state unchanged.
+    ``step`` returns ``safe_output`` with ``status == "funnel_exit"`` and the state unchanged;
+    a later sample inside the funnel is controlled again (``status`` keeps ``"funnel_exit"``
+    until :meth:`reset`).
 
     :meth:`step` performs no allocation in the control law (the state, parameters and scratch
     arrays are preallocated); what remains from Python is the call itself (``ehss bench``
