@@ -251,8 +251,7 @@ def plant(
 ) -> None:
     """Check a scenario's plant: a verdict per check; exit status 1 if one fails.
 
-    Volumes over the reference's range, valve flow margin, plant step and sampling against
-    the hydraulic natural frequency ωh (docs/parameters.md)."""
+    Volumes, valve flow margins, plant step and sampling against ωh (docs/parameters.md)."""
     import json
 
     from ._io import clean_json
