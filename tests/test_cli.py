@@ -288,3 +288,14 @@ def test_campaign_report_command_has_samples(work, monkeypatch, capsys):
     assert code == 0, err
     assert "Command: `ehss campaign c.toml --out o --samples 1`" in (work / "o" / "report.md"
                                                                    ).read_text()
+
+
+def test_paper_writes_parquet(work, monkeypatch, capsys):
+    code, _, err = cli(monkeypatch, capsys, "paper", "--scenario", "s.toml", "--tuned", "s.toml",
+                       "--out", "p", "--format", "parquet")
+    assert code == 0, err
+    names = {p.name for p in (work / "p").iterdir()}
+    assert {"C1.parquet", "C2.parquet", "C3.parquet", "metrics.json", "report.md"} <= names
+    assert not any(n.endswith(".csv") or n.endswith(".tmp") for n in names)
+    doc = json.loads((work / "p" / "metrics.json").read_text())
+    assert doc["units"]["series"]["C1"]["u"] == "V"
