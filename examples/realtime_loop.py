@@ -26,3 +26,9 @@ for k in range(n + 1):
 xd = float(sc.reference_expression(n * Ts)[0])
 print(f"after {n * Ts:g} s: y = {state[0]:.6f} m, reference {xd:.6f} m, "
       f"e1 = {state[0] - xd:.3e} m, status {ctrl.status}")
+
+# A sensor dropout: the controller refuses the sample, returns its safe output (0 V) and says
+# why; it stays in the fault state, its observers untouched, until reset().
+u = ctrl.step(n * Ts, float("nan"), state[2], state[3])
+print(f"u = {u:g} V, status {ctrl.status}: {ctrl.message}")
+ctrl.reset()
