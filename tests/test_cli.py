@@ -126,6 +126,9 @@ SCENARIO_ERRORS = [
     (_set("simulation", "zzz", 1.0),
      "simulation.zzz: unknown key (keys: duration, control_period, plant_step, output_period)"),
     (_set("controllers", "C1", "alpha2_dot", "analitic"), "did you mean 'analytic'?"),
+    # a controller named like a type keeps its name in the key path
+    (_set("controllers", "pi", {"type": "pi", "kpp": 1.0}),
+     "controllers.pi.kpp: unknown key; did you mean 'kp'?"),
 ]
 
 

@@ -366,28 +366,36 @@ def _union_member(tp: Any, tag: str) -> Any:
     return None
 
 
-def _keys_at(root: Any, loc: tuple[Any, ...]) -> list[str] | None:
-    """The keys allowed in the table at ``loc`` (a pydantic location, tags included) of the
-    model ``root``; None when the location does not name a table of known keys."""
+def _walk(root: Any, loc: tuple[Any, ...]) -> tuple[Any, set[int]]:
+    """Follow the pydantic location ``loc`` through the types of the model ``root``.
+
+    Returns the type at ``loc`` (None where the location leaves the known types) and the
+    positions in ``loc`` that are tags of a tagged union (pydantic puts them there)."""
     tp: Any = root
-    for part in loc:
+    tags: set[int] = set()
+    for i, part in enumerate(loc):
         tp = _unwrap(tp)
         origin = typing.get_origin(tp)
         if dataclasses.is_dataclass(tp):
             tp = typing.get_type_hints(tp, include_extras=True).get(str(part))
-            if tp is None:
-                return None
         elif origin is dict:
             tp = typing.get_args(tp)[1]
         elif origin is list:
             tp = typing.get_args(tp)[0]
         elif origin in (Union, types.UnionType):
             tp = _union_member(tp, str(part))
-            if tp is None:
-                return None
+            tags.add(i)
         else:
-            return None
-    tp = _unwrap(tp)
+            tp = None
+        if tp is None:
+            return None, tags
+    return _unwrap(tp), tags
+
+
+def _keys_at(root: Any, loc: tuple[Any, ...]) -> list[str] | None:
+    """The keys allowed in the table at ``loc`` (a pydantic location, tags included) of the
+    model ``root``; None when the location does not name a table of known keys."""
+    tp, _ = _walk(root, loc)
     return [f.name for f in dataclasses.fields(tp)] if dataclasses.is_dataclass(tp) else None
 
 
@@ -422,9 +430,12 @@ def _format_error(exc: ValidationError, root: Any = None) -> str:
     err = exc.errors(include_url=False)[0]
     raw = tuple(err["loc"])
     # drop the tag pydantic puts into the location of a tagged union
-    loc: list[Any] = [x for i, x in enumerate(raw)
-                      if not (i > 0 and isinstance(x, str) and x in _TAGS
-                              and isinstance(raw[i - 1], str | int))]
+    if root is not None:
+        tag_at = _walk(root, raw)[1]
+    else:  # controllers.NAME.TAG…, uncertain.I.TAG…
+        tag_at = {2} if len(raw) > 2 and raw[0] in ("controllers", "uncertain") and \
+            raw[2] in _TAGS else set()
+    loc: list[Any] = [x for i, x in enumerate(raw) if i not in tag_at]
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
