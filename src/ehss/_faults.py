@@ -27,6 +27,7 @@ __all__ = [
     "FAULT_INPUTS",
     "FAULT_NONE",
     "FAULT_REASONS",
+    "guard_array",
     "guarded_step",
     "guarded_step_at",
     "measurement_fault",
@@ -106,46 +107,53 @@ def measurement_fault(y, v, P1, P2, need_v, limits):
     return FAULT_NONE
 
 
+def guard_array(n_state: int, limits: npt.NDArray[np.float64],
+                need_v: bool) -> npt.NDArray[np.float64]:
+    """The scratch and settings of :func:`guarded_step` in one array (one argument less to
+    unbox per call from Python): ``[saved state (n_state) | limits (4) | need_v]``."""
+    return np.concatenate([np.zeros(n_state), np.asarray(limits, dtype=np.float64),
+                           [1.0 if need_v else 0.0]])
+
+
 @njit(cache=True, nogil=True)
-def guarded_step(kind, cp, cs, saved, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag,
-                 need_v, limits):
+def guarded_step(kind, cp, cs, guard, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """:func:`controller_step` for measurements that have passed :func:`measurement_fault`.
 
-    ``saved`` (same shape as ``cs``) receives the state before the step.  Returns
-    ``(u, step_status, fault)``: with a fault, ``u`` is NaN and ``cs`` is as before the call
-    (a bad measurement or reference never reaches the law; a non-finite ``u``, a state the law
-    left non-finite, or a funnel exit of the law restores the saved state).
+    ``guard`` is :func:`guard_array`: the limits and whether ``v`` is read, and room for the
+    state before the step.  Returns ``(u, step_status, fault)``: with a fault, ``u`` is NaN and
+    ``cs`` is as before the call (a bad measurement or reference never reaches the law; a
+    non-finite ``u``, a state the law left non-finite, or a funnel exit of the law restores
+    the saved state).
     """
-    fault = measurement_fault(y, v, P1, P2, need_v, limits)
+    n = cs.shape[0]
+    fault = measurement_fault(y, v, P1, P2, guard[n + 4] > 0.5, guard[n:n + 4])
     if fault != FAULT_NONE:
         return math.nan, STEP_OK, fault
     if not (math.isfinite(xd) and math.isfinite(xd1) and math.isfinite(xd2)
             and math.isfinite(xd3) and math.isfinite(u_ol)):
         return math.nan, STEP_OK, FAULT_REFERENCE_NONFINITE
-    for i in range(cs.shape[0]):
-        saved[i] = cs[i]
+    for i in range(n):
+        guard[i] = cs[i]
     u, st = controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts,
                             diag)
-    fault = FAULT_NONE
     if st == STEP_OK:
         if not math.isfinite(u):
             fault = FAULT_U_NONFINITE
         else:
-            for i in range(cs.shape[0]):
+            for i in range(n):
                 if not math.isfinite(cs[i]):
                     fault = FAULT_STATE_NONFINITE
                     break
             if fault == FAULT_NONE:
                 return u, st, FAULT_NONE
-    for i in range(cs.shape[0]):
-        cs[i] = saved[i]
+    for i in range(n):
+        cs[i] = guard[i]
     return math.nan, st, fault
 
 
 @njit(cache=True, nogil=True)
-def guarded_step_at(kind, cp, cs, saved, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag, need_v,
-                    limits):
+def guarded_step_at(kind, cp, cs, guard, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag):
     """:func:`guarded_step` at sample ``k`` of a tabulated reference ``ref`` (4 × n) and
     open-loop input ``u_ol``: one call from Python per sample."""
-    return guarded_step(kind, cp, cs, saved, pm, t, y, v, P1, P2, ref[0, k], ref[1, k],
-                        ref[2, k], ref[3, k], u_ol[k], Ts, diag, need_v, limits)
+    return guarded_step(kind, cp, cs, guard, pm, t, y, v, P1, P2, ref[0, k], ref[1, k],
+                        ref[2, k], ref[3, k], u_ol[k], Ts, diag)

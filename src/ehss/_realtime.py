@@ -26,6 +26,7 @@ from ._faults import (
     FAULT_REASONS,
     FAULT_STATE_NONFINITE,
     FAULT_U_NONFINITE,
+    guard_array,
     guarded_step,
     guarded_step_at,
     measurement_limits,
@@ -83,7 +84,7 @@ class RealTimeController:
     message : str
         With a fault: the input, its value and the sample time; at a funnel exit: e1 and t.
     limits : ndarray
-        The accepted ``[y_lo, y_hi, p_lo, p_hi]`` (m, Pa) with the margins applied.
+        The accepted ``[y_lo, y_hi, p_lo, p_hi]`` (m, Pa) with the margins applied (read-only).
 
     Notes
     -----
@@ -130,11 +131,11 @@ class RealTimeController:
         self.name = controller
         self.Ts = scenario.simulation.control_period
         self.safe_output = safe
-        self.limits = measurement_limits(scenario.plant, position_margin, pressure_margin)
+        limits = measurement_limits(scenario.plant, position_margin, pressure_margin)
         self._kind, self._cp = cfg.pack()
         self._pm = scenario.plant.pack()
         self._cs = np.zeros(N_STATE)
-        self._saved = np.zeros(N_STATE)
+        self._guard = guard_array(N_STATE, limits, self._need_v)
         self._diag = np.zeros(N_DIAG)
         T = scenario.simulation.duration if horizon is None else float(horizon)
         n = round(T / self.Ts) + 1
@@ -146,6 +147,11 @@ class RealTimeController:
         self._n = n
         self.status = "ok"
         self.message = ""
+
+    @property
+    def limits(self) -> np.ndarray:
+        """The accepted ``[y_lo, y_hi, p_lo, p_hi]`` (m, Pa), margins applied (a copy)."""
+        return self._guard[N_STATE:N_STATE + 4].copy()
 
     @property
     def state(self) -> np.ndarray:
@@ -172,9 +178,9 @@ class RealTimeController:
         if not 0 <= k < self._n or abs(t - k * Ts) > 1e-9 * max(1.0, abs(t)):
             raise ValueError(f"t = {t!r} s is not a sample time k·Ts (Ts = {Ts:g} s) within "
                              f"the reference table (0 … {(self._n - 1) * Ts:g} s)")
-        u, st, fault = guarded_step_at(self._kind, self._cp, self._cs, self._saved, self._pm,
+        u, st, fault = guarded_step_at(self._kind, self._cp, self._cs, self._guard, self._pm,
                                        self._ref, self._u_ol, k, t, y, v, P1, P2, Ts,
-                                       self._diag, self._need_v, self.limits)
+                                       self._diag)
         if fault != FAULT_NONE:
             return self._fault(fault, t, {"y": y, "v": v, "P1": P1, "P2": P2})
         if st != STEP_OK:
@@ -188,9 +194,9 @@ class RealTimeController:
         (m, m/s, m/s², m/s³) instead of tabulated; any ``t`` (s)."""
         if self.status == "fault":
             return self.safe_output
-        u, st, fault = guarded_step(self._kind, self._cp, self._cs, self._saved, self._pm, t,
+        u, st, fault = guarded_step(self._kind, self._cp, self._cs, self._guard, self._pm, t,
                                     y, v, P1, P2, xd, xd_dot, xd_ddot, xd_dddot, 0.0, self.Ts,
-                                    self._diag, self._need_v, self.limits)
+                                    self._diag)
         if fault != FAULT_NONE:
             ref = next((x for x in (xd, xd_dot, xd_ddot, xd_dddot) if not math.isfinite(x)),
                        math.nan)
@@ -207,11 +213,11 @@ class RealTimeController:
             self.message = (f"the control law gave a non-finite {name} at t = {t:.6g} s "
                             "(state restored to that before the step)")
         elif name == "y" and reason == "out of range":
-            lo, hi = self.limits[0], self.limits[1]
+            lo, hi = self.limits[:2]
             self.message = (f"y = {values['y']!r} m is out of range [{lo:.6g}, {hi:.6g}] m "
                             f"(stroke ± position_margin) at t = {t:.6g} s")
         elif reason == "out of range":
-            lo, hi = self.limits[2], self.limits[3]
+            lo, hi = self.limits[2:]
             self.message = (f"{name} = {values[name]!r} Pa is out of range [{lo:.6g}, {hi:.6g}]"
                             f" Pa ([Pr, Ps] ± pressure_margin) at t = {t:.6g} s")
         else:
