@@ -117,6 +117,8 @@ def run(
     fmt: Annotated[SeriesFormat | None, typer.Option("--format", help=FORMAT_HELP)] = None,
     csv: Annotated[bool, typer.Option(
         "--csv/--no-csv", help="write the time series (--no-csv: metrics.json only)")] = True,
+    plot: Annotated[bool, typer.Option(
+        "--plot", help="also draw the figures of `ehss plot` into OUT/figures")] = False,
 ) -> None:
     """Simulate a scenario: OUT/metrics.json and OUT/NAME.csv (or .parquet) per controller."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
@@ -143,12 +145,46 @@ def run(
                        description=f"{name} ({fraction * T:.4g} of {T:g} s)")
 
         try:
-            doc, _ = run_scenario(sc, names, out_path, progress, series=series)
+            doc, results = run_scenario(sc, names, out_path, progress, series=series, log=plot)
         except ValueError as exc:  # a reference or disturbance not finite on the grid
             raise _fail(f"{scenario}: {exc}") from None
     _print_metrics(doc["controllers"])
     files = "" if series is None else f" and {len(names)} {series.upper()} file(s)"
     out_console.print(f"wrote {out_path}/metrics.json{files}", markup=False)
+    if plot:
+        from ._plots import run_figures
+
+        figs = [p for name, r in results.items() for p in run_figures(
+            r.data, name, r.status, sc.simulated_plant.u_max, out_path / "figures")]
+        out_console.print(f"wrote {len(figs) // 2} figure(s) to {out_path}/figures (PNG and "
+                          "SVG)", markup=False)
+
+
+@app.command()
+def plot(
+    directory: Annotated[Path, typer.Argument(
+        help="a run directory (metrics.json and NAME.csv or NAME.parquet per controller)")],
+    out: Annotated[str | None, typer.Option(
+        "--out", "-o", help="figure directory (default DIRECTORY/figures)")] = None,
+) -> None:
+    """Figures of a run directory, PNG and SVG per controller: tracking with a zoom, e1 with
+    the funnel, u with ±u_max and, where the controller has observers, estimates vs truth."""
+    from ._plots import RunDirectoryError, plot_run_directory
+
+    out_path = None if out is None else _out_dir(out)
+    try:
+        paths, missing = plot_run_directory(directory, out_path)
+    except RunDirectoryError as exc:
+        raise _fail(str(exc)) from None
+    except OSError as exc:
+        raise _fail(f"{exc.filename or out_path or directory}: cannot write the figures "
+                    f"({exc.strerror})") from None
+    for name in missing:
+        print(f"note: {name}: no time series ({name}.csv or {name}.parquet) in {directory}; "
+              "not plotted", file=sys.stderr)
+    target = out_path if out_path is not None else directory / "figures"
+    out_console.print(f"wrote {len(paths) // 2} figure(s) to {target} (PNG and SVG)",
+                      markup=False)
 
 
 def _warn_gains(sc: object, names: list[str] | None) -> None:

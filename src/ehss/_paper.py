@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ._io import write_json, write_series, write_text
-from ._plots import paper_figures
+from ._plots import paper_captions, paper_figures
 from ._run import settings_of, units_of
 from ._scenario import Scenario, load_scenario
 from ._simulate import SimulationResult, prepare, simulate
@@ -87,7 +87,7 @@ def run_paper(
     figs = paper_figures(results, out / "figures")
     tick("figures")
     write_text(table2(doc), out / "table2.md")
-    write_text(report(doc, sc, figs, out), out / "report.md")
+    write_text(report(doc, sc, figs, out, paper_captions(results)), out / "report.md")
     tick("table and report")
     return doc
 
@@ -149,8 +149,10 @@ def table2(doc: dict[str, Any]) -> str:
     return "\n".join(text)
 
 
-def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> str:
-    """One page for a researcher: scenario, parameters, table, figures, what agrees, what not."""
+def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path,
+           captions: dict[str, str] | None = None) -> str:
+    """One page for a researcher: scenario, parameters, table, figures (each with its caption
+    from ``captions``, by file stem), what agrees, what not."""
     c = doc["controllers"]
     imp, paper = doc["improvement_pct"], doc["paper"]
     zero = doc["variants"]["C1_observers_zero_init"]
@@ -159,7 +161,9 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path) -> st
     p = s["plant"]
     c1 = sc.controllers["C1"]
     pngs = [f.relative_to(out).as_posix() for f in figs if f.suffix == ".png"]
-    fig_md = "\n".join(f"![{Path(x).stem}]({x})" for x in pngs)
+    caps = captions or {}
+    fig_md = "\n\n".join(f"![{Path(x).stem}]({x})\n\n{caps.get(Path(x).stem, '')}".rstrip()
+                         for x in pngs)
     params = ", ".join(f"{k} = {v:g}" for k, v in p.items())
     agree, differ = _claims(doc)
     lines = [

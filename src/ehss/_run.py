@@ -25,8 +25,11 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
         "plant": asdict(scenario.plant),
         "true_plant": asdict(scenario.true_plant) if scenario.true_plant is not None else None,
         "initial_state": {"y": y, "v": v, "P1": P1, "P2": P2},
-        "reference": scenario.reference.expr,
-        "disturbance": asdict(scenario.disturbance),
+        "reference": scenario.reference_expression.text,
+        "disturbance": {**asdict(scenario.disturbance),
+                        "delta1": scenario.disturbance_expressions[0].text,
+                        "delta2": scenario.disturbance_expressions[1].text},
+        "input_files_sha256": scenario.input_files(),
         "integrator": "classical RK4, fixed step, input held between samples (ZOH)",
         "metrics_over": "every control sample from t = 0 to duration",
     }
@@ -61,12 +64,14 @@ def run_scenario(
     progress: Callable[[str, float], None] | None = None,
     *,
     series: str | None = "csv",
+    log: bool = False,
 ) -> tuple[dict[str, Any], dict[str, SimulationResult]]:
     """Run ``controllers`` (all of the scenario's when None) and write the output files.
 
     Every run is simulated before anything is written; ``out`` is created only then, and each
     file is written atomically.  ``series`` is the time-series format (``"csv"``,
-    ``"parquet"``) or None for metrics.json only.  ``progress(name, fraction)`` is called while
+    ``"parquet"``) or None for metrics.json only; the results keep their time series when
+    ``series`` or ``log`` is set.  ``progress(name, fraction)`` is called while
     each controller runs.  Returns the metrics document and the results by controller name.
     """
     names = check_controllers(scenario, controllers)
@@ -76,8 +81,8 @@ def run_scenario(
     results: dict[str, SimulationResult] = {}
     for name in names:
         tick = None if progress is None else (lambda f, name=name: progress(name, f))
-        results[name] = simulate(scenario, name, inputs=inputs, log=series is not None,
-                                 progress=tick)
+        results[name] = simulate(scenario, name, inputs=inputs,
+                                 log=log or series is not None, progress=tick)
     doc = {
         "scenario": scenario.name,
         "controllers": {n: r.metrics for n, r in results.items()},
