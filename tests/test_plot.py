@@ -50,10 +50,14 @@ def test_plot_reads_csv_parquet_and_unit_headers(run_dir, tmp_path):
     d = tmp_path / "copy"
     d.mkdir()
     (d / "metrics.json").write_text((run_dir / "metrics.json").read_text())
-    c1 = pd.read_csv(run_dir / "C1.csv")
+    def plain(df):  # ehss writes "name [unit]" headers; this copy uses bare names
+        df.columns = [c.split(" [")[0] for c in df.columns]
+        return df
+
+    c1 = plain(pd.read_csv(run_dir / "C1.csv"))
     c1.to_parquet(d / "C1.parquet", index=False)
     # C2 as CSV with units in the header and a units row (a format a user might hand in)
-    c2 = pd.read_csv(run_dir / "C2.csv")
+    c2 = plain(pd.read_csv(run_dir / "C2.csv"))
     text = (run_dir / "C2.csv").read_text().splitlines()
     header = ",".join(f"{c} [m]" if c in ("x1d", "x1", "e1") else c for c in c2.columns)
     units = ",".join("-" for _ in c2.columns)
@@ -143,6 +147,6 @@ def test_plot_into_an_unwritable_place_one_line_exit_2(run_dir, tmp_path):
     p = ehss_cli("plot", str(run_dir), "--out", str(blocker / "figs"))
     assert p.returncode == 2 and "Traceback" not in p.stderr
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "cannot write the figures" in lines[0], p.stderr
+    assert len(lines) == 1 and "is a file, not a directory" in lines[0], p.stderr  # as --out
     p = ehss_cli("plot", str(run_dir), "--out", str(blocker))
     assert p.returncode == 2 and "exists and is not a directory" in p.stderr
