@@ -220,7 +220,8 @@ def test_version(monkeypatch, capsys):
 
 
 def test_csv_units_header_parquet_and_no_csv(work, monkeypatch, capsys):
-    from ehss._io import read_series
+    import pandas as pd
+    import pyarrow.parquet as pq
 
     assert cli(monkeypatch, capsys, "run", "s.toml", "--out", "a")[0] == 0
     assert cli(monkeypatch, capsys, "run", "s.toml", "--out", "b", "--format", "parquet")[0] == 0
@@ -238,18 +239,15 @@ def test_csv_units_header_parquet_and_no_csv(work, monkeypatch, capsys):
     numeric = {k for k, v in doc["controllers"]["C1"].items()
                if isinstance(v, int | float) and not isinstance(v, bool)}
     assert numeric <= set(doc["units"]["metrics"])  # every number of metrics.json has a unit
-    # the same numbers in both formats (CSV keeps 12 significant digits); NaN never written
+    # the same numbers and units in both formats (CSV keeps 12 significant digits)
     r = ehss.simulate(ehss.load_scenario("s.toml"), "C2")
     for name in ("C1", "C2", "C3"):
-        a, ua = read_series(work / "a" / f"{name}.csv")
-        b, ub = read_series(work / "b" / f"{name}.parquet")
-        assert ua == ub and list(a) == list(b)
-        for col in a:
-            np.testing.assert_allclose(a[col], b[col], rtol=1e-11, atol=1e-300)
-    b, _ = read_series(work / "b" / "C2.parquet")
-    np.testing.assert_array_equal(b["e1"], r.error)
-    import pyarrow.parquet as pq
-
+        a = pd.read_csv(work / "a" / f"{name}.csv")
+        b = pd.read_parquet(work / "b" / f"{name}.parquet")
+        schema = pq.read_schema(work / "b" / f"{name}.parquet")
+        assert list(a.columns) == [f"{f.name} [{f.metadata[b'unit'].decode()}]" for f in schema]
+        np.testing.assert_allclose(a.to_numpy(), b.to_numpy(), rtol=1e-11, atol=1e-300)
+    np.testing.assert_array_equal(pd.read_parquet(work / "b" / "C2.parquet")["e1"], r.error)
     t = pq.read_table(work / "b" / "C2.parquet")
     assert t.column("x2_hat").null_count == len(t)  # C2 has no estimate: nulls, not NaN
     assert not np.isnan(t.column("e1").to_numpy()).any()

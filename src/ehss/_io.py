@@ -15,21 +15,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from ._kernel import COLUMNS
 from ._simulate import SimulationResult
 
-__all__ = ["SERIES_FORMATS", "clean_json", "read_series", "write_csv", "write_json",
-           "write_parquet", "write_series", "write_text"]
+__all__ = ["SERIES_FORMATS", "clean_json", "write_csv", "write_json", "write_parquet",
+           "write_series", "write_text"]
 
 #: the time-series file formats of ``ehss run --format`` / ``ehss paper --format``
 SERIES_FORMATS = ("csv", "parquet")
 
 #: a non-finite cell (nan, inf, -inf) of np.savetxt's output, to be left empty
 _NAN = re.compile(r"(?:(?<=^)|(?<=,))-?(?:nan|inf)(?=,|$)", re.MULTILINE)
-#: a CSV header cell ``name [unit]``
-_HEADER = re.compile(r"^\s*([^\[\]]+?)\s*(?:\[([^\]]*)\])?\s*$")
 
 
 def _atomic_write(path: Path, data: bytes) -> Path:
@@ -102,35 +99,6 @@ def write_series(result: SimulationResult, directory: str | Path, fmt: str = "cs
         raise ValueError(f"format {fmt!r}: one of {', '.join(SERIES_FORMATS)}")
     path = Path(directory) / f"{result.controller}.{fmt}"
     return write_csv(result, path) if fmt == "csv" else write_parquet(result, path)
-
-
-def read_series(path: str | Path) -> tuple[dict[str, npt.NDArray[np.float64]], dict[str, str]]:
-    """Read a time-series file written by ehss (CSV or Parquet).
-
-    Returns the columns by name (``t``, ``e1``, …; empty cells and nulls as NaN) and their
-    units.  CSV headers with or without ``[unit]`` are accepted.
-    """
-    path = Path(path)
-    if path.suffix == ".parquet":
-        _, pq = _pyarrow()
-        table = pq.read_table(path)
-        cols = {f.name: table.column(f.name).to_numpy(zero_copy_only=False).astype(np.float64)
-                for f in table.schema}
-        units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in table.schema}
-        return cols, units
-    with path.open(encoding="utf-8") as fh:
-        header = fh.readline().rstrip("\n").split(",")
-    names, units = [], {}
-    for cell in header:
-        m = _HEADER.match(cell)
-        name = m.group(1) if m else cell.strip()
-        names.append(name)
-        units[name] = (m.group(2) or "") if m else ""
-    data = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=np.float64,
-                         filling_values=np.nan, ndmin=2)
-    if data.size == 0:
-        data = np.empty((0, len(names)))
-    return {n: data[:, i].copy() for i, n in enumerate(names)}, units
 
 
 def clean_json(obj: Any) -> Any:
