@@ -253,13 +253,15 @@ def paper(
 @app.command()
 def study(
     name: Annotated[str, typer.Argument(
-        help="convergence | observers | alpha2 | sensitivity | all")],
+        help="convergence | observers | alpha2 | sensitivity | initial_error | variants | all "
+             "(all but inverse) | inverse (the search for the paper's numbers, ~10 min)")],
     out: Annotated[str, typer.Option("--out", "-o", help="output directory")] = "out/study",
     scenario: Annotated[str, typer.Option(help="base scenario")] = "paper",
 ) -> None:
     """The studies of docs/reproduction.md: NAME.json, NAME.md and figures in OUT."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
+    from ._scenario import ScenarioError
     from ._study import STUDIES, run_study
 
     if name != "all" and name not in STUDIES:
@@ -272,7 +274,11 @@ def study(
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
                   console=err, disable=not err.is_terminal) as bar:
         task = bar.add_task(f"study {name}")
-        docs = run_study(name, out_path, scenario, lambda s: bar.update(task, description=s))
+        try:
+            docs = run_study(name, out_path, scenario,
+                             lambda s: bar.update(task, description=s))
+        except ScenarioError as exc:  # a scenario a study derives from the base one
+            raise _fail(str(exc)) from None
     for n, res in docs.items():
         out_console.print(f"\n[bold]{n}[/]")
         out_console.print(res["table"], markup=False)
