@@ -78,6 +78,9 @@ ERRORS = [
     (["study", "convergence", "--out", "afile"], "--out afile: exists and is not a directory"),
     (["campaign", "c.toml", "--out", "afile"], "--out afile: exists and is not a directory"),
     (["bench", "--quick", "--out", "afile"], "--out afile: exists and is not a directory"),
+    (["tune", "s.toml", "-c", "C1", "--out", "afile"],
+     "--out afile: exists and is not a directory"),
+    (["plot", "afile", "--out", "afile"], "--out afile: exists and is not a directory"),
     (["run", "s.toml", "--out", "afile/sub"], "afile is a file, not a directory"),
     (["run", "s.toml", "--out", ""], "--out '': an empty path"),
     (["paper", "--out", " "], "--out ' ': an empty path"),
@@ -94,8 +97,8 @@ ERRORS = [
     (["run", "s.toml", "--out", "o", "-c", "C9"], "--controller C9: not in scenario"),
     (["run", "s.toml", "--out", "o", "-c", "c1"], "did you mean 'C1'?"),
     (["study", "observer", "--out", "o"], "did you mean 'observers'?"),
-    (["scenarios", "--show", "papr"], "no bundled scenario of that name (bundled: paper, "
-                                      "paper-tuned); did you mean 'paper'?"),
+    (["scenarios", "--show", "papr"], "--show papr: no bundled scenario of that name"),
+    (["scenarios", "--show", "papr"], "paper-tuned); did you mean 'paper'?"),
 ]
 
 
