@@ -58,7 +58,7 @@ N_METRICS = N_BASE_METRICS + N_WINDOW_FIELDS * len(T_WINDOWS)
 
 def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
                        n_sub, funnel_grid, t_after, log_every, log, diag, met, rig, noise,
-                       ubuf):  # pragma: no cover - compiled per controller by ehss._loops
+                       ubuf, done):  # pragma: no cover - compiled per controller by ehss._loops
     """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
 
     Parameters
@@ -97,6 +97,9 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
         Unit normal draws of the sensor noise of y, P1, P2, v (no columns: no noise).
     ubuf : ndarray, shape (max(delay, 1),)
         Scratch: the commanded inputs still in flight when ``rig.delay`` > 0.
+    done : ndarray, shape (1,)
+        Progress: ``done[0]`` is set to the samples computed every 1024 samples (a caller's
+        thread may poll it while this loop runs without the GIL).
 
     Returns
     -------
@@ -147,6 +150,8 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
     tv_u = 0.0
     u_prev = 0.0
     for k in range(n_ctrl + 1):
+        if k & 1023 == 0:
+            done[0] = k
         t = k * Ts
         xd = ref[0, k]
         if rig is not None:

@@ -48,7 +48,11 @@ def step_at(cp, cs, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag):
 #: the plain-Python sources compiled per step: (module, its function, the compiled name).  Each
 #: calls the step as ``controller_step`` and uses only public names of its module (the
 #: generated module star-imports it).  A fail-safe real-time step belongs here too.
-TEMPLATES: list[tuple[str, str, str]] = [("ehss._kernel", "closed_loop_source", "closed_loop")]
+TEMPLATES: list[tuple[str, str, str]] = [
+    ("ehss._kernel", "closed_loop_source", "closed_loop"),
+    ("ehss._faults", "guarded_step_source", "guarded_step"),  # RealTimeController's fail-safe
+    ("ehss._faults", "guarded_step_at_source", "guarded_step_at"),
+]
 
 
 def _sources() -> tuple[list[str], str]:
