@@ -114,7 +114,8 @@ def test_a_registered_controller_runs_from_a_file_through_every_path(registered,
 
     doc, _ = run_scenario(sc, ["PD"], tmp_path / "out")
     header = (tmp_path / "out" / "PD.csv").read_text().splitlines()[0].split(",")
-    assert header[-1] == "e1_dot_filtered"
+    assert header[-1] == "e1_dot_filtered [m/s]"  # its unit from the registration
+    header = [h.split(" [")[0] for h in header]
     assert doc["controllers"]["PD"]["status"] == "ok"
     # on the rig, too (sensors, delay, valve)
     rig = ehss.scenario_from_dict({**sc.to_dict(), "computation": {"delay": 2},

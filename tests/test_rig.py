@@ -271,7 +271,7 @@ def _run_kernel_open_loop(sc, u_samples):
         sc.controllers["OL"].pack(), np.zeros(1), sc.plant.pack(), sc.plant.pack(),
         np.array(sc.initial_state()), inputs.ref, u_samples, inputs.dist, 1.0, 1.0,
         s.control_period, s.plant_step, n, s.n_sub, np.empty((2, 0)), np.array([1.0]), 1, log,
-        np.zeros(0), np.zeros(kn.N_METRICS), None, np.zeros((4, 0)), np.zeros(1))
+        np.zeros(0), np.zeros(kn.N_METRICS), None, np.zeros((4, 0)), np.zeros(1), np.zeros(1))
     return {c: log[i] for i, c in enumerate(kn.LOG_BASE)}
 
 
@@ -374,6 +374,8 @@ def test_rig_scenario_writes_the_new_columns_and_settings(tmp_path):
     data["simulation"]["duration"] = 0.2
     doc, _ = run_scenario(scenario_from_dict(data), ["C2"], tmp_path)
     header = (tmp_path / "C2.csv").read_text().splitlines()[0].split(",")
+    assert "friction [N]" in header and "xv [V]" in header
+    header = [h.split(" [")[0] for h in header]
     for col in ("xv", "friction", "y_meas", "P1_meas", "P2_meas"):
         assert col in header
     for key in ("valve", "friction", "end_stops", "sensors", "computation"):
@@ -382,6 +384,7 @@ def test_rig_scenario_writes_the_new_columns_and_settings(tmp_path):
         {**ehss.load_scenario("paper").to_dict(),
          "simulation": {**data["simulation"]}}), ["C2"], tmp_path / "p")
     header = (tmp_path / "p" / "C2.csv").read_text().splitlines()[0].split(",")
+    header = [h.split(" [")[0] for h in header]
     assert "xv" not in header and "y_meas" not in header
     assert paper_doc["settings"]["valve"] is None
 
@@ -471,4 +474,5 @@ def test_ehss_run_rig_writes_the_rig_columns(tmp_path):
                         "-c", "C2d"], capture_output=True, text=True, env=env, timeout=600)
     assert p.returncode == 0, p.stderr
     header = (tmp_path / "C2d.csv").read_text().splitlines()[0].split(",")
+    header = [h.split(" [")[0] for h in header]
     assert header[-5:] == ["xv", "friction", "y_meas", "P1_meas", "P2_meas"]

@@ -160,7 +160,7 @@ class SimulationResult:
 
     time = _series("t", "Sample times, s")
     reference = _series("x1d", "Reference position x1d, m")
-    position = _series("x1", "Measured position y = x1, m")
+    position = _series("x1", "Position y = x1 of the (true) plant, m")
     error = _series("e1", "Tracking error e1 = x1 − x1d of (13), m")
     input = _series("u", "Valve input, held over the sample period, V")
     pressure1 = _series("P1", "Pressure of chamber 1, Pa")
@@ -174,6 +174,11 @@ class SimulationResult:
     delta2_estimate = _series("delta2_hat", "x̂e2, the estimate of Δ2 (C1 only), N/s")
     funnel_lower = _series("ppf_lower", "Lower funnel bound −ϑ_ μ(t) (NaN without a funnel), m")
     funnel_upper = _series("ppf_upper", "Upper funnel bound ϑ̄ μ(t) (NaN without a funnel), m")
+    valve_state = _series("xv", "The valve's equivalent spool input (with [valve]), V")
+    friction_force = _series("friction", "LuGre friction force, without B·v (with [friction]), N")
+    position_measured = _series("y_meas", "y as the controller receives it (with [sensors]), m")
+    pressure1_measured = _series("P1_meas", "P1 as received (with [sensors]), Pa")
+    pressure2_measured = _series("P2_meas", "P2 as received (with [sensors]), Pa")
 
     def __getattr__(self, name: str) -> Any:
         # only reached for a name that is not an attribute: say which one was meant
