@@ -321,7 +321,7 @@ def test_realtime_controller_reproduces_the_simulated_inputs(tmp_path):
 
     run_scenario(sc, ["arc"], tmp_path)
     header = (tmp_path / "arc.csv").read_text().splitlines()[0].split(",")
-    assert {"m_hat", "B_hat", "delta1_hat"} <= set(header)
+    assert {"m_hat [kg]", "B_hat [N*s/m]", "delta1_hat [N]"} <= set(header), header
 
 
 def test_pid_ff_poles_equal_the_continuous_law_on_the_linearised_plant():

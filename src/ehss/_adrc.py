@@ -152,4 +152,5 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 #: logged: ŷ' (m/s, x2_hat), m·ŷ'' (N, the estimated net force), f̂ (m/s³)
 ADRC_SIGNALS = ("x2_hat", "force_hat", "f_hat")
 
-register_controller(AdrcController, adrc_step, n_state=N_STATE, signals=ADRC_SIGNALS)
+register_controller(AdrcController, adrc_step, n_state=N_STATE, signals=ADRC_SIGNALS,
+                    units=("m/s", "N", "m/s^3"))

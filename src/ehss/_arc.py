@@ -225,4 +225,5 @@ def arc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 ARC_SIGNALS = ("delta1_hat", "delta2_hat", "z2", "z3", "alpha2", "alpha2_dot", "m_hat",
                "B_hat")
 
-register_controller(AdaptiveRobustController, arc_step, n_state=N_STATE, signals=ARC_SIGNALS)
+register_controller(AdaptiveRobustController, arc_step, n_state=N_STATE, signals=ARC_SIGNALS,
+                    units=("N", "N/s", "m/s", "N", "N", "N/s", "kg", "N*s/m"))

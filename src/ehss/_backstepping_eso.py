@@ -82,4 +82,4 @@ class BacksteppingEsoController:
 
 
 register_controller(BacksteppingEsoController, rc.rise_family_step, n_state=rc.N_STATE,
-                    signals=rc.RISE_SIGNALS)
+                    signals=rc.RISE_SIGNALS, units=rc.RISE_UNITS)  # no PPF: z1 = e1 in m

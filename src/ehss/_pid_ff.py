@@ -143,4 +143,4 @@ def pid_ff_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 PID_FF_SIGNALS = ("u_ff", "u_integral")
 
 register_controller(PidFeedforwardController, pid_ff_step, n_state=N_STATE,
-                    signals=PID_FF_SIGNALS)
+                    signals=PID_FF_SIGNALS, units=("V", "V"))

@@ -101,4 +101,5 @@ def smc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 #: logged: the sliding variable s (m/s²)
 SMC_SIGNALS = ("s",)
 
-register_controller(SlidingModeController, smc_step, n_state=N_STATE, signals=SMC_SIGNALS)
+register_controller(SlidingModeController, smc_step, n_state=N_STATE, signals=SMC_SIGNALS,
+                    units=("m/s^2",))
