@@ -98,7 +98,7 @@ ERRORS = [
     (["run", "s.toml", "--out", "o", "-c", "c1"], "did you mean 'C1'?"),
     (["study", "observer", "--out", "o"], "did you mean 'observers'?"),
     (["scenarios", "--show", "papr"], "--show papr: no bundled scenario of that name"),
-    (["scenarios", "--show", "papr"], "paper-tuned); did you mean 'paper'?"),
+    (["scenarios", "--show", "papr"], "paper-tuned, rig); did you mean 'paper'?"),
 ]
 
 
@@ -118,11 +118,11 @@ SCENARIO_ERRORS = [
     (lambda d: d.__setitem__("controllers", {}),
      "controllers: none given; a scenario needs at least one [controllers.NAME] table"),
     (_set("controllers", "C1", "type", "lqr"),
-     "controllers.C1.type: unknown controller type 'lqr' (one of: ppf_deso_rise, rise, pi, "
-     "open_loop)"),
+     "controllers.C1.type: unknown controller type 'lqr' (one of: "
+     + ", ".join(ehss.registered_controllers()) + ")"),
     (_set("controllers", "C2", "type", "rsie"),
-     "controllers.C2.type: unknown controller type 'rsie' (one of: ppf_deso_rise, rise, pi, "
-     "open_loop); did you mean 'rise'?"),
+     "controllers.C2.type: unknown controller type 'rsie' (one of: "
+     + ", ".join(ehss.registered_controllers()) + "); did you mean 'rise'?"),
     (_set("controllers", "C1", "kk1", 1.0), "controllers.C1.kk1: unknown key; did you mean 'k1'?"),
     (_set("plant", "betae", 1.0), "plant.betae: unknown key; did you mean 'beta_e'?"),
     (_set("simulaton", {}), "simulaton: unknown key; did you mean 'simulation'?"),

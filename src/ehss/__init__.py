@@ -7,16 +7,12 @@ from . import _jit
 
 _jit.install()  # before any kernel module is imported: caches keyed by the kernels' source
 
-from ._adrc import AdrcController
-from ._arc import AdaptiveRobustController
-from ._backstepping_eso import BacksteppingEsoController
 from ._batch import Variant, simulate_batch
 from ._controllers import ALPHA2_DOT_METHODS, PpfDesoRiseController, RiseController
 from ._expressions import Expression, ExpressionError, parse_expression
 from ._observers import eso_error_matrices
 from ._open_loop import OpenLoopInput
 from ._pi import PIController
-from ._pid_ff import PidFeedforwardController
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
 from ._realtime import RealTimeController
@@ -31,8 +27,14 @@ from ._scenario import (
     load_scenario,
     scenario_from_dict,
 )
-from ._smc import SlidingModeController
 from ._simulate import SimulationInputs, SimulationResult, metric_names, prepare, simulate
+
+# the baselines (docs/controllers.md), registered after the paper's controllers
+from ._adrc import AdrcController
+from ._arc import AdaptiveRobustController
+from ._backstepping_eso import BacksteppingEsoController
+from ._pid_ff import PidFeedforwardController
+from ._smc import SlidingModeController
 from ._tune import TuneObjective, robust_objective
 
 __version__ = "0.1.0"

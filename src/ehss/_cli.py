@@ -406,7 +406,7 @@ def campaign(
 
 @app.command()
 def benchmark(
-    out: Annotated[Path, typer.Option("--out", "-o", help="output directory")],
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")],
     quick: Annotated[bool, typer.Option(
         "--quick", help="durations x quick_factor and fewer uncertain plants (docs/benchmark.md)")
     ] = False,
@@ -417,10 +417,9 @@ def benchmark(
     leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
     from ._benchmark import BenchmarkError, run_benchmark
 
+    out_path = _out_dir(out)
     if workers < 1:
         raise _fail(f"--workers must be >= 1 (got {workers})")
-    if out.exists() and not out.is_dir():
-        raise _fail(f"--out {out}: exists and is not a directory")
     try:
         import pandas  # noqa: F401
         import pyarrow  # noqa: F401
@@ -433,7 +432,7 @@ def benchmark(
             print(f"\r{done}/{total} runs", end="", file=sys.stderr, flush=True)
 
     try:
-        res = run_benchmark(out, quick=quick, workers=workers, progress=progress)
+        res = run_benchmark(out_path, quick=quick, workers=workers, progress=progress)
     except BenchmarkError as exc:
         raise _fail(str(exc)) from None
     if sys.stderr.isatty():
