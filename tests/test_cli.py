@@ -98,7 +98,7 @@ ERRORS = [
     (["run", "s.toml", "--out", "o", "-c", "c1"], "did you mean 'C1'?"),
     (["study", "observer", "--out", "o"], "did you mean 'observers'?"),
     (["scenarios", "--show", "papr"], "--show papr: no bundled scenario of that name"),
-    (["scenarios", "--show", "papr"], "paper-tuned); did you mean 'paper'?"),
+    (["scenarios", "--show", "papr"], "paper-tuned, rig); did you mean 'paper'?"),
 ]
 
 

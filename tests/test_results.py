@@ -17,6 +17,8 @@ def test_time_series_are_documented_properties(paper_results):
     names = set(dir(r))
     for attr, col in VOCABULARY.items():
         assert attr in names
+        if col not in r.data:  # a rig column: the paper run has no [valve], [sensors], …
+            continue
         prop = getattr(type(r), attr)
         assert isinstance(prop, property) and f"``{col}``" in prop.__doc__
         assert getattr(r, attr) is r.data[col]

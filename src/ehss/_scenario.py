@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
 import math
 import tomllib
 import types
@@ -30,8 +31,7 @@ from pydantic import (
 )
 from pydantic.dataclasses import dataclass
 
-# importing the built-in controllers registers them
-from . import _controllers, _open_loop, _pi, _registry  # noqa: F401
+from . import _registry
 from ._expressions import Expression, ExpressionError, T, first_discontinuity, parse_expression
 from ._params import CONFIG, Finite, NonNegative, Positive
 from ._plant import PlantParameters
@@ -51,6 +51,10 @@ MAX_LAMBDA_H = 0.5
 Text = Annotated[str, Strict()]
 ExprText = Annotated[str, Strict()] | Finite
 
+
+# importing the built-in controllers registers them, in this order (C1, C2, C3, open loop)
+for _module in ("_controllers", "_pi", "_open_loop"):
+    importlib.import_module(f"{__package__}.{_module}")
 
 #: the ``type`` union of ``[controllers.X]``, built from the controller registry (rebuilt with it)
 if TYPE_CHECKING:  # the built-in controllers, for the type checker

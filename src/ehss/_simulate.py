@@ -67,6 +67,7 @@ METRIC_UNITS = {
     "std_abs_e1": "m", "final_abs_e1": "m", "u_max_abs": "V", "rms_u": "V",
     "funnel_margin_min": "m", "funnel_exit_time": "s", "t_end": "s", "samples": "1",
     "plant_steps": "1", "saturated_fraction": "1", "pressure_out_of_range_samples": "1",
+    "cavitation_steps": "1", "tv_u": "V",
 }
 
 
