@@ -476,3 +476,25 @@ def test_ehss_run_rig_writes_the_rig_columns(tmp_path):
     header = (tmp_path / "C2d.csv").read_text().splitlines()[0].split(",")
     header = [h.split(" [")[0] for h in header]
     assert header[-5:] == ["xv", "friction", "y_meas", "P1_meas", "P2_meas"]
+
+
+def test_a_sensor_reading_out_of_range_stops_the_run_before_it_reaches_the_law():
+    """The measured-signal path applies RealTimeController's fault check (ehss._faults): the
+    first sample whose P1 reads below Pr − 10 % (Ps − Pr) ends the run, named, never fed in."""
+    d1 = "20000*(1-exp(-200*t))"  # pulls chamber 1 far below 0 Pa on the ideal model
+    free = ehss.simulate(_scenario(u="0", duration=0.3, delta1=d1), "OL")
+    assert free.ok
+    plant = ehss.PlantParameters()
+    p_lo = plant.Pr - 0.10 * (plant.Ps - plant.Pr)
+    k = int(np.argmax(free.data["P1"] < p_lo))
+    assert k > 0 and free.data["P1"][k] < p_lo <= free.data["P1"][:k].min()
+    r = ehss.simulate(_scenario(u="0", duration=0.3, delta1=d1, sensors={"seed": 1}), "OL")
+    assert r.status == "measurement_fault"
+    assert math.isclose(r.metrics["t_end"], free.data["t"][k], abs_tol=1e-12)
+    assert "measured P1" in r.message and "out of range" in r.message
+    assert f"t = {free.data['t'][k]:.6g} s" in r.message
+    # the logged samples are those before the fault, the free run's (no noise configured:
+    # exact readings); the faulted sample counts in the e1 metrics, as a funnel exit does
+    assert np.array_equal(r.data["P1_meas"], free.data["P1"][:k])
+    assert r.metrics["samples"] == k + 1
+    assert all(math.isfinite(x) for x in r.data["u"])

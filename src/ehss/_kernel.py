@@ -16,8 +16,9 @@ import math
 
 from . import _plant as pl
 from . import _rig as rg
+from ._faults import FAULT_P1_RANGE, FAULT_V_NONFINITE, FAULT_Y_RANGE, measurement_fault
 from ._plant import rk4_step
-from ._registry import STEP_FUNNEL
+from ._registry import STEP_FUNNEL, STEP_OK
 
 #: the simulator's own logged series, the rows of the log before the controller's signals
 LOG_BASE = ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "delta1", "delta2",
@@ -38,9 +39,10 @@ RIG_COLUMNS = {"xv": "valve", "friction": "friction", "y_meas": "sensors",
 RIG_UNITS = {"xv": "V", "friction": "N", "y_meas": "m", "P1_meas": "Pa", "P2_meas": "Pa"}
 
 # run status
-STATUS_OK, STATUS_FUNNEL, STATUS_NONFINITE, STATUS_VOLUME, STATUS_CONTROLLER = range(5)
+STATUS_OK, STATUS_FUNNEL, STATUS_NONFINITE, STATUS_VOLUME, STATUS_CONTROLLER, STATUS_MEASUREMENT = (
+    range(6))
 STATUS_NAMES = ("ok", "funnel_exit", "diverged_nonfinite", "diverged_volume",
-                "controller_nonfinite")
+                "controller_nonfinite", "measurement_fault")
 
 #: starts t0 (s) of the windows t ≥ t0 of the metrics ``*_after_<t0>s``
 T_WINDOWS = (0.5, 1.0, 2.0, 5.0)
@@ -48,8 +50,8 @@ T_WINDOWS = (0.5, 1.0, 2.0, 5.0)
 # metric accumulators: the whole run, then per window of T_WINDOWS
 (MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MEAN_ABS, MT_M2_ABS, MT_FINAL, MT_N_U, MT_UMAX,
  MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT, MT_NCAV,
- MT_TVU) = range(19)
-N_BASE_METRICS = 19
+ MT_TVU, MT_FAULT) = range(20)
+N_BASE_METRICS = 20
 # fields of one window, at N_BASE_METRICS + N_WINDOW_FIELDS·i + field
 W_N, W_MEAN, W_M2, W_MEAN_ABS, W_M2_ABS, W_MAXABS = range(6)
 N_WINDOW_FIELDS = 6
@@ -154,13 +156,19 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
             done[0] = k
         t = k * Ts
         xd = ref[0, k]
+        fault = 0
         if rig is not None:
             ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, k, noise, r)
+            if r.sensors != 0:  # what a sensor delivers is checked as RealTimeController does
+                fault = measurement_fault(ym, vm, P1m, P2m, True, r.meas_limits)
         else:
             ym, vm, P1m, P2m = y, v, P1, P2
-        # the controller's step, bound per compiled loop by ehss._loops
-        u, st = controller_step(cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],  # noqa: F821
-                                ref[3, k], u_ol[k], Ts, diag)
+        if fault == 0:
+            # the controller's step, bound per compiled loop by ehss._loops
+            u, st = controller_step(cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],  # noqa: F821
+                                    ref[3, k], u_ol[k], Ts, diag)
+        else:  # the bad sample never reaches the law; the run stops below
+            u, st = 0.0, STEP_OK
         e1 = y - xd
         k_end = k
         # metrics (13)–(15) and the funnel check: every sample whose e1 was measured counts,
@@ -200,6 +208,18 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
                 met[j + W_MAXABS] = max(met[j + W_MAXABS], ae)
         if P1 < p_lo or P1 > p_hi or P2 < p_lo or P2 > p_hi:
             n_press += 1.0
+        if fault != 0:
+            status, t_event = STATUS_MEASUREMENT, t
+            if fault <= FAULT_Y_RANGE:
+                value_event = ym
+            elif fault == FAULT_V_NONFINITE:
+                value_event = vm
+            elif fault <= FAULT_P1_RANGE:
+                value_event = P1m
+            else:
+                value_event = P2m
+            met[MT_FAULT] = fault
+            break
         if st == STEP_FUNNEL:
             status, t_event, value_event = STATUS_FUNNEL, t, e1
             break

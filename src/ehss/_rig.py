@@ -238,13 +238,19 @@ RIG_DTYPE = np.dtype([
     ("end_stops", np.int64), ("lower", np.float64), ("upper", np.float64),
     ("k_stop", np.float64), ("c_stop", np.float64), ("p_cav", np.float64),
     ("sensors", np.int64), ("sy", np.float64), ("qy", np.float64), ("sp", np.float64),
-    ("qp", np.float64), ("sv", np.float64), ("delay", np.int64),
+    ("qp", np.float64), ("sv", np.float64), ("meas_limits", np.float64, (4,)),
+    ("delay", np.int64),
 ], align=True)
 
 
 def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops | None,
-             sensors: Sensors | None, computation: Computation | None) -> npt.NDArray[Any]:
-    """The rig as a one-element record array of :data:`RIG_DTYPE`."""
+             sensors: Sensors | None, computation: Computation | None,
+             measurement_limits: npt.NDArray[np.float64] | None = None) -> npt.NDArray[Any]:
+    """The rig as a one-element record array of :data:`RIG_DTYPE`.
+
+    ``measurement_limits`` (:func:`ehss._faults.measurement_limits` of the nominal plant) are
+    the ranges the closed loop accepts from the sensors; required when ``sensors`` is given.
+    """
     r = np.zeros(1, dtype=RIG_DTYPE)
     r["p_cav"] = P_CAVITATION
     if valve is not None:
@@ -265,6 +271,9 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
         r["sy"], r["qy"] = sensors.position_noise, sensors.position_resolution
         r["sp"], r["qp"] = sensors.pressure_noise, sensors.pressure_resolution
         r["sv"] = sensors.velocity_noise
+        if measurement_limits is None:
+            raise ValueError("pack_rig: sensors need measurement_limits")
+        r["meas_limits"][0] = measurement_limits
     if computation is not None:
         r["delay"] = computation.delay
     # a record array: ``rig[0].omega`` compiled, and in plain Python under NUMBA_DISABLE_JIT=1

@@ -13,6 +13,7 @@ import numpy.typing as npt
 
 from . import _kernel as kn
 from ._controllers import PpfDesoRiseController
+from ._faults import FAULT_INPUTS, FAULT_REASONS, measurement_limits
 from ._loops import compiled
 from ._plant import PlantParameters
 from ._registry import STANDARD_SIGNALS, controller_spec
@@ -52,6 +53,9 @@ VOCABULARY = {
 }
 
 #: SI unit of every logged column ("1": dimensionless); z1, z2 as for a law without PPF (C2)
+#: units of the measured signals in messages
+MEASURED_UNITS = {"y": "m", "v": "m/s", "P1": "Pa", "P2": "Pa"}
+
 UNITS = {
     "t": "s", "x1d": "m", "x1": "m", "e1": "m", "u": "V", "P1": "Pa", "P2": "Pa", "x3": "N",
     "x2": "m/s", "x2_hat": "m/s", "delta1": "N", "delta1_hat": "N", "delta2": "N/s",
@@ -134,7 +138,9 @@ class SimulationResult:
         Names of the scenario and of the controller in it.
     status : str
         ``"ok"``, ``"funnel_exit"`` (e1 reached the PPF funnel's edge, (20) undefined),
-        ``"diverged_nonfinite"``, ``"diverged_volume"`` or ``"controller_nonfinite"``.
+        ``"diverged_nonfinite"``, ``"diverged_volume"``, ``"controller_nonfinite"`` or
+        ``"measurement_fault"`` (with ``[sensors]``: a reading the fault check of
+        :class:`ehss.RealTimeController` refuses stopped the run before reaching the law).
     message : str
         What happened, with the time, in words.
     data : dict of str to ndarray
@@ -265,7 +271,7 @@ def simulate(
     pt = true_plant.pack()
     sections = scenario.rig_sections
     rig = (pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
-                    scenario.computation)
+                    scenario.computation, measurement_limits(scenario.plant))
            if any(sec is not None for sec in sections.values()) else None)
     noise = (scenario.sensors.noise(n + 1, sensor_seed) if scenario.sensors is not None
              else np.zeros((4, 0)))
@@ -293,7 +299,7 @@ def simulate(
         status, k_end, t_event, v_event, n_logged = _run_polled(loop, args, done, n, progress)
     data = _columns(logbuf[:, :n_logged], spec.signals, sections)
     status_name = kn.STATUS_NAMES[status]
-    message = _message(status_name, t_event, v_event, s.duration)
+    message = _message(status_name, t_event, v_event, s.duration, int(met[kn.MT_FAULT]))
     metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
                        t_event)
     with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
@@ -346,7 +352,7 @@ def _columns(log: FloatArray, signals: tuple[str, ...],
     return data
 
 
-def _message(status: str, t: float, value: float, duration: float) -> str:
+def _message(status: str, t: float, value: float, duration: float, fault: int = 0) -> str:
     if status == "ok":
         return f"completed {duration:g} s"
     if status == "funnel_exit":
@@ -357,6 +363,11 @@ def _message(status: str, t: float, value: float, duration: float) -> str:
     if status == "diverged_volume":
         return (f"a chamber volume became non-positive (min V = {value:.3g} m^3) at "
                 f"t = {t:.6g} s; the run stopped")
+    if status == "measurement_fault":
+        name, reason = FAULT_INPUTS[fault], FAULT_REASONS[fault]
+        return (f"the measured {name} = {value:.6g} {MEASURED_UNITS[name]} is {reason} at "
+                f"t = {t:.6g} s (the limits of RealTimeController's fault check, docs/api.md); "
+                f"it never reached the controller, the run stopped")
     return f"the controller produced a non-finite input at t = {t:.6g} s; the run stopped"
 
 
