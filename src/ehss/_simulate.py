@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -11,7 +14,9 @@ import numpy.typing as npt
 
 from . import _kernel as kn
 from ._controllers import N_DIAG, N_STATE, ControllerConfig, OpenLoopInput, PpfDesoRiseController
+from ._expressions import Expression
 from ._plant import PlantParameters
+from ._program import Program
 from ._scenario import Scenario
 
 __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
@@ -56,20 +61,71 @@ class SimulationInputs:
 
 
 def prepare(scenario: Scenario) -> SimulationInputs:
-    """Evaluate the reference and disturbances on the grids of ``scenario``."""
+    """Evaluate the reference and disturbances on the grids of ``scenario``.
+
+    The expressions are compiled into one program each (:class:`ehss._program.Program`:
+    common subexpressions computed once) and evaluated chunk by chunk into the grids.
+    """
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
     tk = np.arange(n + 1, dtype=np.float64) * s.control_period
-    ref_e = scenario.reference_expression
-    ref = np.vstack([ref_e(tk, order) for order in range(4)])
     th = np.arange(2 * n * n_sub + 1, dtype=np.float64) * (0.5 * s.plant_step)
-    d1, d2 = scenario.disturbance_expressions
-    dist = np.vstack([d1(th), d2(th)])
+    ref_prog, dist_prog = _programs(scenario)
+    ref = np.empty((4, n + 1))
+    ref_prog.evaluate_into(tk, ref)
+    dist = np.empty((2, th.size))
+    dist_prog.evaluate_into(th, dist)
     for name, arr in (("reference.expr", ref), ("disturbance", dist)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name}: not finite everywhere on the simulation grid")
-    return SimulationInputs(ref=np.ascontiguousarray(ref), dist=np.ascontiguousarray(dist),
-                            t_samples=tk)
+    return SimulationInputs(ref=ref, dist=dist, t_samples=tk)
+
+
+def _input_key(scenario: Scenario) -> tuple[Any, ...]:
+    """What the grids of :func:`prepare` depend on: the trees, their signals, the grid."""
+    exprs = (scenario.reference_expression, *scenario.disturbance_expressions)
+    signals = tuple(tuple(sorted(e.signals.items(), key=lambda kv: kv[0])) for e in exprs)
+    s = scenario.simulation
+    return (tuple(e.expr for e in exprs), signals, s.n_control, s.n_sub, s.control_period,
+            s.plant_step)
+
+
+@lru_cache(maxsize=16)
+def _compiled(key: tuple[Any, ...]) -> tuple[Program, Program]:
+    (ref_tree, d1, d2), signals = key[0], key[1]
+    ref_e = Expression("reference", ref_tree, dict(signals[0]))
+    ref = Program([ref_e.derivative_expr(order) for order in range(4)], ref_e.signals)
+    return ref, Program([d1, d2], {**dict(signals[1]), **dict(signals[2])})
+
+
+def _programs(scenario: Scenario) -> tuple[Program, Program]:
+    """The compiled programs of x1d and its three derivatives, and of Δ1, Δ2."""
+    return _compiled(_input_key(scenario)[:2])
+
+
+#: the grids :func:`simulate` prepared last, by :func:`_input_key` (never handed out, so never
+#: written by a caller); only grids up to ``_CACHE_BYTES`` are kept
+_INPUT_CACHE: OrderedDict[tuple[Any, ...], SimulationInputs] = OrderedDict()
+_CACHE_ENTRIES = 4
+_CACHE_BYTES = 64 * 2**20
+_CACHE_LOCK = threading.Lock()
+
+
+def _cached_inputs(scenario: Scenario) -> SimulationInputs:
+    """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`."""
+    key = _input_key(scenario)
+    with _CACHE_LOCK:
+        hit = _INPUT_CACHE.get(key)
+        if hit is not None:
+            _INPUT_CACHE.move_to_end(key)
+            return hit
+    inputs = prepare(scenario)
+    if inputs.ref.nbytes + inputs.dist.nbytes + inputs.t_samples.nbytes <= _CACHE_BYTES:
+        with _CACHE_LOCK:
+            _INPUT_CACHE[key] = inputs
+            while len(_INPUT_CACHE) > _CACHE_ENTRIES:
+                _INPUT_CACHE.popitem(last=False)
+    return inputs
 
 
 @dataclass(frozen=True)
@@ -137,7 +193,8 @@ def simulate(
         The true plant (default: the scenario's ``[true_plant]``, else ``[plant]``); the
         controllers always keep the scenario's ``[plant]`` as their nominal model.
     inputs : SimulationInputs, optional
-        Reuse the grids of :func:`prepare` across controllers of the same scenario.
+        The grids of :func:`prepare` (default: prepared for this scenario, and kept for the
+        next calls with the same reference, disturbances and grid; up to 64 MiB of grids).
     log : bool
         Keep the time series (False: metrics only, for campaigns).
     disturbance_scale : (float, float), optional
@@ -156,7 +213,7 @@ def simulate(
         raise KeyError(f"scenario {scenario.name!r} has no controller {controller!r} "
                        f"(it has: {names})")
     cfg = controller_config or scenario.controllers[controller]
-    inputs = inputs or prepare(scenario)
+    inputs = inputs or _cached_inputs(scenario)
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
     kind, cp = cfg.pack()
