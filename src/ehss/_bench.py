@@ -194,6 +194,62 @@ def _step_loop(n, kind, cp, cs, pm, ref, u_ol, Ts, diag):  # pragma: no cover - 
     return acc
 
 
+def _simulate_overhead(sc: Scenario, repeats: int) -> dict[str, Any]:
+    """``simulate(sc, "C1")`` end to end against the compiled loop inside it, timed in the same
+    calls (the loop is wrapped with a timer): the median of the per-call ratios.  ``cached``:
+    the grids kept from the previous call of the same scenario; ``cold``: the grids prepared
+    in the call (the cache emptied first)."""
+    from . import _kernel as kn
+    from . import _simulate as sm
+
+    real = kn.closed_loop
+    inner: list[float] = []
+
+    def timed(*args: Any) -> Any:
+        t0 = time.perf_counter()
+        out = real(*args)
+        inner.append(time.perf_counter() - t0)
+        return out
+
+    out: dict[str, Any] = {}
+    kn.closed_loop = timed
+    try:
+        for mode in ("cached", "cold"):
+            ratios, totals = [], []
+            sm.simulate(sc, "C1")
+            for _ in range(repeats):
+                if mode == "cold":
+                    sm._INPUT_CACHE.clear()
+                inner.clear()
+                t0 = time.perf_counter()
+                sm.simulate(sc, "C1")
+                totals.append(time.perf_counter() - t0)
+                ratios.append(totals[-1] / inner[0])
+            out[mode] = (statistics.median(ratios), statistics.median(totals))
+    finally:
+        kn.closed_loop = real
+    return {"simulate_overhead_ratio": out["cached"][0],
+            "simulate_overhead_ratio_cold": out["cold"][0],
+            "simulate_s": out["cached"][1], "simulate_cold_s": out["cold"][1]}
+
+
+def _cpu() -> dict[str, Any]:
+    """The CPU model and the SIMD flags that matter for the kernels (Linux /proc/cpuinfo)."""
+    model, flags = platform.processor() or platform.machine(), []
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return {"cpu_model": model, "cpu_flags": flags}
+    for line in text.splitlines():
+        key, _, val = line.partition(":")
+        if key.strip() == "model name":
+            model = val.strip()
+        elif key.strip() == "flags":
+            flags = sorted(f for f in val.split() if f.startswith(("avx", "fma", "sse4")))
+            break
+    return {"cpu_model": model, "cpu_flags": flags}
+
+
 def _child(mode: str, scenario: str, duration: float, repeats: int) -> dict[str, Any]:
     env = {**os.environ, "NUMBA_DISABLE_JIT": "0" if mode == "compiled" else "1"}
     call = (f"solve_zoh({scenario!r}, {duration!r})" if mode == "zoh" else
@@ -237,7 +293,8 @@ def run_bench(out: Path, quick: bool = False,
     repeats = 3 if quick else 7
     sc = load_scenario("paper")
     res: dict[str, Any] = {"quick": quick, "python": platform.python_version(),
-                           "machine": platform.machine(), "cpus": os.cpu_count()}
+                           "machine": platform.machine(), "cpus": os.cpu_count(), **_cpu(),
+                           "load_average_start": list(os.getloadavg())}
     # start-up: compile from an empty cache, then start with the cache
     with tempfile.TemporaryDirectory() as cache:
         cold = _startup(cache)
@@ -257,6 +314,7 @@ def run_bench(out: Path, quick: bool = False,
     res["paper_run_metrics_only_s"], _ = _median_time(
         lambda: simulate(sc, "C1", inputs=inputs, log=False), repeats)
     res["paper_prepare_s"], _ = _median_time(lambda: prepare(sc), repeats)
+    res.update(_simulate_overhead(sc, repeats))
     res["realtime_factor"] = sc.simulation.duration / res["paper_run_s"]
     res["control_samples"] = sc.simulation.n_control
     res["ns_per_sample"] = res["paper_run_metrics_only_s"] / sc.simulation.n_control * 1e9
@@ -355,6 +413,7 @@ def run_bench(out: Path, quick: bool = False,
     dt, _ = _median_time(nb_loop, repeats)
     res["step_kernel_ns"] = dt / n_step * 1e9
     say("real-time step")
+    res["load_average_end"] = list(os.getloadavg())
     write_json(res, out / "bench.json")
     (out / "bench.md").write_text(bench_markdown(res), encoding="utf-8")
     return res
@@ -369,12 +428,19 @@ def bench_markdown(r: dict[str, Any]) -> str:
     T = r["compare_horizon_s"]
     lines = [
         "# ehss benchmark", "",
-        f"`ehss bench{' --quick' if r['quick'] else ''}` on {r['cpus']} CPU(s), Python "
-        f"{r['python']}; medians of repeats.", "",
+        f"`ehss bench{' --quick' if r['quick'] else ''}` on {r['cpus']} CPU(s) "
+        f"({r.get('cpu_model', '?')}; {' '.join(r.get('cpu_flags', []))}), Python "
+        f"{r['python']}; medians of repeats; load average at the start "
+        f"{g('load_average_start', '{}')}, at the end {g('load_average_end', '{}')}.", "",
         "## Paper scenario, C1, 20 s simulated, default settings (Ts = plant step = 1e-4 s)", "",
         "| quantity | value |", "|---|---|",
         f"| wall time, time series kept | {g('paper_run_s', '{:.4f}')} s |",
         f"| wall time, metrics only | {g('paper_run_metrics_only_s', '{:.4f}')} s |",
+        f"| inputs prepared (`ehss.prepare`) | {g('paper_prepare_s', '{:.4f}')} s |",
+        "| `simulate()` / its compiled loop, grids kept from the previous call | "
+        f"{g('simulate_overhead_ratio', '{:.3f}')} |",
+        "| `simulate()` / its compiled loop, grids prepared in the call | "
+        f"{g('simulate_overhead_ratio_cold', '{:.3f}')} |",
         f"| real-time factor | {g('realtime_factor', '{:.0f}')}× |",
         "| per control sample (RK4 plant step + C1 + metrics) | "
         f"{g('ns_per_sample', '{:.0f}')} ns |",
