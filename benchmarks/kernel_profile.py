@@ -240,6 +240,26 @@ def c1_single(n, cp, cs, pm, pt, x0, ref, dist, Ts, h, diag):
     return acc
 
 
+def plant_soa(n, X, u, dist, h, p):
+    """R plants in one (4, R) state array, advanced in place: the package's scalar rk4_step
+    in the inner loop, ``p`` either the packed parameter array or the same values as a tuple
+    (a tuple is in registers: no load that a store to X might alias, so LLVM vectorises)."""
+    R = X.shape[1]
+    for k in range(n):
+        j = 2 * k
+        uk = u[k]
+        a1, a2, m1, m2, b1, b2 = (dist[0, j], dist[1, j], dist[0, j + 1], dist[1, j + 1],
+                                  dist[0, j + 2], dist[1, j + 2])
+        for r in range(R):
+            y, v, P1, P2 = pl.rk4_step(X[0, r], X[1, r], X[2, r], X[3, r], uk, h, a1, a2, m1, m2,
+                                       b1, b2, p)
+            X[0, r] = y
+            X[1, r] = v
+            X[2, r] = P1
+            X[3, r] = P2
+    return X[0, 0]
+
+
 def packed_counts(dispatcher: Any) -> dict[str, int]:
     """Packed double-precision instructions in the emitted assembly, by register width."""
     asm = "\n".join(dispatcher.inspect_asm().values())
@@ -436,6 +456,38 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
     for tag, fns in variants.items():
         for name in ("plant_chain", "plant_lockstep", "plant_lockstep_shared", "c1_lockstep"):
             print(f"asm [{tag}] {name}: {packed_counts(fns[name])}")
+    # parameters as a tuple: the plant loop vectorises
+    R = 64
+    X0 = np.ascontiguousarray(np.repeat(x0[:, None], R, axis=1))
+    ptup = tuple(float(x) for x in pt)
+    steps = n // 10
+    for tag, fast in (("exact", False), ("fastmath", FAST_FLAGS)):
+        mods = rejit_copy([pl], fastmath=fast, inline=True, error_model="numpy")
+        g = dict(globals())
+        g["pl"] = mods["ehss._plant"]
+        soa = njit(nogil=True, fastmath=fast, error_model="numpy")(
+            types.FunctionType(plant_soa.__code__, g, "plant_soa"))
+        chain = njit(nogil=True, fastmath=fast, error_model="numpy")(
+            types.FunctionType(plant_chain.py_func.__code__, g, "plant_chain"))
+        soa(10, X0.copy(), u, dist, h, pt)
+        soa(10, X0.copy(), u, dist, h, ptup)
+        chain(10, x0, u, dist, h, pt)
+        best = best_of({"array": lambda s=soa: s(steps, X0.copy(), u, dist, h, pt),
+                        "tuple": lambda s=soa: s(steps, X0.copy(), u, dist, h, ptup),
+                        "single": lambda c=chain: c(steps, x0, u, dist, h, pt)})
+        one = best["single"] / steps * 1e9
+        for kind in ("array", "tuple"):
+            per = best[kind] / steps / R * 1e9
+            sig = [s for s in soa.signatures if (str(s[-1]).startswith("UniTuple")) == (
+                kind == "tuple")][0]
+            asm = soa.inspect_asm(sig)
+            counts = {op: len(re.findall(pat, asm)) for op, pat in (
+                ("vfmadd*pd ymm", r"\bvfmadd\w*pd\s+%ymm"),
+                ("vfmadd*pd zmm", r"\bvfmadd\w*pd\s+%zmm"),
+                ("vdivpd ymm", r"\bvdivpd\s+%ymm"), ("vsqrtpd ymm", r"\bvsqrtpd\s+%ymm"),
+                ("vmulpd ymm", r"\bvmulpd\s+%ymm"), ("vdivsd", r"\bvdivsd\b"))}
+            print(f"[SoA, {tag}, parameters as {kind}] plant R={R}: {per:.1f} ns per run-step "
+                  f"vs single {one:.1f} ({one / per:.2f}x); asm {counts}")
 
 
 def _time_lockstep(tag: str, fns: dict[str, Any], R: int, steps: int, X: Any, PT: Any, CS: Any,
