@@ -36,10 +36,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from ._controllers import controller_step_at
 from ._io import write_json
+from ._jit import kernel
 from ._scenario import Scenario, load_scenario
 
 __all__ = ["run_bench"]
@@ -183,7 +183,7 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
     return {"s": time.perf_counter() - t0, "e1": e1.tolist()}
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _step_loop(n, kind, cp, cs, pm, ref, u_ol, Ts, diag):  # pragma: no cover - compiled
     acc = 0.0
     for k in range(n):
@@ -235,7 +235,8 @@ def _simulate_overhead(sc: Scenario, repeats: int) -> dict[str, Any]:
 
 def _cpu() -> dict[str, Any]:
     """The CPU model and the SIMD flags that matter for the kernels (Linux /proc/cpuinfo)."""
-    model, flags = platform.processor() or platform.machine(), []
+    model: str = platform.processor() or platform.machine()
+    flags: list[str] = []
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
@@ -261,6 +262,29 @@ def _child(mode: str, scenario: str, duration: float, repeats: int) -> dict[str,
     if p.returncode != 0:
         raise RuntimeError(f"benchmark child failed: {p.stderr[-2000:]}")
     return json.loads(p.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+def _duration_run(duration: float) -> dict[str, float]:
+    """In a child process: wall time and peak resident memory of a metrics-only paper run (C1)
+    of ``duration`` simulated seconds, inputs prepared in the call; and the process's peak
+    before the run (import, scenario, a 0.1 s run that loads the kernels)."""
+    code = ("import json, resource, time, dataclasses, ehss; "
+            "from ehss._bench import _with_duration; "
+            "sc = ehss.load_scenario('paper'); "
+            "ehss.simulate(_with_duration(sc, 0.1), 'C1', log=False); "
+            "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
+            f"s = _with_duration(sc, {duration!r}); t0 = time.perf_counter(); "
+            "r = ehss.simulate(s, 'C1', log=False); t = time.perf_counter() - t0; "
+            "print(json.dumps({'wall_s': t, 'peak_rss_mb': "
+            "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "
+            "'peak_rss_before_mb': before / 1024, 'status': r.status}))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       check=False)
+    if p.returncode != 0:
+        raise RuntimeError(f"benchmark child failed: {p.stderr[-2000:]}")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out["simulated_s"] = duration
+    return out  # type: ignore[no-any-return]
 
 
 def _startup(cache_dir: str) -> float:
@@ -413,6 +437,12 @@ def run_bench(out: Path, quick: bool = False,
     dt, _ = _median_time(nb_loop, repeats)
     res["step_kernel_ns"] = dt / n_step * 1e9
     say("real-time step")
+    # cost and memory against the simulated duration (metrics only, one child process each)
+    rows = [_duration_run(d) for d in ((20.0, 200.0) if quick else (20.0, 200.0, 2000.0))]
+    for row in rows:
+        row["wall_per_simulated_s"] = row["wall_s"] / row["simulated_s"]
+    res["duration_scaling"] = rows
+    say("duration scaling")
     res["load_average_end"] = list(os.getloadavg())
     write_json(res, out / "bench.json")
     (out / "bench.md").write_text(bench_markdown(res), encoding="utf-8")
@@ -490,6 +520,13 @@ def bench_markdown(r: dict[str, Any]) -> str:
             lines.append(f"| {n} | {g(f'batch_{n}_runs_per_s_1core', '{:.1f}')} | "
                          f"{g(f'batch_{n}_runs_per_s_2core', '{:.1f}')} | "
                          f"{g(f'batch_{n}_scaling', '{:.2f}')}× |")
+    lines += ["", "## Cost and memory against the simulated duration (metrics only, C1)", "",
+              "| simulated [s] | wall [s] | wall / simulated s [ms] | peak RSS [MB] | "
+              "peak RSS before the run [MB] |", "|---|---|---|---|---|"]
+    for row in r.get("duration_scaling", []):
+        lines.append(f"| {row['simulated_s']:g} | {row['wall_s']:.3f} | "
+                     f"{row['wall_per_simulated_s'] * 1e3:.2f} | {row['peak_rss_mb']:.0f} | "
+                     f"{row['peak_rss_before_mb']:.0f} |")
     lines += ["", "## Real-time step", "",
               f"- `RealTimeController.step()` from Python: {g('step_us', '{:.2f}')} µs per call",
               f"- the same law inside a compiled loop: {g('step_kernel_ns', '{:.0f}')} ns per call",

@@ -21,12 +21,12 @@ from typing import Annotated, Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic import Field, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
 from ._expressions import Expression, ExpressionError, parse_expression
+from ._jit import kernel
 from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._params import CONFIG, NonNegative, Positive
 from ._plant import force_term_f1, force_terms_f2_f3
@@ -316,12 +316,12 @@ ControllerConfig = Annotated[
 ]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _sign(x: float) -> float:
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, use_ppf):
     """The virtual control α2 of (38) and its analytic time derivative.
 
@@ -361,7 +361,7 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
     return True, zeta, z1, z2, alpha2, alpha2d, dI1, h
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     """One sample of the RISE backstepping law (34)–(43), with PPF and DESOs when enabled."""
     use_ppf = cp[USE_PPF] > 0.5
@@ -493,7 +493,7 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     return u, STEP_OK
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def pi_step(cp, cs, pm, y, xd, Ts, diag):
     """C3: u = −(kp e1 + ki ∫e1), forward-Euler integral."""
     e1 = y - xd
@@ -507,7 +507,7 @@ def pi_step(cp, cs, pm, y, xd, Ts, diag):
     return u, STEP_OK
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def open_loop_step(pm, u_ol, diag):
     """The open-loop input, saturated at ±u_max."""
     for i in range(N_DIAG):
@@ -516,7 +516,7 @@ def open_loop_step(pm, u_ol, diag):
     return min(max(u_ol, -um), um), STEP_OK
 
 
-@njit(cache=True, nogil=True, inline="always")  # callers get the dispatch, not a call
+@kernel  # inlined: callers get the dispatch, not a call
 def controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """The controller contract: one sample of measurements in, the valve input u (V) out.
 
@@ -555,7 +555,7 @@ def controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, 
     return open_loop_step(pm, u_ol, diag)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def controller_step_at(kind, cp, cs, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag):
     """:func:`controller_step` at sample ``k`` of a tabulated reference ``ref`` (4 × n) and
     open-loop input ``u_ol``: one call from Python per sample, for real-time loops."""

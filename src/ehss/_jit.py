@@ -17,12 +17,31 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from typing import Any
 
-__all__ = ["cache_dir", "install"]
+__all__ = ["cache_dir", "install", "kernel"]
 
 _PKG = Path(__file__).resolve().parent
 _KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_kernel.py",
                    "_bench.py")
+
+
+#: the options of every compiled function of the kernel modules: cached on disk; the GIL
+#: released; numpy's error model (a division by zero gives inf or NaN, which the loop's checks
+#: catch, instead of a test and a branch to raise ZeroDivisionError at every division); and
+#: inlined into its callers at numba's IR level, so that LLVM optimises one whole sample (the
+#: controller's step and the RK4 plant step) as one function.  Measured on the paper run: the
+#: same results bit for bit, 1.8x faster, compile time +4 s on an empty cache
+#: (benchmarks/kernel_profile.py, docs/performance.md).
+KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy",
+                                  "inline": "always"}
+
+
+def kernel(fn: Any) -> Any:
+    """Compile ``fn`` with :data:`KERNEL_OPTIONS` (``numba.njit``)."""
+    from numba import njit
+
+    return njit(**KERNEL_OPTIONS)(fn)
 
 
 def _digest() -> str:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from . import _plant as pl
 from ._controllers import (
     DG_ALPHA,
@@ -25,6 +23,7 @@ from ._controllers import (
     STEP_FUNNEL,
     controller_step,
 )
+from ._jit import kernel
 from ._plant import rk4_step
 
 #: the logged time series, in this order (columns of the CSV files)
@@ -52,7 +51,7 @@ N_WINDOW_FIELDS = 6
 N_METRICS = N_BASE_METRICS + N_WINDOW_FIELDS * len(T_WINDOWS)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
                 n_sub, funnel_grid, t_after, log_every, log, diag, met):
     """Run the sampled-data loop from t = 0 to n_ctrl·Ts.

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
+
+from ._jit import kernel
 
 __all__ = ["eso1_gains", "eso_error_matrices"]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def eso1_gains(we1: float, b_over_m: float, printed: bool):
     """The gains (l1, l2, l3) of ESO 1 (26).
 
@@ -50,7 +51,7 @@ def eso1_gains(we1: float, b_over_m: float, printed: bool):
     return l1, l2, we1 * we1 * we1
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def eso1_rhs(x1: float, x3: float, xh1: float, xh2: float, xhe1: float, v_model: float,
              l1: float, l2: float, l3: float, m: float, B: float):
     """Right-hand side of ESO 1, (26), with gains from :func:`eso1_gains`.
@@ -65,7 +66,7 @@ def eso1_rhs(x1: float, x3: float, xh1: float, xh2: float, xhe1: float, v_model:
     return d1, d2, de
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def eso2_rhs(x3: float, f1u: float, f2: float, f3: float, xh3: float, xhe2: float, we2: float):
     """Right-hand side of ESO 2, (27); ``f1u`` = f1·u with the applied input."""
     e = x3 - xh3  # innovation x̃3

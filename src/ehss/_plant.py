@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic import model_validator
 from pydantic.dataclasses import dataclass
 
+from ._jit import kernel
 from ._params import CONFIG, NonNegative, Positive
 
 __all__ = ["PlantParameters"]
@@ -121,21 +121,21 @@ class PlantParameters:
         return static_pressures(delta1, self.pack())
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def volumes(y: float, p: npt.NDArray[np.float64]) -> tuple[float, float]:
     V1 = p[V01] + p[A1] * y  # (3)
     V2 = p[V02] - p[A2] * y  # (3)
     return V1, V2
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def static_pressures(delta1: float, p: npt.NDArray[np.float64]) -> tuple[float, float]:
     s = p[PS] + p[PR]
     P1 = (p[A2] * s - delta1) / (p[A1] + p[A2])  # A1 P1 − A2 P2 + Δ1 = 0, P1 + P2 = Ps + Pr
     return P1, s - P1
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def valve_roots(u_positive: bool, P1: float, P2: float, p: npt.NDArray[np.float64]):
     """R1, R2 of (8) for the sign of ``u``; square-root arguments clamped at 0."""
     if u_positive:  # s(u) = 1, (6)
@@ -147,7 +147,7 @@ def valve_roots(u_positive: bool, P1: float, P2: float, p: npt.NDArray[np.float6
     return R1, R2
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def force_term_f1(y: float, P1: float, P2: float, u_positive: bool,
                   p: npt.NDArray[np.float64]) -> float:
     """f1 of (11), the input gain of ẋ3 (N/(s·V)), for the sign of ``u``."""
@@ -156,7 +156,7 @@ def force_term_f1(y: float, P1: float, P2: float, u_positive: bool,
     return p[BETA_E] * p[KT] * (p[A1] * R1 / V1 + p[A2] * R2 / V2)  # (11)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def force_terms_f2_f3(y: float, x2: float, P1: float, P2: float,
                       p: npt.NDArray[np.float64]) -> tuple[float, float]:
     """f2 and f3 of (11) (N/s) at position ``y``, velocity ``x2`` and the pressures."""
@@ -167,7 +167,7 @@ def force_terms_f2_f3(y: float, x2: float, P1: float, P2: float,
     return f2, f3
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def plant_rhs(
     y: float, v: float, P1: float, P2: float, u: float, delta1: float, delta2: float,
     p: npt.NDArray[np.float64],
@@ -193,7 +193,7 @@ def plant_rhs(
     return v, dv, dP1, dP2
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def rk4_step(
     y: float, v: float, P1: float, P2: float, u: float, h: float,
     d1a: float, d2a: float, d1m: float, d2m: float, d1b: float, d2b: float,

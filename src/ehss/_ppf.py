@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic import model_validator
 from pydantic.dataclasses import dataclass
 
+from ._jit import kernel
 from ._params import CONFIG, Positive
 
 __all__ = ["PrescribedPerformance"]
@@ -55,14 +55,14 @@ class PrescribedPerformance:
         return bool(lo < e1 < hi)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def mu_derivatives(t: float, mu0: float, mu_inf: float, k: float):
     """μ and its first three time derivatives at ``t``, (14)."""
     d = (mu0 - mu_inf) * math.exp(-k * t)
     return d + mu_inf, -k * d, k * k * d, -k * k * k * d  # (14) and its derivatives
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def psi(z1: float, tu: float, tl: float) -> float:
     """ψ(z1) of (19), written in the overflow-safe form (ϑ̄ e^(2z) − ϑ_)/(e^(2z) + 1)."""
     if z1 > 0.0:
@@ -72,7 +72,7 @@ def psi(z1: float, tu: float, tl: float) -> float:
     return (tu * q - tl) / (q + 1.0)  # (19)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def transform(
     e1: float, e1d: float, e1dd: float,
     mu: float, mud: float, mudd: float, muddd: float,
