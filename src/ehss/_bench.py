@@ -287,6 +287,27 @@ def _duration_run(duration: float) -> dict[str, float]:
     return out  # type: ignore[no-any-return]
 
 
+def _campaign_rates(cases: int) -> dict[str, Any]:
+    """The paper-uncertainty campaign of the repository's examples (C1, C2 and C3 per case,
+    20 s each, metrics only): cases per second while computing, in this process (one core)
+    and on two local Dask workers.  Empty when the examples are not there (an installed
+    wheel)."""
+    from ._campaign import run_campaign
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "campaigns" / \
+        "paper-uncertainty.toml"
+    if not path.exists():
+        return {}
+    rate = {}
+    for workers in (0, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = run_campaign(path, Path(tmp), workers=workers, samples=cases)
+        rate[workers] = summary["cases_per_s_computing"]
+    return {"campaign_cases": cases, "campaign_cases_per_s_per_core": rate[0],
+            "campaign_cases_per_s_2_workers": rate[2],
+            "campaign_scaling_2_workers": rate[2] / rate[0] if rate[0] else None}
+
+
 def _startup(cache_dir: str) -> float:
     code = ("import time; t0 = time.perf_counter(); import ehss; "
             "sc = ehss.load_scenario('paper'); ehss.simulate(sc, 'C1'); "
@@ -413,6 +434,8 @@ def run_bench(out: Path, quick: bool = False,
         res[f"batch_{n}_scaling"] = (res[f"batch_{n}_runs_per_s_2core"]
                                      / res[f"batch_{n}_runs_per_s_1core"])
         say(f"batch {n}")
+    res.update(_campaign_rates(6 if quick else 30))
+    say("campaign")
     big = sizes[-1]
     res["batch_runs_per_s_1core"] = res[f"batch_{big}_runs_per_s_1core"]
     res["batch_runs_per_s_2cores"] = res[f"batch_{big}_runs_per_s_2core"]
@@ -513,6 +536,11 @@ def bench_markdown(r: dict[str, Any]) -> str:
               f"{g('speedup_vs_solve_ivp_zoh', '{:.0f}')}× | "
               f"{g('max_abs_de1_ehss_vs_solve_ivp_zoh')} |",
               f"| ehss | {g('ehss_zoh_horizon_s', '{:.4f}')} | — | — |",
+              "", "## Campaign (paper-uncertainty: C1, C2, C3 per case, metrics only)", "",
+              f"- {g('campaign_cases', '{}')} cases: "
+              f"{g('campaign_cases_per_s_per_core', '{:.1f}')} cases/s on one core (in "
+              f"process), {g('campaign_cases_per_s_2_workers', '{:.1f}')} cases/s on two Dask "
+              f"workers ({g('campaign_scaling_2_workers', '{:.2f}')}×)",
               "", "## Batch (threads on the GIL-free kernel), metrics only", "",
               "| variants | runs/s, 1 core | runs/s, 2 cores | scaling |", "|---|---|---|---|"]
     for n in (32, 64, 512):

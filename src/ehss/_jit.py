@@ -23,7 +23,7 @@ __all__ = ["cache_dir", "install", "kernel"]
 
 _PKG = Path(__file__).resolve().parent
 _KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_kernel.py",
-                   "_bench.py")
+                   "_bench.py", "_jit.py")  # _jit.py: the compile options (KERNEL_OPTIONS)
 
 
 #: the options of every compiled function of the kernel modules: cached on disk; the GIL
