@@ -267,17 +267,25 @@ def _child(mode: str, scenario: str, duration: float, repeats: int) -> dict[str,
 def _duration_run(duration: float) -> dict[str, float]:
     """In a child process: wall time and peak resident memory of a metrics-only paper run (C1)
     of ``duration`` simulated seconds, inputs prepared in the call; and the process's peak
-    before the run (import, scenario, a 0.1 s run that loads the kernels)."""
-    code = ("import json, resource, time, dataclasses, ehss; "
-            "from ehss._bench import _with_duration; "
-            "sc = ehss.load_scenario('paper'); "
-            "ehss.simulate(_with_duration(sc, 0.1), 'C1', log=False); "
-            "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
-            f"s = _with_duration(sc, {duration!r}); t0 = time.perf_counter(); "
-            "r = ehss.simulate(s, 'C1', log=False); t = time.perf_counter() - t0; "
-            "print(json.dumps({'wall_s': t, 'peak_rss_mb': "
-            "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "
-            "'peak_rss_before_mb': before / 1024, 'status': r.status}))")
+    before the run (import, scenario, a 0.1 s run that loads the kernels).  Linux only (peak
+    from /proc/self/status)."""
+    # VmHWM (the peak resident set of this process image; ru_maxrss would carry over the
+    # parent's peak across exec)
+    code = ("import json, time, ehss\n"
+            "from ehss._bench import _with_duration\n"
+            "def hwm():\n"
+            "    for line in open('/proc/self/status'):\n"
+            "        if line.startswith('VmHWM:'):\n"
+            "            return int(line.split()[1]) / 1024\n"
+            "sc = ehss.load_scenario('paper')\n"
+            "ehss.simulate(_with_duration(sc, 0.1), 'C1', log=False)\n"
+            "before = hwm()\n"
+            f"s = _with_duration(sc, {duration!r})\n"
+            "t0 = time.perf_counter()\n"
+            "r = ehss.simulate(s, 'C1', log=False)\n"
+            "t = time.perf_counter() - t0\n"
+            "print(json.dumps({'wall_s': t, 'peak_rss_mb': hwm(), 'peak_rss_before_mb': before, "
+            "'status': r.status}))\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        check=False)
     if p.returncode != 0:
@@ -434,7 +442,7 @@ def run_bench(out: Path, quick: bool = False,
         res[f"batch_{n}_scaling"] = (res[f"batch_{n}_runs_per_s_2core"]
                                      / res[f"batch_{n}_runs_per_s_1core"])
         say(f"batch {n}")
-    res.update(_campaign_rates(6 if quick else 30))
+    res.update(_campaign_rates(6 if quick else 60))
     say("campaign")
     big = sizes[-1]
     res["batch_runs_per_s_1core"] = res[f"batch_{big}_runs_per_s_1core"]
@@ -461,7 +469,8 @@ def run_bench(out: Path, quick: bool = False,
     res["step_kernel_ns"] = dt / n_step * 1e9
     say("real-time step")
     # cost and memory against the simulated duration (metrics only, one child process each)
-    rows = [_duration_run(d) for d in ((20.0, 200.0) if quick else (20.0, 200.0, 2000.0))]
+    rows = ([_duration_run(d) for d in ((20.0, 200.0) if quick else (20.0, 200.0, 2000.0))]
+            if Path("/proc/self/status").exists() else [])
     for row in rows:
         row["wall_per_simulated_s"] = row["wall_s"] / row["simulated_s"]
     res["duration_scaling"] = rows

@@ -6,7 +6,6 @@ import math
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -14,7 +13,6 @@ import numpy.typing as npt
 
 from . import _kernel as kn
 from ._controllers import N_DIAG, N_STATE, ControllerConfig, OpenLoopInput, PpfDesoRiseController
-from ._expressions import Expression
 from ._plant import PlantParameters
 from ._program import Program
 from ._scenario import Scenario
@@ -90,17 +88,27 @@ def _input_key(scenario: Scenario) -> tuple[Any, ...]:
             s.plant_step)
 
 
-@lru_cache(maxsize=16)
-def _compiled(key: tuple[Any, ...]) -> tuple[Program, Program]:
-    (ref_tree, d1, d2), signals = key[0], key[1]
-    ref_e = Expression("reference", ref_tree, dict(signals[0]))
-    ref = Program([ref_e.derivative_expr(order) for order in range(4)], ref_e.signals)
-    return ref, Program([d1, d2], {**dict(signals[1]), **dict(signals[2])})
+#: the compiled programs by the content of their trees (see :func:`_programs`)
+_PROGRAMS: OrderedDict[tuple[Any, ...], tuple[Program, Program]] = OrderedDict()
 
 
 def _programs(scenario: Scenario) -> tuple[Program, Program]:
-    """The compiled programs of x1d and its three derivatives, and of Δ1, Δ2."""
-    return _compiled(_input_key(scenario)[:2])
+    """The compiled programs of x1d and its three derivatives, and of Δ1, Δ2, kept by the
+    content of the trees (the scenario's own expressions, whose derivatives are cached)."""
+    key = _input_key(scenario)[:2]
+    with _CACHE_LOCK:
+        hit = _PROGRAMS.get(key)
+    if hit is not None:
+        return hit
+    ref_e = scenario.reference_expression
+    d1, d2 = scenario.disturbance_expressions
+    progs = (Program([ref_e.derivative_expr(order) for order in range(4)], ref_e.signals),
+             Program([d1.expr, d2.expr], {**d1.signals, **d2.signals}))
+    with _CACHE_LOCK:
+        _PROGRAMS[key] = progs
+        while len(_PROGRAMS) > 16:
+            _PROGRAMS.popitem(last=False)
+    return progs
 
 
 #: the grids :func:`simulate` prepared last, by :func:`_input_key` (never handed out, so never
