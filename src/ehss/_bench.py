@@ -375,19 +375,24 @@ def run_bench(out: Path, quick: bool = False,
     # comparison with the continuous-time solvers on a common horizon
     T = 2.0 if quick else sc.simulation.duration
     res["compare_horizon_s"] = T
-    scT = _with_duration(sc, T)
+    # the continuous-time law the solvers integrate has the analytic α̇2 (continuous_closed_loop);
+    # the default filtered difference is another (filtered) law, so ehss runs that one here
+    c1 = sc.controllers["C1"]
+    sc_an = dataclasses.replace(sc, controllers={**sc.controllers, "C1": dataclasses.replace(
+        c1, alpha2_dot="analytic")})  # type: ignore[type-var,arg-type]
+    scT = _with_duration(sc_an, T)
     inT = prepare(scT)
     simulate(scT, "C1", inputs=inT)
     t_ehss, rT = _median_time(lambda: simulate(scT, "C1", inputs=inT), repeats)
-    fine = simulate(_with_duration(sc, T, TS_FINE), "C1", log=True)
-    finer = simulate(_with_duration(sc, T, TS_FINE / 2), "C1", log=True)
+    fine = simulate(_with_duration(sc_an, T, TS_FINE), "C1", log=True)
+    finer = simulate(_with_duration(sc_an, T, TS_FINE / 2), "C1", log=True)
     n_grid = len(rT.error)
     e_fine = 2.0 * finer.error[:n_grid] - fine.error[:n_grid]  # Richardson, first order
     res["reference"] = f"Richardson extrapolation of ehss at Ts = {TS_FINE:g} and {TS_FINE / 2:g} s"
     res["reference_self_check_m"] = float(np.max(np.abs(finer.error[:n_grid] - e_fine)))
     res["ehss_compare_s"] = t_ehss
     res["max_abs_de1_ehss"] = float(np.max(np.abs(rT.error - e_fine)))
-    scM = _with_duration(sc, T, TS_MATCHED)
+    scM = _with_duration(sc_an, T, TS_MATCHED)
     inM = prepare(scM)
     t_matched, rM = _median_time(lambda: simulate(scM, "C1", inputs=inM), max(1, repeats // 2))
     res["ehss_matched_Ts"] = TS_MATCHED
