@@ -187,6 +187,10 @@ def test_smoothing_spline_recovers_derivatives_of_noisy_samples(tmp_path):
     # interpolating noise of 1e-6 m at h = 10 ms gives a third derivative off by ~noise/h³
     assert err3[0.0] > 1.0
     assert err3[noise] < 1e-3 * err3[0.0]
+    # a bound far below the noise cannot be met: said in one line, not a silent approximation
+    with pytest.raises(ehss.ScenarioError, match=r"reference\.file: .*smoothing = 1e-09 m: no "
+                                                 r"smoothing spline of x1d meets the bound"):
+        ehss.scenario_from_dict(scenario({"file": str(path), "smoothing": 1e-9}, 20.0))
 
 
 def test_file_and_expression_reference_give_the_same_closed_loop(tmp_path):
@@ -244,6 +248,8 @@ BAD_FILES = [
     ("t,x1d\n0,0.05\n0.1,abc\n", "line 3: column x1d is 'abc', not a number"),
     ("t,y\n0,0.05\n", "needs the columns t and x1d (its header: t,y)"),
     ("t,x1d [mm]\n0,50\n", "column x1d is in [mm]; ehss reads SI [m]"),
+    ("t,x1d\ns,mm\n0,50\n", "column x1d is in [mm]; ehss reads SI [m]"),
+    ("t,x1d\ns,m\n0,0.05\n0.1,oops\n", "line 4: column x1d is 'oops', not a number"),
     ("", "empty"),
     ("t,x1d\n" + "".join(f"{k / 10},{0.05 + 0.05 * k}\n" for k in range(30)),
      "the reference spans"),
@@ -258,6 +264,15 @@ def test_bad_reference_files_rejected_in_one_line(tmp_path, text, message):
     msg = str(info.value)
     assert "\n" not in msg and msg.startswith("x.toml: reference.file: ")
     assert message in msg, msg
+
+
+def test_units_in_the_header_or_a_units_row(tmp_path):
+    t = np.linspace(0.0, 2.0, 41)
+    body = "".join(f"{float(a)!r},{0.05 + 0.01 * float(a)!r}\n" for a in t)
+    for head in ("t [s],x1d [m]\n", "t,x1d\ns,m\n", "t,x1d\n[s],[m]\n"):
+        (tmp_path / "traj.csv").write_text(head + body)
+        sc = ehss.scenario_from_dict(scenario({"file": "traj.csv"}), base_dir=tmp_path)
+        assert sc.reference_expression(np.array([1.0]))[0] == pytest.approx(0.06)
 
 
 def test_reference_keys(tmp_path):
@@ -322,3 +337,21 @@ def test_cli_bad_reference_file_one_line_exit_2(tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "reference.file:" in lines[0] and "line 4" in lines[0], p.stderr
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_campaign_resume_key_follows_the_file_contents(tmp_path):
+    """An edited trajectory file must not be mixed with the results of the old one."""
+    import tomli_w
+
+    from ehss._campaign import _fingerprint, load_campaign
+
+    _sampled(tmp_path, 0.01, duration=2.0)
+    (tmp_path / "s.toml").write_bytes(tomli_w.dumps(scenario({"file": "traj.csv"})).encode())
+    (tmp_path / "c.toml").write_text(
+        'name = "c"\nscenario = "s.toml"\ncontrollers = ["C1"]\nsamples = 2\nseed = 1\n'
+        '[[uncertain]]\nparam = "plant.m"\ndist = "uniform"\npct = 10\n')
+    key = _fingerprint(*load_campaign(tmp_path / "c.toml"))
+    assert key == _fingerprint(*load_campaign(tmp_path / "c.toml"))
+    text = (tmp_path / "traj.csv").read_text().replace("\n0.01,", "\n0.0100000001,", 1)
+    (tmp_path / "traj.csv").write_text(text)
+    assert _fingerprint(*load_campaign(tmp_path / "c.toml")) != key

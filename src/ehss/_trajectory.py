@@ -1,7 +1,8 @@
 """Signals sampled in a file: a measured reference trajectory x1d(t) or disturbance Δ1, Δ2.
 
 A CSV file with a header row names its columns (``t`` in s and e.g. ``x1d`` in m; a unit in
-brackets after a name, ``x1d [m]``, is allowed and must be the SI unit).  Other columns are
+brackets after a name, ``x1d [m]``, or a row of units under the header is allowed and must be
+the SI unit).  Other columns are
 ignored, so the time series ``ehss run`` writes (columns ``t``, ``x1d``, ``delta1``, ``delta2``,
 …) can be read back.  Blank lines and lines starting with ``#`` are skipped.
 
@@ -14,7 +15,7 @@ Interpolation (scipy B-splines):
   trajectory.  A measured trajectory carries noise, which interpolation turns into a third
   derivative of order noise/h³; ``smoothing = σ`` (m) fits instead the smoothest quintic spline
   whose residuals have an RMS of at most σ (FITPACK's condition Σ (s(tᵢ) − xᵢ)² ≤ n σ²,
-  :func:`scipy.interpolate.make_splrep`): set it to the sensor's noise level.
+  :func:`scipy.interpolate.splrep`): set it to the sensor's noise level.
 - a disturbance, of which no derivative is needed, **linearly**: no overshoot, and a recorded
   step stays a step (as steep as the sampling).
 
@@ -35,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import BSpline, make_interp_spline, make_splrep
+from scipy.interpolate import BSpline, make_interp_spline, splrep
 
 __all__ = ["SampledSignal", "TrajectoryError", "load_signals"]
 
@@ -119,6 +120,13 @@ def _read(path: Path, wanted: Sequence[str]) -> tuple[FloatArray, dict[str, Floa
         raise TrajectoryError(f"{path}: needs the columns t and {' and/or '.join(wanted)} "
                               f"(its header: {','.join(header)})")
     idx = {c: header.index(c) for c in have}
+    if len(rows) > 1 and not any(_is_number(cell) for cell in rows[1]):  # a units row
+        for c, j in idx.items():
+            unit = rows[1][j].strip().strip("[]") if j < len(rows[1]) else ""
+            if unit and unit != UNITS[c]:
+                raise TrajectoryError(f"{path}: column {c} is in [{unit}]; ehss reads SI "
+                                      f"[{UNITS[c]}]")
+        rows, lines = rows[:1] + rows[2:], lines[:1] + lines[2:]
     data = {c: np.empty(len(rows) - 1) for c in have}
     for r, (row, (lineno, _)) in enumerate(zip(rows[1:], lines[1:], strict=True)):
         for c, j in idx.items():
@@ -140,6 +148,14 @@ def _read(path: Path, wanted: Sequence[str]) -> tuple[FloatArray, dict[str, Floa
     return t, data
 
 
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
 @lru_cache(maxsize=32)
 def _load(path: str, _mtime_ns: int, _size: int, wanted: tuple[str, ...], degree: int,
           smoothing: float) -> dict[str, SampledSignal]:
@@ -153,7 +169,16 @@ def _load(path: str, _mtime_ns: int, _size: int, wanted: tuple[str, ...], degree
     out = {}
     for name, x in cols.items():
         if smoothing > 0:
-            spl = make_splrep(t, x, k=degree, s=len(t) * smoothing**2)
+            # FITPACK's curfit through splrep: the compiled code, about 30× faster than the
+            # pure-Python make_splrep on 2e5 samples
+            tck, _fp, ier, msg = splrep(t, x, k=degree, s=len(t) * smoothing**2,
+                                        full_output=True)
+            if ier > 0:
+                raise TrajectoryError(
+                    f"{p}: smoothing = {smoothing:g} m: no smoothing spline of {name} meets "
+                    f"the bound (FITPACK: {' '.join(str(msg).split())}); below the samples' "
+                    "noise, use 0 (interpolation) or the noise level")
+            spl = BSpline(*tck, extrapolate=False)
         else:
             spl = make_interp_spline(t, x, k=degree)
         spl.extrapolate = False
