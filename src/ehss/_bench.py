@@ -447,7 +447,7 @@ def run_bench(out: Path, quick: bool = False,
         res[f"batch_{n}_scaling"] = (res[f"batch_{n}_runs_per_s_2core"]
                                      / res[f"batch_{n}_runs_per_s_1core"])
         say(f"batch {n}")
-    res.update(_campaign_rates(6 if quick else 60))
+    res.update(_campaign_rates(6 if quick else 200))
     say("campaign")
     big = sizes[-1]
     res["batch_runs_per_s_1core"] = res[f"batch_{big}_runs_per_s_1core"]
