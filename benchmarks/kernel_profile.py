@@ -21,9 +21,13 @@ with C1 (20 s, Ts = plant step = 1e-4 s, 2e5 samples), with the load average nex
    - ``reciprocals``: the plant's right-hand side with 1/m, 1/(2A1), 1/(2A2) hoisted (one
      division by each volume left), a prototype copy of (1), (2), (7), (8);
    - ``lockstep plant``: R plants in structure-of-arrays form advanced together, the
-     package's own scalar ``rk4_step`` called in the inner loop over runs; ns per run-step
-     and the packed AVX-512 / AVX2 instructions in the emitted assembly;
+     package's own scalar ``rk4_step`` called in the inner loop over runs, as shipped and
+     re-compiled with fast-math; the same with one (4, R) state array and the parameters as
+     the packed array or as a tuple (``[SoA ...]`` lines); ns per run-step and the packed
+     AVX-512 / AVX2 instructions in the emitted assembly;
    - ``lockstep C1``: R whole closed loops (C1 step + RK4) advanced together the same way.
+
+``--lockstep`` runs section 2's lockstep part only; ``--quick`` takes 3 repeats instead of 9.
 
 Nothing here is used by ehss; the numbers are quoted in docs/performance.md.
 """
@@ -49,6 +53,8 @@ from ehss import _kernel as kn
 from ehss import _observers as ob
 from ehss import _plant as pl
 from ehss import _ppf as ppf
+from ehss import _rig as rg
+from ehss._loops import compiled
 from ehss._simulate import prepare
 
 QUICK = "--quick" in sys.argv
@@ -299,7 +305,7 @@ def rejit_copy(modules: list[types.ModuleType], fastmath: Any = FAST_FLAGS,
                 fn = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__,
                                         f.__closure__)
                 chosen = inline is True or (inline and f.__name__ in inline)
-                how = "always" if chosen else obj.targetoptions.get("inline", "never")
+                how = "always" if chosen else "never"
                 mapping[id(obj)] = njit(fastmath=fastmath, nogil=True, inline=how,
                                         error_model=error_model)(fn)
     for mname, g in globs.items():
@@ -327,7 +333,7 @@ def main() -> None:
     e1d = np.gradient(e1, Ts)
     e1dd = np.gradient(e1d, Ts)
     cfg = sc.controllers["C1"]
-    kind, cp = cfg.pack()
+    cp = cfg.pack()
     pm = sc.plant.pack()
     pt = sc.simulated_plant.pack()
     x0 = np.array(sc.initial_state())
@@ -338,13 +344,13 @@ def main() -> None:
     cs = np.zeros(C.N_STATE)
     if "--lockstep" not in sys.argv:
         stages_and_fastmath(sc, inputs, n, Ts, h, x0, u, y, v, P1, P2, e1, e1d, e1dd, cfg,
-                            kind, cp, pm, pt, dist, diag)
+                            cp, pm, pt, dist, diag)
     lockstep(n, Ts, h, x0, u, cp, cs, pm, pt, dist, diag, inputs)
 
 
 def stages_and_fastmath(sc: Any, inputs: Any, n: int, Ts: float, h: float, x0: Any, u: Any,
                         y: Any, v: Any, P1: Any, P2: Any, e1: Any, e1d: Any, e1dd: Any,
-                        cfg: Any, kind: int, cp: Any, pm: Any, pt: Any, dist: Any,
+                        cfg: Any, cp: Any, pm: Any, pt: Any, dist: Any,
                         diag: Any) -> None:
     """Sections 1 and 2a, 2b of the module docstring."""
     f = cfg.funnel
@@ -374,41 +380,53 @@ def stages_and_fastmath(sc: Any, inputs: Any, n: int, Ts: float, h: float, x0: A
     print(f"{'logging every 10th sample':36s} {log_cost / n * 1e9:7.1f} ns/sample")
 
     # 2a. the whole closed loop re-compiled with other options
-    graph = [pl, ppf, ob, C, kn]
+    graph = [pl, rg, ppf, ob, C]
+
+    def loop(fast: Any, inline: Any, errors: str) -> Any:
+        """The closed loop of ehss._kernel with the graph re-compiled with these options."""
+        mods = rejit_copy(graph, fast, inline, errors)
+        g = dict(vars(kn))
+        g["pl"], g["rg"] = mods["ehss._plant"], mods["ehss._rig"]
+        g["rk4_step"] = mods["ehss._plant"].rk4_step
+        g["controller_step"] = mods["ehss._controllers"].rise_family_step
+        src = kn.closed_loop_source
+        return types.SimpleNamespace(closed_loop=njit(nogil=True, fastmath=fast,
+                                                      error_model=errors)(
+            types.FunctionType(src.__code__, g, "closed_loop", src.__defaults__)))
+
     kernels = {
-        "exact (as shipped)": kn,
-        "numpy error model": rejit_copy(graph, False, False, "numpy")["ehss._kernel"],
-        "numpy errors, all inlined": rejit_copy(graph, False, True, "numpy")["ehss._kernel"],
-        "fastmath": rejit_copy(graph, FAST_FLAGS, False, "python")["ehss._kernel"],
-        "fastmath, numpy errors, all inlined": rejit_copy(graph, FAST_FLAGS, True,
-                                                          "numpy")["ehss._kernel"],
+        "exact (as shipped)": compiled(C.rise_family_step),
+        "python error model, no inlining": loop(False, False, "python"),
+        "numpy error model, no inlining": loop(False, False, "numpy"),
+        "fastmath, numpy errors, inlined": loop(FAST_FLAGS, True, "numpy"),
     }
 
     def kernel(mod: Any, log: bool) -> tuple[Any, np.ndarray, np.ndarray]:
         csx = np.zeros(C.N_STATE)
         met = np.zeros(kn.N_METRICS)
         n_log = n // sc.simulation.log_every + 1 if log else 0
-        logbuf = np.empty((kn.N_COLUMNS, n_log))
+        logbuf = np.empty((kn.N_LOG_BASE + C.N_DIAG, n_log))
         funnel = np.vstack(f.bounds(inputs.t_samples))
-        st = mod.closed_loop(kind, cp, csx, pt, pm, x0, inputs.ref, np.zeros(n + 1),
-                             inputs.dist, sc.disturbance.delta1_scale,
-                             sc.disturbance.delta2_scale, Ts, h, n, 1, funnel,
-                             np.array(kn.T_WINDOWS), sc.simulation.log_every, logbuf,
-                             np.zeros(C.N_DIAG), met)
+        st = mod.closed_loop(cp, csx, pt, pm, x0, inputs.ref, np.zeros(n + 1), inputs.dist,
+                             sc.disturbance.delta1_scale, sc.disturbance.delta2_scale, Ts, h,
+                             n, 1, funnel, np.array(kn.T_WINDOWS), sc.simulation.log_every,
+                             logbuf, np.zeros(C.N_DIAG), met, None, np.zeros((4, 0)),
+                             np.zeros(1))
         return st, met, logbuf
 
     for mod in kernels.values():
         kernel(mod, False)
     best = best_of({name: lambda m=mod: kernel(m, False) for name, mod in kernels.items()})
-    _, m_ex, log_ex = kernel(kn, True)
-    base = best["exact (as shipped)"]
+    _, m_ex, log_ex = kernel(kernels["exact (as shipped)"], True)
+    base = best["python error model, no inlining"]
     for name, mod in kernels.items():
         _, m_x, log_x = kernel(mod, True)
         std = [np.sqrt(m[kn.MT_M2] / m[kn.MT_N]) for m in (m_ex, m_x)]
         mx = [m[kn.MT_MAXABS] for m in (m_ex, m_x)]
         de1 = np.max(np.abs(log_ex[3] - log_x[3]))
         print(f"closed loop, {name:36s} {best[name] / n * 1e9:6.1f} ns/sample "
-              f"({base / best[name]:.2f}x); sigma(e1) changes by "
+              f"({base / best[name]:.2f}x the python error model without inlining); sigma(e1) "
+              "changes by "
               f"{(std[1] / std[0] - 1) * 100:+.1e} %, max|e1| by "
               f"{(mx[1] / mx[0] - 1) * 100:+.1e} %, max |de1| {de1:.1e} m")
 
@@ -429,10 +447,7 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
     # the same loops with the plant (and the law) inlined at numba's IR level, so
     # that LLVM sees one loop body without calls, exact and with fast-math flags
     variants: dict[str, Any] = {}
-    for tag, fast, errors in (("inlined", False, "python"),
-                              ("inlined+fastmath", FAST_FLAGS, "python"),
-                              ("inlined+numpy-errors", False, "numpy"),
-                              ("inlined+numpy-errors+fastmath", FAST_FLAGS, "numpy")):
+    for tag, fast, errors in (("fastmath", FAST_FLAGS, "numpy"),):
         mods = rejit_copy([pl, ppf, ob, C], fastmath=fast, inline=True, error_model=errors)
         g = dict(globals())
         g["pl"], g["C"] = mods["ehss._plant"], mods["ehss._controllers"]
@@ -440,7 +455,7 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
             types.FunctionType(globals()[name].py_func.__code__, g, name)) for name in (
             "plant_chain", "plant_lockstep", "plant_lockstep_shared", "c1_lockstep",
             "c1_single")}
-    variants["calls"] = {name: globals()[name] for name in (
+    variants["as shipped"] = {name: globals()[name] for name in (
         "plant_chain", "plant_lockstep", "plant_lockstep_shared", "c1_lockstep", "c1_single")}
     for R in (8, 64):
         rng = np.random.default_rng(np.random.SeedSequence(12))

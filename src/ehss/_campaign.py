@@ -346,8 +346,12 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int],
                 rows.append({**row, "status": "invalid_parameters", "message": problem,
                              **dict.fromkeys(METRIC_COLUMNS)})
                 continue
+            # the sensor noise of a case: [sensors].seed spawned per case, the same for every
+            # controller of the case
+            noise_seed = (np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))
+                          if csc.sensors is not None else None)
             try:
-                res = simulate(csc, name, inputs=inputs, log=tv_u)
+                res = simulate(csc, name, inputs=inputs, log=tv_u, sensor_seed=noise_seed)
             except (ValueError, ValidationError) as exc:
                 rows.append({**row, "status": "invalid_parameters",
                              "message": " ".join(str(exc).split())[:300],

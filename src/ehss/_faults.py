@@ -6,7 +6,8 @@ range, each widened by a margin (:func:`measurement_limits`).  It returns a faul
 (``FAULT_*``; 0 for a good sample) so that compiled loops can call it; :data:`FAULT_INPUTS` and
 :data:`FAULT_REASONS` put a code into words.
 
-:func:`guarded_step` is :func:`ehss._controllers.controller_step` behind that check: a bad sample
+:func:`guarded_step_source` is a controller's step behind that check (compiled per registered
+step by :mod:`ehss._loops`, as ``compiled(step).guarded_step``): a bad sample
 never reaches the law (the controller's state is left as it was), and a non-finite ``u`` from the
 law restores the state saved before the step.  :class:`ehss.RealTimeController` calls it; a
 simulator that feeds the law measured (sensor) signals calls :func:`measurement_fault` on them.
@@ -19,17 +20,17 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from ._controllers import STEP_OK, controller_step
 from ._jit import kernel
 from ._plant import PlantParameters
+from ._registry import STEP_OK
 
 __all__ = [
     "FAULT_INPUTS",
     "FAULT_NONE",
     "FAULT_REASONS",
     "guard_array",
-    "guarded_step",
-    "guarded_step_at",
+    "guarded_step_at_source",
+    "guarded_step_source",
     "measurement_fault",
     "measurement_limits",
 ]
@@ -115,9 +116,9 @@ def guard_array(n_state: int, limits: npt.NDArray[np.float64],
                            [1.0 if need_v else 0.0]])
 
 
-@kernel
-def guarded_step(kind, cp, cs, guard, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
-    """:func:`controller_step` for measurements that have passed :func:`measurement_fault`.
+def guarded_step_source(cp, cs, guard, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts,
+                        diag):  # pragma: no cover - compiled per controller by ehss._loops
+    """The controller's step for measurements that have passed :func:`measurement_fault`.
 
     ``guard`` is :func:`guard_array`: the limits and whether ``v`` is read, and room for the
     state before the step.  Returns ``(u, step_status, fault)``: with a fault, ``u`` is NaN and
@@ -134,7 +135,8 @@ def guarded_step(kind, cp, cs, guard, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_
         return math.nan, STEP_OK, FAULT_REFERENCE_NONFINITE
     for i in range(n):
         guard[i] = cs[i]
-    u, st = controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts,
+    # the controller's step, bound per compiled module by ehss._loops
+    u, st = controller_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts,  # noqa: F821
                             diag)
     if st == STEP_OK:
         if not math.isfinite(u):
@@ -151,9 +153,9 @@ def guarded_step(kind, cp, cs, guard, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_
     return math.nan, st, fault
 
 
-@kernel
-def guarded_step_at(kind, cp, cs, guard, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag):
-    """:func:`guarded_step` at sample ``k`` of a tabulated reference ``ref`` (4 × n) and
-    open-loop input ``u_ol``: one call from Python per sample."""
-    return guarded_step(kind, cp, cs, guard, pm, t, y, v, P1, P2, ref[0, k], ref[1, k],
+def guarded_step_at_source(cp, cs, guard, pm, ref, u_ol, k, t, y, v, P1, P2, Ts,
+                           diag):  # pragma: no cover - compiled per controller by ehss._loops
+    """The guarded step at sample ``k`` of a tabulated reference ``ref`` (4 × n) and
+    prescribed input ``u_ol``: one call from Python per sample."""
+    return guarded_step(cp, cs, guard, pm, t, y, v, P1, P2, ref[0, k], ref[1, k],  # noqa: F821
                         ref[2, k], ref[3, k], u_ol[k], Ts, diag)

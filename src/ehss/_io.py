@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from ._kernel import COLUMNS
 from ._simulate import SimulationResult
 
 __all__ = ["SERIES_FORMATS", "clean_json", "write_csv", "write_json", "write_parquet",
@@ -53,10 +52,11 @@ def write_csv(result: SimulationResult, path: str | Path) -> Path:
     (nor any other non-finite value).
     """
     path = Path(path)
-    data = np.column_stack([result.data[c] for c in COLUMNS]) if len(result.data["t"]) else \
-        np.empty((0, len(COLUMNS)))
+    cols = list(result.data)  # COLUMNS' order, the rig's only when present, then extra signals
+    data = np.column_stack([result.data[c] for c in cols]) if len(result.data["t"]) else \
+        np.empty((0, len(cols)))
     buf = io.StringIO()
-    header = ",".join(f"{c} [{result.units[c]}]" for c in COLUMNS)
+    header = ",".join(f"{c} [{result.units[c]}]" for c in cols)
     np.savetxt(buf, data, fmt="%.12g", delimiter=",", header=header, comments="")
     return write_text(_NAN.sub("", buf.getvalue()), path)
 
@@ -81,7 +81,7 @@ def write_parquet(result: SimulationResult, path: str | Path) -> Path:
     pa, pq = _pyarrow()
     path = Path(path)
     arrays, fields = [], []
-    for c in COLUMNS:
+    for c in result.data:  # COLUMNS' order, the rig's when present, then extra signals
         x = np.asarray(result.data[c], dtype=np.float64)
         arrays.append(pa.array(x, mask=~np.isfinite(x)))
         fields.append(pa.field(c, pa.float64(), metadata={"unit": result.units[c]}))

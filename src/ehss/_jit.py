@@ -23,7 +23,8 @@ __all__ = ["cache_dir", "install", "kernel"]
 
 _PKG = Path(__file__).resolve().parent
 _KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_faults.py",
-                   "_kernel.py", "_bench.py", "_jit.py")  # _jit.py: the compile options
+                   "_kernel.py", "_bench.py", "_rig.py", "_registry.py", "_loops.py", "_pi.py",
+                   "_open_loop.py", "_jit.py")  # _jit.py: the compile options
 
 
 #: the options of every compiled function of the kernel modules: cached on disk; the GIL

@@ -1,9 +1,13 @@
-"""The compiled sampled-data closed loop: plant sub-steps, controller, logging and metrics.
+"""The sampled-data closed loop: plant sub-steps, controller, logging and metrics.
 
-The driver knows the plant and the controller only through :func:`ehss._plant.rk4_step` and
-:func:`ehss._controllers.controller_step`.  Nothing is allocated inside the time loop: the time
-series go into a preallocated array (or nowhere, in metrics-only mode) and the metrics are
-accumulated on the fly (Welford's algorithm for the standard deviation).
+The loop knows the plant through :func:`ehss._plant.rk4_step` (the paper's plant) and
+:func:`ehss._rig.rig_rk4_step` (the true plant with the rig's effects), and the controller
+only through the step contract of :mod:`ehss._registry`, called as ``controller_step``.
+:func:`closed_loop_source` is its one implementation, in plain Python; :mod:`ehss._loops`
+compiles it once per registered step with that step inlined (``ehss._loops.compiled(step)
+.closed_loop``).  Nothing is allocated inside the time loop: the time series go into a
+preallocated array (or nowhere, in metrics-only mode) and the metrics are accumulated on the
+fly (Welford's algorithm for the standard deviation).
 """
 
 from __future__ import annotations
@@ -11,27 +15,27 @@ from __future__ import annotations
 import math
 
 from . import _plant as pl
-from ._controllers import (
-    DG_ALPHA,
-    DG_ALPHAD,
-    DG_D1H,
-    DG_D2H,
-    DG_X2H,
-    DG_Z1,
-    DG_Z2,
-    DG_Z3,
-    STEP_FUNNEL,
-    controller_step,
-)
-from ._jit import kernel
+from . import _rig as rg
 from ._plant import rk4_step
+from ._registry import STEP_FUNNEL
 
-#: the logged time series, in this order (columns of the CSV files)
+#: the simulator's own logged series, the rows of the log before the controller's signals
+LOG_BASE = ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "delta1", "delta2",
+            "ppf_lower", "ppf_upper", "xv", "friction", "y_meas", "P1_meas", "P2_meas")
+N_LOG_BASE = len(LOG_BASE)
+
+#: the CSV columns, in this order: the standard signals (ehss._registry.STANDARD_SIGNALS) at
+#: their places, NaN for a controller without them; a controller's other signals follow
 COLUMNS = (
     "t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "x2_hat", "delta1", "delta1_hat",
     "delta2", "delta2_hat", "ppf_lower", "ppf_upper", "z1", "z2", "z3", "alpha2", "alpha2_dot",
+    "xv", "friction", "y_meas", "P1_meas", "P2_meas",
 )
-N_COLUMNS = len(COLUMNS)
+#: the columns of the rig, kept only when the scenario has the section that makes them
+RIG_COLUMNS = {"xv": "valve", "friction": "friction", "y_meas": "sensors",
+               "P1_meas": "sensors", "P2_meas": "sensors"}
+#: their SI units
+RIG_UNITS = {"xv": "V", "friction": "N", "y_meas": "m", "P1_meas": "Pa", "P2_meas": "Pa"}
 
 # run status
 STATUS_OK, STATUS_FUNNEL, STATUS_NONFINITE, STATUS_VOLUME, STATUS_CONTROLLER = range(5)
@@ -43,23 +47,25 @@ T_WINDOWS = (0.5, 1.0, 2.0, 5.0)
 
 # metric accumulators: the whole run, then per window of T_WINDOWS
 (MT_N, MT_MEAN, MT_M2, MT_SUMSQ, MT_MAXABS, MT_MEAN_ABS, MT_M2_ABS, MT_FINAL, MT_N_U, MT_UMAX,
- MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT) = range(17)
-N_BASE_METRICS = 17
+ MT_USQ, MT_NSAT, MT_NPRESS, MT_EXIT_T, MT_MARGIN, MT_NFUNNEL, MT_N_PLANT, MT_NCAV,
+ MT_TVU) = range(19)
+N_BASE_METRICS = 19
 # fields of one window, at N_BASE_METRICS + N_WINDOW_FIELDS·i + field
 W_N, W_MEAN, W_M2, W_MEAN_ABS, W_M2_ABS, W_MAXABS = range(6)
 N_WINDOW_FIELDS = 6
 N_METRICS = N_BASE_METRICS + N_WINDOW_FIELDS * len(T_WINDOWS)
 
 
-@kernel
-def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
-                n_sub, funnel_grid, t_after, log_every, log, diag, met, done):
+def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
+                       n_sub, funnel_grid, t_after, log_every, log, diag, met, rig, noise,
+                       ubuf, done):  # pragma: no cover - compiled per controller by ehss._loops
     """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
 
     Parameters
     ----------
-    kind, cp, cs : int, ndarray, ndarray
-        The controller (see :func:`controller_step`); ``cs`` is advanced in place.
+    cp, cs : ndarray
+        The controller's packed parameters and state (contract of :mod:`ehss._registry`);
+        ``cs`` is advanced in place.
     pt, pm : ndarray
         The true plant's parameters and the controller's nominal model (packed).
     x0 : ndarray
@@ -67,7 +73,7 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     ref : ndarray, shape (4, n_ctrl + 1)
         x1d and its first three derivatives at the samples.
     u_ol : ndarray, shape (n_ctrl + 1,)
-        The open-loop input at the samples (read by the open-loop kind only).
+        The controller's prescribed input at the samples (zeros for most controllers).
     dist : ndarray, shape (2, 2·n_ctrl·n_sub + 1)
         Δ1 (N) and Δ2 (N/s) on the grid of half plant steps, multiplied by ``scale1``, ``scale2``.
     Ts, h : float
@@ -78,11 +84,19 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     t_after : ndarray
         Starts t0 (s) of the windows t ≥ t0 of the windowed metrics (``T_WINDOWS``).
     log_every : int
-        Log every ``log_every``-th sample into ``log`` (shape (N_COLUMNS, n_log); n_log = 0 for a
-        metrics-only run).
+        Log every ``log_every``-th sample into ``log`` (shape (N_LOG_BASE + len(diag), n_log):
+        the rows of ``LOG_BASE``, then the controller's signals; n_log = 0 for a metrics-only
+        run).
     diag, met : ndarray
         Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, then the
         windows, ``N_METRICS`` zeros).
+    rig : ndarray of :data:`ehss._rig.RIG_DTYPE`, shape (1,), or None
+        The rig's effects, sensors and delay; None: the paper's ideal plant and sensors (numba
+        compiles that case without the rig's branches, so the paper run pays nothing for them).
+    noise : ndarray, shape (4, n_ctrl + 1) or (4, 0)
+        Unit normal draws of the sensor noise of y, P1, P2, v (no columns: no noise).
+    ubuf : ndarray, shape (max(delay, 1),)
+        Scratch: the commanded inputs still in flight when ``rig.delay`` > 0.
     done : ndarray, shape (1,)
         Progress: ``done[0]`` is set to the samples computed every 1024 samples (a caller's
         thread may poll it while this loop runs without the GIL).
@@ -123,12 +137,29 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     n_plant = 0.0
     um = pt[pl.U_MAX]
     p_lo, p_hi = pt[pl.PR], pt[pl.PS]
+    effects = False
+    delay = 0
+    p_cav = -math.inf
+    if rig is not None:  # a compile-time branch: pruned when rig is None
+        r = rig[0]
+        effects = r.plant_effects != 0
+        delay = r.delay
+        p_cav = r.p_cav
+    xv, xvd, zf = 0.0, 0.0, 0.0  # spool state and LuGre bristle deflection of the true plant
+    n_cav = 0.0
+    tv_u = 0.0
+    u_prev = 0.0
     for k in range(n_ctrl + 1):
         if k & 1023 == 0:
             done[0] = k
         t = k * Ts
         xd = ref[0, k]
-        u, st = controller_step(kind, cp, cs, pm, t, y, v, P1, P2, xd, ref[1, k], ref[2, k],
+        if rig is not None:
+            ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, k, noise, r)
+        else:
+            ym, vm, P1m, P2m = y, v, P1, P2
+        # the controller's step, bound per compiled loop by ehss._loops
+        u, st = controller_step(cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],  # noqa: F821
                                 ref[3, k], u_ol[k], Ts, diag)
         e1 = y - xd
         k_end = k
@@ -179,6 +210,18 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
         au = abs(u)
         umax = max(umax, au)
         usq += u * u
+        if k > 0:
+            tv_u += abs(u - u_prev)
+        u_prev = u
+        ua = u
+        ui = u
+        if rig is not None:
+            # the input that reaches the valve: u of ``delay`` samples ago, 0 V before
+            if delay > 0:
+                jb = k % delay
+                ua = ubuf[jb] if k >= delay else 0.0
+                ubuf[jb] = u
+            ui = rg.valve_input(ua, r, um) if effects else ua
         if au >= um * (1.0 - 1e-12):
             n_sat += 1.0
         jd = 2 * k * n_sub
@@ -193,29 +236,40 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
             log[6, c] = P2
             log[7, c] = pt[pl.A1] * P1 - pt[pl.A2] * P2
             log[8, c] = v
-            log[9, c] = diag[DG_X2H]
-            log[10, c] = scale1 * dist[0, jd]
-            log[11, c] = diag[DG_D1H]
-            log[12, c] = scale2 * dist[1, jd]
-            log[13, c] = diag[DG_D2H]
-            log[14, c] = lo
-            log[15, c] = hi
-            log[16, c] = diag[DG_Z1]
-            log[17, c] = diag[DG_Z2]
-            log[18, c] = diag[DG_Z3]
-            log[19, c] = diag[DG_ALPHA]
-            log[20, c] = diag[DG_ALPHAD]
+            log[9, c] = scale1 * dist[0, jd]
+            log[10, c] = scale2 * dist[1, jd]
+            log[11, c] = lo
+            log[12, c] = hi
+            if rig is not None:
+                log[13, c] = ui if r.valve_model == 0 else xv
+                log[14, c] = rg.lugre(v, zf, r)[1] if r.friction != 0 else 0.0
+                log[15, c] = ym
+                log[16, c] = P1m
+                log[17, c] = P2m
+            for i in range(diag.shape[0]):
+                log[N_LOG_BASE + i, c] = diag[i]
             n_logged += 1
         if k == n_ctrl:
             break
         # the plant between samples, input held (ZOH)
         for i in range(n_sub):
             j = jd + 2 * i
-            y, v, P1, P2 = rk4_step(
-                y, v, P1, P2, u, h,
-                scale1 * dist[0, j], scale2 * dist[1, j],
-                scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
-                scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt)
+            if rig is not None and effects:
+                y, v, P1, P2, xv, xvd, zf = rg.rig_rk4_step(
+                    y, v, P1, P2, xv, xvd, zf, ui, h,
+                    scale1 * dist[0, j], scale2 * dist[1, j],
+                    scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
+                    scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt, r)
+                if P1 < p_cav or P2 < p_cav:  # cavitation bound (docs/rig.md)
+                    n_cav += 1.0
+                    P1 = max(P1, p_cav)
+                    P2 = max(P2, p_cav)
+            else:
+                y, v, P1, P2 = rk4_step(
+                    y, v, P1, P2, ua, h,
+                    scale1 * dist[0, j], scale2 * dist[1, j],
+                    scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
+                    scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt)
             n_plant += 1.0
             if not (math.isfinite(y) and math.isfinite(v) and math.isfinite(P1)
                     and math.isfinite(P2)):
@@ -244,4 +298,6 @@ def closed_loop(kind, cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h
     met[MT_MARGIN] = margin_min
     met[MT_NFUNNEL] = n_funnel
     met[MT_N_PLANT] = n_plant
+    met[MT_NCAV] = n_cav
+    met[MT_TVU] = tv_u
     return status, k_end, t_event, value_event, n_logged

@@ -1,9 +1,10 @@
 """A controller for a real-time loop: ``step(t, y, P1, P2) -> u`` at a fixed sample rate.
 
-It calls the same compiled :func:`ehss._controllers.controller_step` as the simulator, on
-preallocated state, so a real-time loop and a simulation produce the same input sequence.  The
-call goes through :func:`ehss._faults.guarded_step`: a bad measurement never reaches the law and
-``step`` never returns a non-finite input.
+It calls the same compiled step of the controller (the contract of :mod:`ehss._registry`) as
+the simulator, on preallocated state, so a real-time loop and a simulation produce the same
+input sequence.  The call goes through the guarded step (:mod:`ehss._faults`, compiled with the
+controller's step by :mod:`ehss._loops`): a bad measurement never reaches the law and ``step``
+never returns a non-finite input.
 """
 
 from __future__ import annotations
@@ -12,14 +13,7 @@ import math
 
 import numpy as np
 
-from ._controllers import (
-    N_DIAG,
-    N_STATE,
-    STEP_OK,
-    OpenLoopInput,
-    PpfDesoRiseController,
-    RiseController,
-)
+from ._controllers import PpfDesoRiseController, RiseController
 from ._faults import (
     FAULT_INPUTS,
     FAULT_NONE,
@@ -27,10 +21,10 @@ from ._faults import (
     FAULT_STATE_NONFINITE,
     FAULT_U_NONFINITE,
     guard_array,
-    guarded_step,
-    guarded_step_at,
     measurement_limits,
 )
+from ._loops import compiled
+from ._registry import STEP_OK, controller_spec
 from ._scenario import Scenario
 
 __all__ = ["RealTimeController", "reads_measured_velocity"]
@@ -44,6 +38,9 @@ def reads_measured_velocity(config: object) -> bool:
     C2 (``type = "rise"``) reads it unless its ``velocity`` option names an estimate; C1 uses
     ESO 1's x̂2 unless its ``velocity`` option is ``"measured"``; PI and open loop never do.
     """
+    declared = getattr(config, "reads_velocity", None)  # a registered controller may say so
+    if declared is not None:
+        return bool(declared)
     if isinstance(config, RiseController):
         return getattr(config, "velocity", "measured") == "measured"
     if isinstance(config, PpfDesoRiseController):
@@ -132,18 +129,23 @@ class RealTimeController:
         self.Ts = scenario.simulation.control_period
         self.safe_output = safe
         limits = measurement_limits(scenario.plant, position_margin, pressure_margin)
-        self._kind, self._cp = cfg.pack()
+        spec = controller_spec(cfg)
+        loops = compiled(spec.step)
+        self._guarded_step, self._guarded_step_at = loops.guarded_step, loops.guarded_step_at
+        self._cp = cfg.pack()
         self._pm = scenario.plant.pack()
-        self._cs = np.zeros(N_STATE)
-        self._guard = guard_array(N_STATE, limits, self._need_v)
-        self._diag = np.zeros(N_DIAG)
+        self._n_state = spec.n_state
+        self._cs = np.zeros(spec.n_state)
+        self._guard = guard_array(spec.n_state, limits, self._need_v)
+        self._diag = np.zeros(len(spec.signals))
         T = scenario.simulation.duration if horizon is None else float(horizon)
         n = round(T / self.Ts) + 1
         tk = np.arange(n, dtype=np.float64) * self.Ts
         ref = scenario.reference_expression
         self._ref = np.ascontiguousarray(np.vstack([ref(tk, k) for k in range(4)]))
-        self._u_ol = (cfg.expression(tk) if isinstance(cfg, OpenLoopInput)
-                      else np.zeros(n))
+        prescribed = getattr(cfg, "prescribed_input", None)
+        self._u_ol = (np.ascontiguousarray(prescribed(tk), dtype=np.float64)
+                      if prescribed is not None else np.zeros(n))
         self._n = n
         self.status = "ok"
         self.message = ""
@@ -151,7 +153,7 @@ class RealTimeController:
     @property
     def limits(self) -> np.ndarray:
         """The accepted ``[y_lo, y_hi, p_lo, p_hi]`` (m, Pa), margins applied (a copy)."""
-        return self._guard[N_STATE:N_STATE + 4].copy()
+        return self._guard[self._n_state:self._n_state + 4].copy()
 
     @property
     def state(self) -> np.ndarray:
@@ -178,9 +180,9 @@ class RealTimeController:
         if not 0 <= k < self._n or abs(t - k * Ts) > 1e-9 * max(1.0, abs(t)):
             raise ValueError(f"t = {t!r} s is not a sample time k·Ts (Ts = {Ts:g} s) within "
                              f"the reference table (0 … {(self._n - 1) * Ts:g} s)")
-        u, st, fault = guarded_step_at(self._kind, self._cp, self._cs, self._guard, self._pm,
-                                       self._ref, self._u_ol, k, t, y, v, P1, P2, Ts,
-                                       self._diag)
+        u, st, fault = self._guarded_step_at(self._cp, self._cs, self._guard, self._pm,
+                                             self._ref, self._u_ol, k, t, y, v, P1, P2, Ts,
+                                             self._diag)
         if fault != FAULT_NONE:
             return self._fault(fault, t, {"y": y, "v": v, "P1": P1, "P2": P2})
         if st != STEP_OK:
@@ -194,7 +196,7 @@ class RealTimeController:
         (m, m/s, m/s², m/s³) instead of tabulated; any ``t`` (s)."""
         if self.status == "fault":
             return self.safe_output
-        u, st, fault = guarded_step(self._kind, self._cp, self._cs, self._guard, self._pm, t,
+        u, st, fault = self._guarded_step(self._cp, self._cs, self._guard, self._pm, t,
                                     y, v, P1, P2, xd, xd_dot, xd_ddot, xd_dddot, 0.0, self.Ts,
                                     self._diag)
         if fault != FAULT_NONE:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ._io import SERIES_FORMATS, write_json, write_series
+from ._rig import P_CAVITATION
 from ._scenario import Scenario
 from ._simulate import SimulationResult, metric_units, prepare, simulate
 
@@ -30,6 +31,12 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
                         "delta1": scenario.disturbance_expressions[0].text,
                         "delta2": scenario.disturbance_expressions[1].text},
         "input_files_sha256": scenario.input_files(),
+        # the rig (docs/rig.md): every effect, None where the section is absent (paper's ideal)
+        **{key: asdict(sec) if sec is not None else None
+           for key, sec in scenario.rig_sections.items()},
+        "cavitation_bound_Pa": P_CAVITATION if any(
+            sec is not None for key, sec in scenario.rig_sections.items()
+            if key in ("valve", "friction", "end_stops")) else None,
         "integrator": "classical RK4, fixed step, input held between samples (ZOH)",
         "metrics_over": "every control sample from t = 0 to duration",
     }

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
 import math
 import tomllib
 import types
@@ -15,7 +16,7 @@ import typing
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Union
+from typing import TYPE_CHECKING, Annotated, Any, Union
 
 import numpy as np
 import sympy as sp
@@ -30,11 +31,12 @@ from pydantic import (
 )
 from pydantic.dataclasses import dataclass
 
-from ._controllers import ControllerConfig, PpfDesoRiseController
+from . import _registry
 from ._expressions import Expression, ExpressionError, T, first_discontinuity, parse_expression
 from ._params import CONFIG, Finite, NonNegative, Positive
 from ._plant import PlantParameters
 from ._ppf import PrescribedPerformance
+from ._rig import Computation, EndStops, Friction, Sensors, Valve, lugre_sigmas
 from ._trajectory import SampledSignal, TrajectoryError, load_signals
 
 __all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "did_you_mean", "load_scenario"]
@@ -43,9 +45,26 @@ __all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "did_you_mean", "lo
 #: less than 0.5 % when both are halved.
 DEFAULT_CONTROL_PERIOD = 1.0e-4
 DEFAULT_PLANT_STEP = 1.0e-4
+#: the largest λ·h of a rig effect's mode accepted (see Scenario._check_rig_resolved)
+MAX_LAMBDA_H = 0.5
 
 Text = Annotated[str, Strict()]
 ExprText = Annotated[str, Strict()] | Finite
+
+
+# importing the built-in controllers registers them, in this order (C1, C2, C3, open loop)
+for _module in ("_controllers", "_pi", "_open_loop"):
+    importlib.import_module(f"{__package__}.{_module}")
+
+#: the ``type`` union of ``[controllers.X]``, built from the controller registry (rebuilt with it)
+if TYPE_CHECKING:  # the built-in controllers, for the type checker
+    from ._controllers import PpfDesoRiseController, RiseController
+    from ._open_loop import OpenLoopInput
+    from ._pi import PIController
+
+    ControllerConfig = PpfDesoRiseController | RiseController | PIController | OpenLoopInput
+else:
+    ControllerConfig = _registry.config_union()
 
 
 class ScenarioError(ValueError):
@@ -198,6 +217,11 @@ class Scenario:
     initial: InitialState = Field(default_factory=InitialState)
     disturbance: DisturbanceSpec = Field(default_factory=DisturbanceSpec)
     controllers: dict[str, ControllerConfig] = Field(default_factory=dict)
+    valve: Valve | None = None
+    friction: Friction | None = None
+    end_stops: EndStops | None = None
+    sensors: Sensors | None = None
+    computation: Computation | None = None
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -224,6 +248,16 @@ class Scenario:
             if not self.plant.Pr <= val <= self.plant.Ps:
                 raise ValueError(f"[initial.{key}] {key} = {val:g} Pa is outside "
                                  f"[Pr, Ps] = [{self.plant.Pr:g}, {self.plant.Ps:g}] Pa")
+        self._check_rig_resolved()
+        if self.end_stops is not None:
+            es = self.end_stops
+            if not lo_stroke < es.lower < es.upper < hi_stroke:
+                raise ValueError(f"[end_stops] stops {es.lower:g} .. {es.upper:g} m must lie "
+                                 f"inside the stroke with V1, V2 > 0 ({lo_stroke:g} .. "
+                                 f"{hi_stroke:g} m)")
+            if not es.lower <= x0[0] <= es.upper:
+                raise ValueError(f"[initial.y] y = {x0[0]:g} m is outside the end stops "
+                                 f"{es.lower:g} .. {es.upper:g} m")
         tt = np.linspace(0.0, self.simulation.duration, 2001)
         if self.reference.file is not None:  # the samples inside the run, and between them
             sig = self.reference_expression.signals[_REF_SIGNAL]
@@ -248,8 +282,9 @@ class Scenario:
                              f"positive ({lo_stroke:g} .. {hi_stroke:g} m)")
         e1_0 = x0[0] - float(xd[0])
         for cname, ctrl in self.controllers.items():
-            if isinstance(ctrl, PpfDesoRiseController):
-                lo, hi = ctrl.funnel.bounds(0.0)
+            funnel = getattr(ctrl, "funnel", None)
+            if funnel is not None:
+                lo, hi = funnel.bounds(0.0)
                 if not lo < e1_0 < hi:
                     raise ValueError(
                         f"[controllers.{cname}] initial error e1(0) = {e1_0:g} m is outside the "
@@ -326,6 +361,46 @@ class Scenario:
         always the controllers' model."""
         return self.true_plant if self.true_plant is not None else self.plant
 
+    def _check_rig_resolved(self) -> None:
+        """Each rig effect's fastest time scale must be resolved by the fixed RK4 step: λ·h ≤
+        ``MAX_LAMBDA_H`` (RK4 is stable to 2.78; at 0.5 its error per step is ~1e-4 relative),
+        so that no contact or spool mode can make the integration diverge."""
+        h = self.simulation.plant_step
+        m = self.simulated_plant.m
+        checks: list[tuple[Any, ...]] = []
+        if self.valve is not None and self.valve.model == "second_order":
+            checks.append(("valve.omega", self.valve.omega, "omega"))
+        if self.valve is not None and self.valve.model == "first_order":
+            checks.append(("valve.tau", 1.0 / self.valve.tau, "1/tau"))
+        if self.end_stops is not None:
+            checks.append(("end_stops.stiffness", math.sqrt(self.end_stops.stiffness / m),
+                           "sqrt(stiffness/m)"))
+            checks.append(("end_stops.damping", self.end_stops.damping / m, "damping/m"))
+        fr = self.friction
+        if fr is not None and fr.active:
+            sigma0, sigma1 = lugre_sigmas(fr.static, fr.stribeck_velocity)
+            checks.append(("friction.static", math.sqrt(sigma0 / m),
+                           "LuGre presliding mode sqrt(sigma0/m)"))
+            checks.append(("friction.static", sigma1 / m, "LuGre damping rate sigma1/m"))
+            # the bristle relaxation rate σ0|v|/g(v) at the valve's no-load speed: a stiff mode
+            # that RK4 only has to keep stable (z sits at its steady state at speed)
+            p = self.simulated_plant
+            v_nl = p.kt * p.u_max * math.sqrt(p.Ps - p.Pr) / p.A2
+            checks.append(("friction.coulomb", sigma0 * v_nl / fr.coulomb,
+                           "LuGre relaxation rate sigma0 v/Fc at the no-load speed", 2.0))
+        for key, lam, what, *bound in checks:
+            lim = bound[0] if bound else MAX_LAMBDA_H
+            if lam * h > lim:
+                raise ValueError(f"[{key}] {what} = {lam:.4g} 1/s times plant_step {h:g} s = "
+                                 f"{lam * h:.3g} > {lim}: the fixed-step RK4 would not "
+                                 f"resolve it; change it or simulation.plant_step")
+
+    @property
+    def rig_sections(self) -> dict[str, Any]:
+        """The rig's sections as given (None where absent: the paper's ideal)."""
+        return {"valve": self.valve, "friction": self.friction, "end_stops": self.end_stops,
+                "sensors": self.sensors, "computation": self.computation}
+
     def initial_state(self) -> tuple[float, float, float, float]:
         """``(y, v, P1, P2)`` at t = 0 in SI units (static balance of the simulated plant)."""
         d1 = float(self.disturbance_expressions[0](0.0)[0]) * self.disturbance.delta1_scale
@@ -337,12 +412,13 @@ class Scenario:
     def funnel_for_metrics(self, controller: str) -> PrescribedPerformance | None:
         """The funnel a controller's run is checked against: its own (C1) or else the first
         PPF controller's of the scenario, so that C2 and C3 are judged by the same funnel."""
-        ctrl = self.controllers[controller]
-        if isinstance(ctrl, PpfDesoRiseController):
-            return ctrl.funnel
+        own = getattr(self.controllers[controller], "funnel", None)
+        if own is not None:
+            return own  # type: ignore[no-any-return]
         for other in self.controllers.values():
-            if isinstance(other, PpfDesoRiseController):
-                return other.funnel
+            funnel = getattr(other, "funnel", None)
+            if funnel is not None:
+                return funnel  # type: ignore[no-any-return]
         return None
 
     def require(self, names: tuple[str, ...], what: str) -> None:
@@ -451,6 +527,25 @@ class _DisturbanceError(Exception):
 _ADAPTER = TypeAdapter(Scenario)
 
 
+def _rebuild() -> None:
+    """Rebuild the scenario's validator after a controller (un)registration: the ``type``
+    union of ``[controllers.X]`` is the registry's."""
+    global ControllerConfig, _ADAPTER
+    from pydantic.dataclasses import rebuild_dataclass
+
+    ControllerConfig = _registry.config_union()
+    ann = dict[str, ControllerConfig]  # type: ignore[valid-type]
+    Scenario.__dataclass_fields__["controllers"].type = ann
+    Scenario.__annotations__["controllers"] = ann
+    rebuild_dataclass(Scenario, force=True,  # type: ignore[arg-type]
+                      _types_namespace={"ControllerConfig": ControllerConfig})
+    _ADAPTER = TypeAdapter(Scenario)
+
+
+_registry.on_change(_rebuild)
+_registry.load_plugins()  # installed packages' controllers (entry points "ehss.controllers")
+
+
 def _unwrap(tp: Any) -> Any:
     """``tp`` without ``Annotated`` and ``| None``."""
     while True:
@@ -514,8 +609,8 @@ def _keys_at(root: Any, loc: tuple[Any, ...]) -> list[str] | None:
 
 #: what the tag of a tagged union selects, for messages
 _TAG_WORDS = {"type": "controller type", "dist": "distribution"}
-#: every tag of ehss's tagged unions (pydantic puts the tag into error locations)
-_TAGS = {"ppf_deso_rise", "rise", "pi", "open_loop", "uniform", "normal", "loguniform"}
+#: the tags of the campaign distributions' tagged union (the controllers' come from the registry)
+_DIST_TAGS = {"uniform", "normal", "loguniform"}
 
 
 def did_you_mean(word: str, options: list[str]) -> str:
@@ -546,8 +641,9 @@ def _format_error(exc: ValidationError, root: Any = None) -> str:
     if root is not None:
         tag_at = _walk(root, raw)[1]
     else:  # controllers.NAME.TAG…, uncertain.I.TAG…
+        tags = {*_registry.registered_controllers(), *_DIST_TAGS}
         tag_at = {2} if len(raw) > 2 and raw[0] in ("controllers", "uncertain") and \
-            raw[2] in _TAGS else set()
+            raw[2] in tags else set()
     loc: list[Any] = [x for i, x in enumerate(raw) if i not in tag_at]
     msg = err["msg"]
     if msg.startswith("Value error, "):

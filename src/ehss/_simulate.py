@@ -13,10 +13,13 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _kernel as kn
-from ._controllers import N_DIAG, N_STATE, ControllerConfig, OpenLoopInput, PpfDesoRiseController
+from ._controllers import PpfDesoRiseController
+from ._loops import compiled
 from ._plant import PlantParameters
 from ._program import Program
-from ._scenario import Scenario
+from ._registry import STANDARD_SIGNALS, controller_spec
+from ._rig import pack_rig
+from ._scenario import ControllerConfig, Scenario
 
 __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
 
@@ -43,6 +46,11 @@ VOCABULARY = {
     "delta2_estimate": "delta2_hat",
     "funnel_lower": "ppf_lower",
     "funnel_upper": "ppf_upper",
+    "valve_state": "xv",
+    "friction_force": "friction",
+    "position_measured": "y_meas",
+    "pressure1_measured": "P1_meas",
+    "pressure2_measured": "P2_meas",
 }
 
 #: SI unit of every logged column ("1": dimensionless); z1, z2 as for a law without PPF (C2)
@@ -61,6 +69,7 @@ METRIC_UNITS = {
     "std_abs_e1": "m", "final_abs_e1": "m", "u_max_abs": "V", "rms_u": "V",
     "funnel_margin_min": "m", "funnel_exit_time": "s", "t_end": "s", "samples": "1",
     "plant_steps": "1", "saturated_fraction": "1", "pressure_out_of_range_samples": "1",
+    "cavitation_steps": "1", "tv_u": "V",
 }
 
 
@@ -215,7 +224,7 @@ class SimulationResult:
 
     time = _series("t", "Sample times, s")
     reference = _series("x1d", "Reference position x1d, m")
-    position = _series("x1", "Measured position y = x1, m")
+    position = _series("x1", "Position y = x1 of the (true) plant, m")
     error = _series("e1", "Tracking error e1 = x1 − x1d of (13), m")
     input = _series("u", "Valve input, held over the sample period, V")
     pressure1 = _series("P1", "Pressure of chamber 1, Pa")
@@ -229,6 +238,11 @@ class SimulationResult:
     delta2_estimate = _series("delta2_hat", "x̂e2, the estimate of Δ2 (C1 only), N/s")
     funnel_lower = _series("ppf_lower", "Lower funnel bound −ϑ_ μ(t) (NaN without a funnel), m")
     funnel_upper = _series("ppf_upper", "Upper funnel bound ϑ̄ μ(t) (NaN without a funnel), m")
+    valve_state = _series("xv", "The valve's equivalent spool input (with [valve]), V")
+    friction_force = _series("friction", "LuGre friction force, without B·v (with [friction]), N")
+    position_measured = _series("y_meas", "y as the controller receives it (with [sensors]), m")
+    pressure1_measured = _series("P1_meas", "P1 as received (with [sensors]), Pa")
+    pressure2_measured = _series("P2_meas", "P2 as received (with [sensors]), Pa")
 
     def __getattr__(self, name: str) -> Any:
         # only reached for a name that is not an attribute: say which one was meant
@@ -261,6 +275,7 @@ def simulate(
     disturbance_scale: tuple[float, float] | None = None,
     controller_config: ControllerConfig | None = None,
     initial: tuple[float, float, float, float] | None = None,
+    sensor_seed: int | np.random.SeedSequence | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
     """Simulate one controller of a scenario in closed loop.
@@ -285,6 +300,8 @@ def simulate(
         Replaces the configuration of ``controller`` (gain studies, campaigns).
     initial : (y, v, P1, P2), optional
         Replaces the initial plant state (m, m/s, Pa, Pa).
+    sensor_seed : int or SeedSequence, optional
+        Replaces ``[sensors].seed`` (campaigns pass one spawned per case).
     progress : callable, optional
         Called with the fraction of the run done (0 … 1) about every 0.1 s while the compiled
         loop runs (in a thread: it releases the GIL), and with 1.0 at the end.
@@ -301,53 +318,65 @@ def simulate(
     inputs = inputs or _cached_inputs(scenario)
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
-    kind, cp = cfg.pack()
-    if isinstance(cfg, OpenLoopInput):
-        u_ol = cfg.expression(inputs.t_samples)
-    else:
-        u_ol = np.zeros(n + 1)
-    cs = np.zeros(N_STATE)
+    spec = controller_spec(cfg)
+    cp = cfg.pack()
+    prescribed = getattr(cfg, "prescribed_input", None)
+    u_ol = (np.ascontiguousarray(prescribed(inputs.t_samples), dtype=np.float64)
+            if prescribed is not None else np.zeros(n + 1))
+    cs = np.zeros(spec.n_state)
     pm = scenario.plant.pack()
-    pt = (plant or scenario.simulated_plant).pack()
+    true_plant = plant or scenario.simulated_plant
+    pt = true_plant.pack()
+    sections = scenario.rig_sections
+    rig = (pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
+                    scenario.computation)
+           if any(sec is not None for sec in sections.values()) else None)
+    noise = (scenario.sensors.noise(n + 1, sensor_seed) if scenario.sensors is not None
+             else np.zeros((4, 0)))
+    ubuf = np.zeros(max(int(rig["delay"][0]) if rig is not None else 0, 1))
     if disturbance_scale is None:
         disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
     x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
-    funnel_cfg = cfg.funnel if isinstance(cfg, PpfDesoRiseController) else \
-        scenario.funnel_for_metrics(controller)
+    funnel_cfg = getattr(cfg, "funnel", None) or scenario.funnel_for_metrics(controller)
     funnel = (np.vstack(funnel_cfg.bounds(inputs.t_samples)) if funnel_cfg is not None
               else np.empty((2, 0)))
     n_log = n // s.log_every + 1 if log else 0
-    logbuf = np.empty((kn.N_COLUMNS, n_log))
+    n_sig = len(spec.signals)
+    logbuf = np.empty((kn.N_LOG_BASE + n_sig, n_log))
     met = np.zeros(kn.N_METRICS)
-    diag = np.zeros(N_DIAG)
+    diag = np.zeros(n_sig)
     done = np.zeros(1)
-    args = (kind, cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
+    loop = compiled(spec.step).closed_loop
+    args = (cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
             float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
             s.plant_step, n, n_sub, funnel, np.array(T_WINDOWS), s.log_every, logbuf, diag, met,
-            done)
+            rig, noise, ubuf, done)
     if progress is None:
-        status, k_end, t_event, v_event, n_logged = kn.closed_loop(*args)
+        status, k_end, t_event, v_event, n_logged = loop(*args)
     else:
-        status, k_end, t_event, v_event, n_logged = _run_polled(args, done, n, progress)
-    data = {name: logbuf[i, :n_logged].copy() for i, name in enumerate(kn.COLUMNS)}
+        status, k_end, t_event, v_event, n_logged = _run_polled(loop, args, done, n, progress)
+    data = _columns(logbuf[:, :n_logged], spec.signals, sections)
     status_name = kn.STATUS_NAMES[status]
     message = _message(status_name, t_event, v_event, s.duration)
     metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
                        t_event)
     with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
     units = dict(PPF_UNITS if with_ppf else UNITS)
+    units.update(kn.RIG_UNITS)
+    units.update({sig: unit for sig, unit in zip(spec.signals, spec.units, strict=True)
+                  if sig not in STANDARD_SIGNALS})
     return SimulationResult(scenario.name, controller, status_name, message, data, metrics,
                             units)
 
 
-def _run_polled(args: tuple[Any, ...], done: FloatArray, n: int,
+def _run_polled(loop: Any, args: tuple[Any, ...], done: FloatArray, n: int,
                 progress: Callable[[float], None]) -> tuple[int, int, float, float, int]:
     """Run the compiled loop in a thread (it holds no GIL) and report ``done[0] / n``."""
     box: dict[str, Any] = {}
 
     def target() -> None:
         try:
-            box["out"] = kn.closed_loop(*args)
+            box["out"] = loop(*args)
         except BaseException as exc:  # re-raised in the caller's thread
             box["exc"] = exc
 
@@ -360,6 +389,25 @@ def _run_polled(args: tuple[Any, ...], done: FloatArray, n: int,
         raise box["exc"]
     progress(1.0)
     return box["out"]  # type: ignore[no-any-return]
+
+
+def _columns(log: FloatArray, signals: tuple[str, ...],
+             sections: dict[str, Any]) -> dict[str, FloatArray]:
+    """The logged series by CSV column: the simulator's, the standard signals at their places
+    (NaN where the controller has none), the rig's when their section exists, then the
+    controller's other signals."""
+    rows = {name: i for i, name in enumerate(kn.LOG_BASE)}
+    rows.update({name: kn.N_LOG_BASE + i for i, name in enumerate(signals)})
+    nan = np.full(log.shape[1], math.nan)
+    data: dict[str, FloatArray] = {}
+    for name in kn.COLUMNS:
+        if name in kn.RIG_COLUMNS and sections[kn.RIG_COLUMNS[name]] is None:
+            continue
+        data[name] = log[rows[name]].copy() if name in rows else nan.copy()
+    for name in signals:
+        if name not in STANDARD_SIGNALS:
+            data[name] = log[rows[name]].copy()
+    return data
 
 
 def _message(status: str, t: float, value: float, duration: float) -> str:
@@ -438,4 +486,6 @@ def _metrics(met: FloatArray, status: str, message: str, k_end: int, Ts: float,
         "plant_steps": int(met[kn.MT_N_PLANT]),
         "saturated_fraction": float(met[kn.MT_NSAT] / n_u) if n_u else 0.0,
         "pressure_out_of_range_samples": int(met[kn.MT_NPRESS]),
+        "cavitation_steps": int(met[kn.MT_NCAV]),
+        "tv_u": _finite_or_none(met[kn.MT_TVU]),
     }

@@ -15,6 +15,7 @@ import numpy as np
 from ._io import write_json
 from ._paper import improvement
 from ._plots import plt, save
+from ._rig_study import rig_study
 from ._scenario import Scenario, load_scenario
 from ._simulate import prepare, simulate
 
@@ -448,10 +449,13 @@ STUDIES: dict[str, Callable[[Scenario, Path, Progress], dict[str, Any]]] = {
     "initial_error": initial_error,
     "variants": variants,
     "inverse": inverse,
+    "rig": rig_study,  # ehss._rig_study: the controllers on the ideal plant and on the rig
 }
 #: studies left out of ``all`` (minutes, not seconds) and those that write their own files
 SLOW = ("inverse",)
 SELF_WRITING = ("inverse",)
+#: studies with a document of their own (docs/rig.md), not part of ``all``
+SEPARATE = ("rig",)
 
 
 def run_study(name: str, out: Path, scenario: str = "paper",
@@ -460,7 +464,8 @@ def run_study(name: str, out: Path, scenario: str = "paper",
     sc = load_scenario(scenario)
     sc.require(("C1", "C2", "C3"), "ehss study")
     out.mkdir(parents=True, exist_ok=True)
-    names = [n for n in STUDIES if n not in SLOW] if name == "all" else [name]
+    names = ([n for n in STUDIES if n not in SLOW and n not in SEPARATE] if name == "all"
+             else [name])
     docs = {}
     for n in names:
         res = STUDIES[n](sc, out, tick or (lambda _s: None))

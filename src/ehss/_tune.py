@@ -42,8 +42,9 @@ from ._campaign import (
     load_campaign,
     run_cases,
 )
-from ._controllers import PIController, PpfDesoRiseController, RiseController
+from ._controllers import PpfDesoRiseController, RiseController
 from ._params import CONFIG, Finite
+from ._pi import PIController
 from ._scenario import Scenario, ScenarioError, _format_error
 
 __all__ = ["DEFAULT_BOUNDS", "GainBound", "TuneError", "TuneObjective", "TuneSettings",
