@@ -36,10 +36,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from ._controllers import rise_family_step
 from ._io import write_json
+from ._jit import kernel
 from ._scenario import Scenario, load_scenario
 
 __all__ = ["run_bench"]
@@ -183,7 +183,7 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
     return {"s": time.perf_counter() - t0, "e1": e1.tolist()}
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _step_loop(n, cp, cs, pm, ref, u_ol, Ts, diag):  # pragma: no cover - compiled
     acc = 0.0
     for k in range(n):
@@ -192,6 +192,68 @@ def _step_loop(n, cp, cs, pm, ref, u_ol, Ts, diag):  # pragma: no cover - compil
                                   ref[1, k], ref[2, k], ref[3, k], u_ol[k], Ts, diag)
         acc += u
     return acc
+
+
+def _simulate_overhead(sc: Scenario, repeats: int) -> dict[str, Any]:
+    """``simulate(sc, "C1")`` end to end against the compiled loop inside it, timed in the same
+    calls (the loop is wrapped with a timer): the median of the per-call ratios.  ``cached``:
+    the grids kept from the previous call of the same scenario; ``cold``: the grids prepared
+    in the call (the cache emptied first)."""
+    import types
+
+    from . import _simulate as sm
+
+    real = sm.compiled
+    inner: list[float] = []
+
+    def timed_compiled(step: Any) -> Any:
+        mod = real(step)
+
+        def closed_loop(*args: Any) -> Any:
+            t0 = time.perf_counter()
+            out = mod.closed_loop(*args)
+            inner.append(time.perf_counter() - t0)
+            return out
+        return types.SimpleNamespace(closed_loop=closed_loop, step_at=mod.step_at)
+
+    out: dict[str, Any] = {}
+    sm.compiled = timed_compiled  # type: ignore[assignment]
+    try:
+        for mode in ("cached", "cold"):
+            ratios, totals = [], []
+            sm.simulate(sc, "C1")
+            for _ in range(repeats):
+                if mode == "cold":
+                    sm._INPUT_CACHE.clear()
+                inner.clear()
+                t0 = time.perf_counter()
+                sm.simulate(sc, "C1")
+                totals.append(time.perf_counter() - t0)
+                ratios.append(totals[-1] / inner[0])
+            out[mode] = (statistics.median(ratios), statistics.median(totals))
+    finally:
+        sm.compiled = real  # type: ignore[assignment]
+    return {"simulate_overhead_ratio": out["cached"][0],
+            "simulate_overhead_ratio_cold": out["cold"][0],
+            "simulate_s": out["cached"][1], "simulate_cold_s": out["cold"][1]}
+
+
+def _cpu() -> dict[str, Any]:
+    """The CPU model and the SIMD flags that matter for the kernels (Linux /proc/cpuinfo)."""
+    model: str = platform.processor() or platform.machine()
+    flags: list[str] = []
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return {"cpu_model": model, "cpu_flags": flags}
+    for line in text.splitlines():
+        key, _, val = line.partition(":")
+        if key.strip() == "model name":
+            model = val.strip()
+        elif key.strip() == "flags":
+            flags = sorted(f for f in val.split() if f.startswith(("avx", "fma", "sse4")))
+            break
+    return {"cpu_model": model, "cpu_flags": flags}
 
 
 def _child(mode: str, scenario: str, duration: float, repeats: int) -> dict[str, Any]:
@@ -205,6 +267,58 @@ def _child(mode: str, scenario: str, duration: float, repeats: int) -> dict[str,
     if p.returncode != 0:
         raise RuntimeError(f"benchmark child failed: {p.stderr[-2000:]}")
     return json.loads(p.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+def _duration_run(duration: float) -> dict[str, float]:
+    """In a child process: wall time and peak resident memory of a metrics-only paper run (C1)
+    of ``duration`` simulated seconds, inputs prepared in the call; and the process's peak
+    before the run (import, scenario, a 0.1 s run that loads the kernels).  Linux only (peak
+    from /proc/self/status)."""
+    # VmHWM (the peak resident set of this process image; ru_maxrss would carry over the
+    # parent's peak across exec)
+    code = ("import json, time, ehss\n"
+            "from ehss._bench import _with_duration\n"
+            "def hwm():\n"
+            "    for line in open('/proc/self/status'):\n"
+            "        if line.startswith('VmHWM:'):\n"
+            "            return int(line.split()[1]) / 1024\n"
+            "sc = ehss.load_scenario('paper')\n"
+            "ehss.simulate(_with_duration(sc, 0.1), 'C1', log=False)\n"
+            "before = hwm()\n"
+            f"s = _with_duration(sc, {duration!r})\n"
+            "t0 = time.perf_counter()\n"
+            "r = ehss.simulate(s, 'C1', log=False)\n"
+            "t = time.perf_counter() - t0\n"
+            "print(json.dumps({'wall_s': t, 'peak_rss_mb': hwm(), 'peak_rss_before_mb': before, "
+            "'status': r.status}))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       check=False)
+    if p.returncode != 0:
+        raise RuntimeError(f"benchmark child failed: {p.stderr[-2000:]}")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out["simulated_s"] = duration
+    return out  # type: ignore[no-any-return]
+
+
+def _campaign_rates(cases: int) -> dict[str, Any]:
+    """The paper-uncertainty campaign of the repository's examples (C1, C2 and C3 per case,
+    20 s each, metrics only): cases per second while computing, in this process (one core)
+    and on two local Dask workers.  Empty when the examples are not there (an installed
+    wheel)."""
+    from ._campaign import run_campaign
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "campaigns" / \
+        "paper-uncertainty.toml"
+    if not path.exists():
+        return {}
+    rate = {}
+    for workers in (0, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = run_campaign(path, Path(tmp), workers=workers, samples=cases)
+        rate[workers] = summary["cases_per_s_computing"]
+    return {"campaign_cases": cases, "campaign_cases_per_s_per_core": rate[0],
+            "campaign_cases_per_s_2_workers": rate[2],
+            "campaign_scaling_2_workers": rate[2] / rate[0] if rate[0] else None}
 
 
 def _startup(cache_dir: str) -> float:
@@ -237,7 +351,8 @@ def run_bench(out: Path, quick: bool = False,
     repeats = 3 if quick else 7
     sc = load_scenario("paper")
     res: dict[str, Any] = {"quick": quick, "python": platform.python_version(),
-                           "machine": platform.machine(), "cpus": os.cpu_count()}
+                           "machine": platform.machine(), "cpus": os.cpu_count(), **_cpu(),
+                           "load_average_start": list(os.getloadavg())}
     # start-up: compile from an empty cache, then start with the cache
     with tempfile.TemporaryDirectory() as cache:
         cold = _startup(cache)
@@ -257,6 +372,7 @@ def run_bench(out: Path, quick: bool = False,
     res["paper_run_metrics_only_s"], _ = _median_time(
         lambda: simulate(sc, "C1", inputs=inputs, log=False), repeats)
     res["paper_prepare_s"], _ = _median_time(lambda: prepare(sc), repeats)
+    res.update(_simulate_overhead(sc, repeats))
     res["realtime_factor"] = sc.simulation.duration / res["paper_run_s"]
     res["control_samples"] = sc.simulation.n_control
     res["ns_per_sample"] = res["paper_run_metrics_only_s"] / sc.simulation.n_control * 1e9
@@ -264,19 +380,24 @@ def run_bench(out: Path, quick: bool = False,
     # comparison with the continuous-time solvers on a common horizon
     T = 2.0 if quick else sc.simulation.duration
     res["compare_horizon_s"] = T
-    scT = _with_duration(sc, T)
+    # the continuous-time law the solvers integrate has the analytic α̇2 (continuous_closed_loop);
+    # the default filtered difference is another (filtered) law, so ehss runs that one here
+    c1 = sc.controllers["C1"]
+    sc_an = dataclasses.replace(sc, controllers={**sc.controllers, "C1": dataclasses.replace(
+        c1, alpha2_dot="analytic")})  # type: ignore[type-var,arg-type]
+    scT = _with_duration(sc_an, T)
     inT = prepare(scT)
     simulate(scT, "C1", inputs=inT)
     t_ehss, rT = _median_time(lambda: simulate(scT, "C1", inputs=inT), repeats)
-    fine = simulate(_with_duration(sc, T, TS_FINE), "C1", log=True)
-    finer = simulate(_with_duration(sc, T, TS_FINE / 2), "C1", log=True)
+    fine = simulate(_with_duration(sc_an, T, TS_FINE), "C1", log=True)
+    finer = simulate(_with_duration(sc_an, T, TS_FINE / 2), "C1", log=True)
     n_grid = len(rT.error)
     e_fine = 2.0 * finer.error[:n_grid] - fine.error[:n_grid]  # Richardson, first order
     res["reference"] = f"Richardson extrapolation of ehss at Ts = {TS_FINE:g} and {TS_FINE / 2:g} s"
     res["reference_self_check_m"] = float(np.max(np.abs(finer.error[:n_grid] - e_fine)))
     res["ehss_compare_s"] = t_ehss
     res["max_abs_de1_ehss"] = float(np.max(np.abs(rT.error - e_fine)))
-    scM = _with_duration(sc, T, TS_MATCHED)
+    scM = _with_duration(sc_an, T, TS_MATCHED)
     inM = prepare(scM)
     t_matched, rM = _median_time(lambda: simulate(scM, "C1", inputs=inM), max(1, repeats // 2))
     res["ehss_matched_Ts"] = TS_MATCHED
@@ -331,6 +452,8 @@ def run_bench(out: Path, quick: bool = False,
         res[f"batch_{n}_scaling"] = (res[f"batch_{n}_runs_per_s_2core"]
                                      / res[f"batch_{n}_runs_per_s_1core"])
         say(f"batch {n}")
+    res.update(_campaign_rates(6 if quick else 200))
+    say("campaign")
     big = sizes[-1]
     res["batch_runs_per_s_1core"] = res[f"batch_{big}_runs_per_s_1core"]
     res["batch_runs_per_s_2cores"] = res[f"batch_{big}_runs_per_s_2core"]
@@ -355,6 +478,14 @@ def run_bench(out: Path, quick: bool = False,
     dt, _ = _median_time(nb_loop, repeats)
     res["step_kernel_ns"] = dt / n_step * 1e9
     say("real-time step")
+    # cost and memory against the simulated duration (metrics only, one child process each)
+    rows = ([_duration_run(d) for d in ((20.0, 200.0) if quick else (20.0, 200.0, 2000.0))]
+            if Path("/proc/self/status").exists() else [])
+    for row in rows:
+        row["wall_per_simulated_s"] = row["wall_s"] / row["simulated_s"]
+    res["duration_scaling"] = rows
+    say("duration scaling")
+    res["load_average_end"] = list(os.getloadavg())
     write_json(res, out / "bench.json")
     (out / "bench.md").write_text(bench_markdown(res), encoding="utf-8")
     return res
@@ -369,12 +500,19 @@ def bench_markdown(r: dict[str, Any]) -> str:
     T = r["compare_horizon_s"]
     lines = [
         "# ehss benchmark", "",
-        f"`ehss bench{' --quick' if r['quick'] else ''}` on {r['cpus']} CPU(s), Python "
-        f"{r['python']}; medians of repeats.", "",
+        f"`ehss bench{' --quick' if r['quick'] else ''}` on {r['cpus']} CPU(s) "
+        f"({r.get('cpu_model', '?')}; {' '.join(r.get('cpu_flags', []))}), Python "
+        f"{r['python']}; medians of repeats; load average at the start "
+        f"{g('load_average_start', '{}')}, at the end {g('load_average_end', '{}')}.", "",
         "## Paper scenario, C1, 20 s simulated, default settings (Ts = plant step = 1e-4 s)", "",
         "| quantity | value |", "|---|---|",
         f"| wall time, time series kept | {g('paper_run_s', '{:.4f}')} s |",
         f"| wall time, metrics only | {g('paper_run_metrics_only_s', '{:.4f}')} s |",
+        f"| inputs prepared (`ehss.prepare`) | {g('paper_prepare_s', '{:.4f}')} s |",
+        "| `simulate()` / its compiled loop, grids kept from the previous call | "
+        f"{g('simulate_overhead_ratio', '{:.3f}')} |",
+        "| `simulate()` / its compiled loop, grids prepared in the call | "
+        f"{g('simulate_overhead_ratio_cold', '{:.3f}')} |",
         f"| real-time factor | {g('realtime_factor', '{:.0f}')}× |",
         "| per control sample (RK4 plant step + C1 + metrics) | "
         f"{g('ns_per_sample', '{:.0f}')} ns |",
@@ -417,6 +555,11 @@ def bench_markdown(r: dict[str, Any]) -> str:
               f"{g('speedup_vs_solve_ivp_zoh', '{:.0f}')}× | "
               f"{g('max_abs_de1_ehss_vs_solve_ivp_zoh')} |",
               f"| ehss | {g('ehss_zoh_horizon_s', '{:.4f}')} | — | — |",
+              "", "## Campaign (paper-uncertainty: C1, C2, C3 per case, metrics only)", "",
+              f"- {g('campaign_cases', '{}')} cases: "
+              f"{g('campaign_cases_per_s_per_core', '{:.1f}')} cases/s on one core (in "
+              f"process), {g('campaign_cases_per_s_2_workers', '{:.1f}')} cases/s on two Dask "
+              f"workers ({g('campaign_scaling_2_workers', '{:.2f}')}×)",
               "", "## Batch (threads on the GIL-free kernel), metrics only", "",
               "| variants | runs/s, 1 core | runs/s, 2 cores | scaling |", "|---|---|---|---|"]
     for n in (32, 64, 512):
@@ -424,6 +567,13 @@ def bench_markdown(r: dict[str, Any]) -> str:
             lines.append(f"| {n} | {g(f'batch_{n}_runs_per_s_1core', '{:.1f}')} | "
                          f"{g(f'batch_{n}_runs_per_s_2core', '{:.1f}')} | "
                          f"{g(f'batch_{n}_scaling', '{:.2f}')}× |")
+    lines += ["", "## Cost and memory against the simulated duration (metrics only, C1)", "",
+              "| simulated [s] | wall [s] | wall / simulated s [ms] | peak RSS [MB] | "
+              "peak RSS before the run [MB] |", "|---|---|---|---|---|"]
+    for row in r.get("duration_scaling", []):
+        lines.append(f"| {row['simulated_s']:g} | {row['wall_s']:.3f} | "
+                     f"{row['wall_per_simulated_s'] * 1e3:.2f} | {row['peak_rss_mb']:.0f} | "
+                     f"{row['peak_rss_before_mb']:.0f} |")
     lines += ["", "## Real-time step", "",
               f"- `RealTimeController.step()` from Python: {g('step_us', '{:.2f}')} µs per call",
               f"- the same law inside a compiled loop: {g('step_kernel_ns', '{:.0f}')} ns per call",

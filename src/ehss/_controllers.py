@@ -19,11 +19,11 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic import model_validator
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
+from ._jit import kernel
 from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._params import CONFIG, NonNegative, Positive
 from ._plant import force_term_f1, force_terms_f2_f3
@@ -246,12 +246,12 @@ class RiseController(_RiseGains):
             self.integral_init == "rest", False)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _sign(x: float) -> float:
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, use_ppf):
     """The virtual control α2 of (38) and its analytic time derivative.
 
@@ -291,7 +291,7 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
     return True, zeta, z1, z2, alpha2, alpha2d, dI1, h
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     """One sample of the RISE backstepping law (34)–(43), with PPF and DESOs when enabled."""
     use_ppf = cp[USE_PPF] > 0.5
@@ -423,7 +423,7 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     return u, STEP_OK
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel
 def rise_family_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """C1 and C2 under the step contract of :mod:`ehss._registry` (``u_ol`` unused)."""
     return rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag)

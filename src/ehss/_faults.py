@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
+from ._jit import kernel
 from ._plant import PlantParameters
 from ._registry import STEP_OK
 
@@ -84,7 +84,7 @@ def measurement_limits(plant: PlantParameters, position_margin: float | None = N
     return np.array([lo - dy, hi + dy, plant.Pr - dp, plant.Ps + dp], dtype=np.float64)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def measurement_fault(y, v, P1, P2, need_v, limits):
     """The fault code of one sample of measurements (``FAULT_NONE`` when it may be used).
 

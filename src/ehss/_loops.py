@@ -36,7 +36,7 @@ _LOADED: dict[Any, types.ModuleType | types.SimpleNamespace] = {}
 _LOCK = threading.Lock()
 
 _STEP_AT = '''
-@njit(cache={cache}, nogil=True)
+@njit(cache={cache}, nogil=True, error_model="numpy")
 def step_at(cp, cs, pm, ref, u_ol, k, t, y, v, P1, P2, Ts, diag):
     """The step at sample ``k`` of a tabulated reference ``ref`` (4 × n) and prescribed input
     ``u_ol``: one call from Python per sample, for real-time loops."""
@@ -60,7 +60,7 @@ def _sources() -> tuple[list[str], str]:
     modules, parts = [], []
     for modname, func, name in TEMPLATES:
         src = inspect.getsource(getattr(importlib.import_module(modname), func))
-        parts.append("@njit(cache={cache}, nogil=True)\n"
+        parts.append("@njit(cache={cache}, nogil=True, error_model='numpy')\n"
                      + src.replace(f"def {func}(", f"def {name}(", 1))
         if modname not in modules:
             modules.append(modname)

@@ -11,12 +11,12 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic import field_validator
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
 from ._expressions import Expression, ExpressionError, parse_expression
+from ._jit import kernel
 from ._params import CONFIG
 from ._registry import STEP_OK, register_controller
 
@@ -58,7 +58,7 @@ class OpenLoopInput:
         return np.zeros(1)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def open_loop_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """The prescribed input, saturated at ±u_max."""
     um = pm[pl.U_MAX]

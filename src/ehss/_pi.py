@@ -10,10 +10,10 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
+from ._jit import kernel
 from ._params import CONFIG, NonNegative
 from ._registry import STEP_OK, register_controller
 
@@ -44,7 +44,7 @@ class PIController:
         return np.array([(self.kp, self.ki)], dtype=PI_DTYPE).view(np.recarray)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def pi_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """C3: u = −(kp e1 + ki ∫e1), forward-Euler integral ``cs[0]``; no logged signals."""
     p = cp[0]

@@ -32,11 +32,11 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic import Field, Strict, model_validator
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
+from ._jit import kernel
 from ._params import CONFIG, Finite, NonNegative, Positive
 from ._plant import hydraulics_rhs
 
@@ -280,7 +280,7 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
     return r.view(np.recarray)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def valve_input(u, r, u_max):
     """ui: ``u + bias`` through the symmetric dead band, limited to ±u_max (V)."""
     ub = u + r.bias
@@ -294,14 +294,14 @@ def valve_input(u, r, u_max):
     return min(max(ui, -u_max), u_max)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def stribeck(v, r):
     """g(v) = Fc + (Fs − Fc) exp(−(v/vs)²), N: the steady sliding friction at speed |v|."""
     w = v / r.vs
     return r.Fc + (r.Fs - r.Fc) * math.exp(-w * w)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def lugre(v, z, r):
     """LuGre: ``(ż, F)`` for the velocity v (m/s) and bristle deflection z (m); F in N, acting
     against the motion.  The bristle damping σ1 fades with speed, σ1 exp(−(v/vs)²), so that it
@@ -313,7 +313,7 @@ def lugre(v, z, r):
     return dz, r.sigma0 * z + r.sigma1 * math.exp(-w * w) * dz
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def end_stop_force(y, v, r):
     """The contact force of the end stops on the load, N (positive pushes towards +y)."""
     if y < r.lower:
@@ -323,7 +323,7 @@ def end_stop_force(y, v, r):
     return 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def spool_flow_input(xv, ui, r, u_max):
     """The xv that sets the flows (7): ui for the ideal valve, else the spool state limited to
     ±u_max."""
@@ -332,7 +332,7 @@ def spool_flow_input(xv, ui, r, u_max):
     return min(max(xv, -u_max), u_max)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def rig_rhs(y, v, P1, P2, xv, xvd, z, ui, d1, d2, p, r):
     """Derivatives of the true plant's state ``(y, v, P1, P2, xv, ẋv, z)`` for the spool input
     ``ui`` (V, from :func:`valve_input`)."""
@@ -360,7 +360,7 @@ def rig_rhs(y, v, P1, P2, xv, xvd, z, ui, d1, d2, p, r):
     return dy, dv, dP1, dP2, dxv, dxvd, dz
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def rig_rk4_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m, d2m, d1b, d2b, p, r):
     """One classical RK4 step of ``h`` s of the true plant with ``ui`` held (ZOH)."""
     hh = 0.5 * h
@@ -383,7 +383,7 @@ def rig_rk4_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m, d2m, d1b, d2b, 
     )
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def quantize(x, q):
     """Mid-tread quantization to the step q (q = 0: none)."""
     if q > 0.0:
@@ -391,7 +391,7 @@ def quantize(x, q):
     return x
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def measure(y, v, P1, P2, k, noise, r):
     """The measurements at sample ``k``: noise (``noise``: unit draws, (4, n) or (4, 0)) then
     quantization; the true values when the scenario has no [sensors]."""
