@@ -453,3 +453,71 @@ def test_timeout_stops_early_and_says_so(files, tmp_path):
     summary = run_tune(_settings(files), tmp_path / "o", trials=500, timeout=1.0, workers=0)
     assert 1 <= summary["trials_complete"] < 500 and summary["stopped_by_timeout"]
     assert "Stopped before the budget" in (tmp_path / "o" / "report.md").read_text()
+
+
+# ---------------------------------------------------------------- the baselines' spaces
+
+BASELINES = {"ADRC": "adrc", "BS-ESO": "backstepping_eso", "ARC": "arc", "SMC": "smc",
+             "PID-FF": "pid_ff"}
+
+
+def test_every_default_space_is_complete():
+    """Every numeric parameter of each controller class is searched or deliberately fixed
+    (with a reason), never both; the default gains lie inside the space; both ends of every
+    range pass the class's own validation."""
+    from dataclasses import replace
+
+    from ehss._tune import DEFAULT_BOUNDS, DELIBERATELY_FIXED, _numeric_fields
+
+    assert set(DEFAULT_BOUNDS) == set(DELIBERATELY_FIXED)
+    assert set(BASELINES.values()) <= {cls().type for cls in DEFAULT_BOUNDS}
+    for cls, space in DEFAULT_BOUNDS.items():
+        cfg = cls()
+        numeric = set(_numeric_fields(cfg))
+        fixed = DELIBERATELY_FIXED[cls]
+        assert set(space) | set(fixed) == numeric, cls.__name__
+        assert not set(space) & set(fixed), cls.__name__
+        assert all(fixed.values()), cls.__name__
+        for g, b in space.items():
+            assert b.log and 0.0 < b.low < b.high, (cls.__name__, g)
+            assert b.high / b.low >= 10.0, (cls.__name__, g)  # log scale: spans decades
+            for end in (b.low, b.high):
+                replace(cfg, **{g: end})  # accepted by the config's validation
+            if cfg.type in BASELINES.values():  # their defaults (C1-C3's: the paper's)
+                assert b.low <= getattr(cfg, g) <= b.high, (cls.__name__, g)
+
+
+@pytest.fixture(scope="module")
+def baseline_files(tmp_path_factory):
+    """A 1 s `paper` scenario with the five baselines, as docs/tuning/baselines.toml."""
+    d = tmp_path_factory.mktemp("tune-baselines")
+    sc = tomllib.loads((Path(__file__).parents[1] / "docs" / "tuning" / "baselines.toml")
+                       .read_text())
+    sc["simulation"]["duration"] = 1.0
+    f = d / "short.toml"
+    f.write_text(tomli_w.dumps(sc))
+    return f, _campaign(d, samples=2)
+
+
+@pytest.mark.parametrize("name", list(BASELINES))
+def test_two_trial_tune_of_each_baseline(baseline_files, tmp_path, name):
+    """A 2-trial tune of each baseline runs on its default space: the starting gains are the
+    first trial, a second point is drawn inside the bounds, best.toml replays as a scenario
+    whose tuned controller is of the baseline's type with the best trial's gains."""
+    sc, camp = baseline_files
+    s = prepare_tune(str(sc), name, campaign=camp, samples=2, holdout_samples=2)
+    assert s.config.type == BASELINES[name] and not s.start_in_space()
+    summary = run_tune(s, tmp_path / "o", trials=2, workers=0)
+    trials = pd.read_parquet(tmp_path / "o" / "trials.parquet")
+    assert (trials["state"] == "COMPLETE").sum() == 2
+    assert trials["role"].iloc[0] == "start"
+    for g in s.space:
+        assert trials[g].iloc[0] == pytest.approx(float(getattr(s.config, g)))
+        assert ((trials[g] >= s.space[g].low) & (trials[g] <= s.space[g].high)).all(), g
+    assert np.isfinite(trials["value"]).all()
+    best = ehss.load_scenario(tmp_path / "o" / "best.toml").controllers[name]
+    assert best.type == BASELINES[name]
+    row = trials.loc[trials["value"].idxmin()]
+    for g in s.space:
+        assert getattr(best, g) == pytest.approx(row[g]), g
+    assert summary["best"]["value"] == pytest.approx(row["value"])

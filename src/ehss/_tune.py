@@ -42,12 +42,17 @@ from ._campaign import (
     load_campaign,
     run_cases,
 )
+from ._adrc import AdrcController
+from ._arc import AdaptiveRobustController
+from ._backstepping_eso import BacksteppingEsoController
 from ._controllers import PpfDesoRiseController, RiseController
 from ._params import CONFIG, Finite
 from ._pi import PIController
+from ._pid_ff import PidFeedforwardController
 from ._scenario import Scenario, ScenarioError, _format_error
+from ._smc import SlidingModeController
 
-__all__ = ["DEFAULT_BOUNDS", "GainBound", "TuneError", "TuneObjective", "TuneSettings",
+__all__ = ["DEFAULT_BOUNDS", "DELIBERATELY_FIXED", "GainBound", "TuneError", "TuneObjective", "TuneSettings",
            "prepare_tune", "robust_objective", "run_tune"]
 
 Text = Annotated[str, Strict()]
@@ -95,6 +100,77 @@ DEFAULT_BOUNDS: dict[type, dict[str, GainBound]] = {
     PIController: {
         "kp": _b(1.0, 3000.0),    # V/m; paper 10
         "ki": _b(0.1, 3000.0),    # V/(m s); paper 2
+    },
+    # the five baselines (docs/controllers.md; each range justified in docs/tuning.md);
+    # ωh ≈ 370 rad/s is the hydraulic natural frequency of the default plant at mid-stroke
+    AdrcController: {
+        "wc": _b(2.0, 300.0),     # rad/s, tracking poles −ωc, up to ≈ 0.8 ωh; default 40
+        "wo": _b(20.0, 5000.0),   # rad/s, LESO poles −ωo, ωo·Ts ≤ 0.5 (Euler < 2); default 800
+    },
+    BacksteppingEsoController: {
+        "k1": _RISE_BOUNDS["k1"], "k2": _RISE_BOUNDS["k2"], "k3": _RISE_BOUNDS["k3"],
+        "we1": _b(1.0, 300.0),    # rad/s, ESO 1 bandwidth (26), as C1's; default 5
+        "we2": _b(1.0, 300.0),    # rad/s, ESO 2 bandwidth (27), as C1's; default 3
+    },
+    AdaptiveRobustController: {
+        "k1": _b(5.0, 500.0),          # 1/s, as C1's k1; default 60
+        "k2": _b(400.0, 8.0e4),        # N s/m, C1's k2 range × 40 kg; default 8000
+        "k3": _b(1.0, 300.0),          # 1/s, as C1's k3; default 10
+        "eps2": _b(10.0, 1.0e5),       # W, robust gain h2²/(4ε2) 4e5 … 40 N s/m; default 400
+        "eps3": _b(1.0e7, 1.0e11),     # N²/s, h3²/(4ε3) 300 … 0.03 1/s; default 2.5e8
+        "gamma_m": _b(2.0e2, 2.0e6),   # adaptation rates: default ×/÷ 100
+        "gamma_B": _b(2.0e3, 2.0e7),
+        "gamma_d1": _b(2.0e3, 2.0e7),
+        "gamma_d2": _b(2.0e1, 2.0e5),
+    },
+    SlidingModeController: {
+        "lam": _b(2.0, 300.0),    # rad/s, surface poles −λ, as ADRC's ωc; default 40
+        "K": _b(10.0, 1.0e5),     # m/s³, switching gain, |Δ2|/m = 125 inside; default 400
+        "phi": _b(0.01, 100.0),   # m/s², boundary layer, K/φ 0.1 … 1e7 rad/s; default 2
+    },
+    PidFeedforwardController: {
+        "kp": _b(10.0, 2.0e4),    # V/m, velocity-loop crossover Kq·kp 0.15 … 300 rad/s; 1000
+        "ki": _b(10.0, 1.0e5),    # V/(m s), integral corner ki/kp spans decades; default 5000
+        "kd": _b(0.01, 100.0),    # V s/m, derivative; default 5
+        "kf": _b(1.0e-5, 0.1),    # V/N, dynamic pressure feedback; default 1e-3
+    },
+}
+
+#: Numeric parameters of a configuration that are deliberately not in its default space (they
+#: stay at the scenario's value; a space file can still search them).  Together with
+#: :data:`DEFAULT_BOUNDS` they are every numeric parameter of the class (tests/test_tune.py).
+DELIBERATELY_FIXED: dict[type, dict[str, str]] = {
+    PpfDesoRiseController: {
+        **{g: "the funnel: the performance specification, not a gain"
+           for g in ("theta_upper", "theta_lower", "k_mu", "mu0", "mu_inf")},
+        "alpha2_dot_tau": "filter constant of the α̇2 method",
+        "alpha2_dot_wn": "filter constant of the α̇2 method",
+        "anti_windup_gain": "constant of the anti-windup variant (off by default)",
+    },
+    RiseController: {
+        "anti_windup_gain": "constant of the anti-windup variant (off by default)",
+        "alpha2_dot_tau": "filter constant of the α̇2 method",
+        "alpha2_dot_wn": "filter constant of the α̇2 method",
+        "velocity_tau": "filter constant of the velocity estimate",
+    },
+    PIController: {},
+    AdrcController: {
+        "b0": "the model's input gain (0: derived from the nominal plant), not a gain",
+        "y_nominal": "operating point of the nominal model, not a gain",
+    },
+    BacksteppingEsoController: {
+        "alpha2_dot_tau": "filter constant of the α̇2 method",
+        "alpha2_dot_wn": "filter constant of the α̇2 method",
+    },
+    AdaptiveRobustController: {
+        "delta1": "a bound of the uncertainty; the robust gain is searched through ε2",
+        "delta2": "a bound of the uncertainty; the robust gain is searched through ε3",
+    },
+    SlidingModeController: {},
+    PidFeedforwardController: {
+        "tau_d": "filter constant of the derivative",
+        "Tt": "tracking time of the anti-windup",
+        "tau_f": "filter constant of the pressure feedback's high-pass",
     },
 }
 
