@@ -30,6 +30,9 @@ import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError
 from pydantic.dataclasses import dataclass
 
+from ._adrc import AdrcController
+from ._arc import AdaptiveRobustController
+from ._backstepping_eso import BacksteppingEsoController
 from ._campaign import (
     _ADAPTER as _CAMPAIGN_ADAPTER,
 )
@@ -42,9 +45,6 @@ from ._campaign import (
     load_campaign,
     run_cases,
 )
-from ._adrc import AdrcController
-from ._arc import AdaptiveRobustController
-from ._backstepping_eso import BacksteppingEsoController
 from ._controllers import PpfDesoRiseController, RiseController
 from ._params import CONFIG, Finite
 from ._pi import PIController
@@ -52,8 +52,8 @@ from ._pid_ff import PidFeedforwardController
 from ._scenario import Scenario, ScenarioError, _format_error
 from ._smc import SlidingModeController
 
-__all__ = ["DEFAULT_BOUNDS", "DELIBERATELY_FIXED", "GainBound", "TuneError", "TuneObjective", "TuneSettings",
-           "prepare_tune", "robust_objective", "run_tune"]
+__all__ = ["DEFAULT_BOUNDS", "DELIBERATELY_FIXED", "GainBound", "TuneError", "TuneObjective",
+           "TuneSettings", "prepare_tune", "robust_objective", "run_tune"]
 
 Text = Annotated[str, Strict()]
 
