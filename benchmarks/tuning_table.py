@@ -32,7 +32,7 @@ def column(t: pd.DataFrame) -> list[str]:
     exits = int((t["status"] == "funnel_exit").sum() + (ok["ppf_inside"] == False).sum())  # noqa: E712
     failed = int((~t["status"].isin(["ok", "funnel_exit"])).sum())
     med = f"{ok['std_e1'].median():.3g}" + ("" if len(ok) == n else f" ({len(ok)} ok)")
-    return [f"{ehss.robust_objective(t.reset_index(drop=True))['value']:.4g}",
+    return [f"{ehss.robust_objective(t.reset_index(drop=True))['value']:.4e}",
             f"{exits} of {n}", f"{failed} of {n}", med,
             f"{ok['std_e1_after_1s'].median():.3g}", f"{ok['max_abs_e1_after_1s'].max():.3g}",
             f"{ok['rms_u'].mean():.3g}", f"{ok['saturated_fraction'].mean():.0%}"]
