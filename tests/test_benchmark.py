@@ -196,3 +196,20 @@ def test_invalid_draws_are_failed_cases(small_spec, tmp_path):
     t = pd.read_parquet(tmp_path / "results.parquet")
     assert set(t["status"]) == {"invalid_parameters"} and not t["completed"].any()
     assert "100.0" in (tmp_path / "leaderboard.md").read_text()  # the failed share, in %
+
+
+def test_tuned_column_is_paper_robust_and_a_bad_reference_is_one_line(tmp_path):
+    from ehss._benchmark import BenchmarkError, _scenario
+
+    spec = load_benchmark()
+    sc = _scenario(spec, "paper", 1.0)
+    robust = ehss.load_scenario("paper-robust")
+    for name in ("C1", "C2", "C3"):
+        assert sc.controllers[f"{name}-tuned"] == robust.controllers[name]
+        assert sc.controllers[f"{name}-tuned"] != sc.controllers[name]
+    text = (Path(ehss.__file__).parent / "benchmark" / "benchmark.toml").read_text()
+    bad = tmp_path / "b.toml"
+    bad.write_text(text.replace('from = "paper-robust:C2"', 'from = "paper-robust:C9"'))
+    with pytest.raises(BenchmarkError, match=r"controllers\.C2-tuned\.from: scenario "
+                                             r"'paper-robust' has no controller 'C9'"):
+        load_benchmark(bad)

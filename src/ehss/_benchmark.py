@@ -111,14 +111,38 @@ def load_benchmark(path: str | Path | None = None) -> BenchmarkSpec:
 def controller_set(spec: BenchmarkSpec) -> dict[str, dict[str, Any]]:
     """The file's controllers plus every registered feedback controller type it lacks.
 
+    A controller given as ``from = "SCENARIO:NAME"`` is controller NAME of that bundled
+    scenario (e.g. the tuned gains of ``paper-robust``), its other keys replacing that one's.
     A type with a prescribed input (the open-loop valve test) is not a controller to rank.
     """
-    ctrls = {name: dict(c) for name, c in spec.controllers.items()}
+    ctrls = {}
+    for name, c in spec.controllers.items():
+        entry = dict(c)
+        ref = entry.pop("from", None)
+        ctrls[name] = {**_bundled_controller(ref, name), **entry} if ref is not None else entry
     have = {c.get("type") for c in ctrls.values()}
     for tag, reg in registered_controllers().items():
         if tag not in have and not hasattr(reg.config, "prescribed_input"):
             ctrls[tag] = {"type": tag}
     return ctrls
+
+
+def _bundled_controller(ref: Any, name: str) -> dict[str, Any]:
+    """Controller ``NAME`` of bundled scenario ``SCENARIO`` for ``from = "SCENARIO:NAME"``."""
+    from ._scenario import bundled_scenarios
+
+    key = f"controllers.{name}.from"
+    if not isinstance(ref, str) or ref.count(":") != 1:
+        raise BenchmarkError(f"{key}: expected \"SCENARIO:CONTROLLER\" (got {ref!r})")
+    scen, ctrl = ref.split(":")
+    if scen not in bundled_scenarios():
+        raise BenchmarkError(f"{key}: no bundled scenario {scen!r} "
+                             f"(bundled: {', '.join(bundled_scenarios())})")
+    ctrls = _base_data(scen).get("controllers", {})
+    if ctrl not in ctrls:
+        raise BenchmarkError(f"{key}: scenario {scen!r} has no controller {ctrl!r} "
+                             f"(it has: {', '.join(ctrls)})")
+    return dict(ctrls[ctrl])
 
 
 def _base_data(name: str) -> dict[str, Any]:

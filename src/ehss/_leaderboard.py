@@ -168,7 +168,9 @@ def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
                 if meta["quick"] else f" ({meta['samples']} uncertain plants)"),
              "",
              "Every controller with its documented gains (docs/controllers.md; C1–C3 with the "
-             "paper's).  Ranked by σ(e1) after the transient among the runs that completed; "
+             "paper's); C1-tuned, C2-tuned, C3-tuned carry the gains `ehss tune` found on the "
+             "paper-uncertainty campaign (scenario paper-robust, docs/tuning.md), the same on "
+             "every scenario.  Ranked by σ(e1) after the transient among the runs that completed; "
              "a run that stopped (funnel exit of C1, divergence) is listed after them with "
              f"the status that stopped it.  \"After transient\": t ≥ {meta['transient']:g} s.  "
              "The funnel is C1's prescribed funnel, the same for every controller.  Scenarios: "
@@ -290,7 +292,9 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
              f"<p>Command: <code>{e(meta['command'])} --out DIR</code>"
              + (f" (durations × {meta['duration_factor']:g})" if meta["quick"] else "")
              + f"; {meta['samples']} uncertain plants.  Every controller with its documented "
-             "gains; ranked by σ(e1) after the transient among the runs that completed (click "
+             "gains (C1-tuned, C2-tuned, C3-tuned: the tuned gains of paper-robust, "
+             "docs/tuning.md); ranked by σ(e1) after the transient among the runs that "
+             "completed (click "
              f"a header to sort by it).  After transient: t ≥ {meta['transient']:g} s.  "
              "The funnel is C1's, the same for every controller.</p>"]
     for scen in scenarios:
