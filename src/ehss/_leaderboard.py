@@ -110,12 +110,14 @@ def _figures(out: Path, table: Any, plots: dict[tuple[str, str], dict[str, Any]]
         if not ctrls:
             continue
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+        # ten colours, then the same ten dashed: every controller of the set tells apart
         cmap = plt.get_cmap("tab10")
         for i, c in enumerate(ctrls):
             p = plots[(scen, c)]
             e = np.abs(p["e1"])
-            ax1.semilogy(p["t"], np.maximum(e, 1e-9), lw=0.8, color=cmap(i % 10), label=c)
-            ax2.plot(p["t"], p["u"], lw=0.6, color=cmap(i % 10), label=c)
+            style = {"color": cmap(i % 10), "ls": "-" if i < 10 else "--", "label": c}
+            ax1.semilogy(p["t"], np.maximum(e, 1e-9), lw=0.8, **style)
+            ax2.plot(p["t"], p["u"], lw=0.6, **style)
         ax1.set_ylabel("|e1| [m]")
         ax1.set_ylim(1e-8, None)
         ax1.grid(True, which="major", alpha=0.3)
