@@ -110,12 +110,14 @@ def _figures(out: Path, table: Any, plots: dict[tuple[str, str], dict[str, Any]]
         if not ctrls:
             continue
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+        # ten colours, then the same ten dashed: every controller of the set tells apart
         cmap = plt.get_cmap("tab10")
         for i, c in enumerate(ctrls):
             p = plots[(scen, c)]
             e = np.abs(p["e1"])
-            ax1.semilogy(p["t"], np.maximum(e, 1e-9), lw=0.8, color=cmap(i % 10), label=c)
-            ax2.plot(p["t"], p["u"], lw=0.6, color=cmap(i % 10), label=c)
+            style = {"color": cmap(i % 10), "ls": "-" if i < 10 else "--", "label": c}
+            ax1.semilogy(p["t"], np.maximum(e, 1e-9), lw=0.8, **style)
+            ax2.plot(p["t"], p["u"], lw=0.6, **style)
         ax1.set_ylabel("|e1| [m]")
         ax1.set_ylim(1e-8, None)
         ax1.grid(True, which="major", alpha=0.3)
@@ -168,7 +170,9 @@ def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
                 if meta["quick"] else f" ({meta['samples']} uncertain plants)"),
              "",
              "Every controller with its documented gains (docs/controllers.md; C1–C3 with the "
-             "paper's).  Ranked by σ(e1) after the transient among the runs that completed; "
+             "paper's); C1-tuned, C2-tuned, C3-tuned carry the gains `ehss tune` found on the "
+             "paper-uncertainty campaign (scenario paper-robust, docs/tuning.md), the same on "
+             "every scenario.  Ranked by σ(e1) after the transient among the runs that completed; "
              "a run that stopped (funnel exit of C1, divergence) is listed after them with "
              f"the status that stopped it.  \"After transient\": t ≥ {meta['transient']:g} s.  "
              "The funnel is C1's prescribed funnel, the same for every controller.  Scenarios: "
@@ -290,7 +294,9 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
              f"<p>Command: <code>{e(meta['command'])} --out DIR</code>"
              + (f" (durations × {meta['duration_factor']:g})" if meta["quick"] else "")
              + f"; {meta['samples']} uncertain plants.  Every controller with its documented "
-             "gains; ranked by σ(e1) after the transient among the runs that completed (click "
+             "gains (C1-tuned, C2-tuned, C3-tuned: the tuned gains of paper-robust, "
+             "docs/tuning.md); ranked by σ(e1) after the transient among the runs that "
+             "completed (click "
              f"a header to sort by it).  After transient: t ≥ {meta['transient']:g} s.  "
              "The funnel is C1's, the same for every controller.</p>"]
     for scen in scenarios:
