@@ -521,3 +521,22 @@ def test_two_trial_tune_of_each_baseline(baseline_files, tmp_path, name):
     for g in s.space:
         assert getattr(best, g) == pytest.approx(row[g]), g
     assert summary["best"]["value"] == pytest.approx(row["value"])
+
+
+def test_baselines_scenario_is_paper_plus_the_baselines():
+    """docs/tuning/baselines.toml, the scenario of the baselines' tunings: `paper` with the five
+    baselines added at their default gains, nothing else changed."""
+    docs = Path(__file__).parents[1] / "docs" / "tuning"
+    sc = ehss.load_scenario(docs / "baselines.toml")
+    paper = ehss.load_scenario("paper")
+    for key in ("simulation", "plant", "true_plant", "initial", "reference", "disturbance"):
+        assert getattr(sc, key) == getattr(paper, key), key
+    for name in ("C1", "C2", "C3"):
+        assert sc.controllers[name] == paper.controllers[name], name
+    assert set(sc.controllers) == {"C1", "C2", "C3", *BASELINES}
+    for name, t in BASELINES.items():
+        cfg = sc.controllers[name]
+        assert cfg.type == t and cfg == type(cfg)(), name
+    for name in BASELINES:  # the committed tunings used it and start from the defaults
+        tuned = ehss.load_scenario(docs / name / "best.toml").controllers[name]
+        assert tuned.type == BASELINES[name] and tuned != sc.controllers[name], name
