@@ -346,10 +346,13 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
                  f"`{u.param}` {u.dist} " + ", ".join(
                      f"{k} = {v:g}" for k, v in clean_json(u.__dict__).items()
                      if k not in ("param", "dist") and v is not None) for u in camp.uncertain),
-             f"- sampler: {s.sampler}, seed {s.seed}; Theorem 2's conditions (57) are "
-             + ("constraints of the sampler" if s.sampler in CONSTRAINED_SAMPLERS else
-                "a penalty of the objective (fail penalty)") +
-             "; a trial violating them is never the best",
+             f"- sampler: {s.sampler}, seed {s.seed}; "
+             + (("Theorem 2's conditions (57) are "
+                 + ("constraints of the sampler" if s.sampler in CONSTRAINED_SAMPLERS else
+                    "a penalty of the objective (fail penalty)")
+                 + "; a trial violating them is never the best")
+                if hasattr(s.config, "stability_conditions") else
+                "no gain conditions (the controller states none)"),
              "", "| gain | low | high | scale | start |", "|---|---|---|---|---|"]
     for g, b in s.space.items():
         lines.append(f"| {g} | {b.low:g} | {b.high:g} | {'log' if b.log else 'linear'} | "
