@@ -34,6 +34,7 @@ Nothing here is used by ehss; the numbers are quoted in docs/performance.md.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import os
 import re
@@ -118,10 +119,10 @@ def transform_only(n, e1, e1d, e1dd, Ts, mu0, mui, kmu, tu, tl):
 def eso_only(n, y, P1, P2, pm):
     acc = 0.0
     for k in range(n):
-        x3 = pm[pl.A1] * P1[k] - pm[pl.A2] * P2[k]
-        l1, l2, l3 = ob.eso1_gains(5.0, pm[pl.B] / pm[pl.M], False)
-        a, b, c = ob.eso1_rhs(y[k], x3, y[k] + 1e-6, 0.01, 0.1, 0.01, l1, l2, l3, pm[pl.M],
-                              pm[pl.B])
+        x3 = pm[0].A1 * P1[k] - pm[0].A2 * P2[k]
+        l1, l2, l3 = ob.eso1_gains(5.0, pm[0].B / pm[0].m, False)
+        a, b, c = ob.eso1_rhs(y[k], x3, y[k] + 1e-6, 0.01, 0.1, 0.01, l1, l2, l3, pm[0].m,
+                              pm[0].B)
         d, e = ob.eso2_rhs(x3, 1e4, 2e3, 1.0, x3 + 1.0, 0.3, 3.0)
         acc += a + b + c + d + e
     return acc
@@ -140,21 +141,21 @@ def f_terms_only(n, y, v, P1, P2, pm):
 # ------------------------------------------------------------------ prototype: reciprocals
 @njit(nogil=True)
 def rhs_reciprocal(y, v, P1, P2, u, d1, d2, p, im, i2a1, i2a2):
-    um = p[pl.U_MAX]
+    um = p[0].u_max
     u = min(max(u, -um), um)
-    V1 = p[pl.V01] + p[pl.A1] * y
-    V2 = p[pl.V02] - p[pl.A2] * y
+    V1 = p[0].V01 + p[0].A1 * y
+    V2 = p[0].V02 - p[0].A2 * y
     R1, R2 = pl.valve_roots(u >= 0.0, P1, P2, p)
-    leak = p[pl.CT] * (P1 - P2)
-    dv = (p[pl.A1] * P1 - p[pl.A2] * P2 - p[pl.B] * v + d1) * im
-    dP1 = p[pl.BETA_E] / V1 * (p[pl.KT] * R1 * u - p[pl.A1] * v - leak) + d2 * i2a1
-    dP2 = p[pl.BETA_E] / V2 * (-p[pl.KT] * R2 * u + p[pl.A2] * v + leak) - d2 * i2a2
+    leak = p[0].Ct * (P1 - P2)
+    dv = (p[0].A1 * P1 - p[0].A2 * P2 - p[0].B * v + d1) * im
+    dP1 = p[0].beta_e / V1 * (p[0].kt * R1 * u - p[0].A1 * v - leak) + d2 * i2a1
+    dP2 = p[0].beta_e / V2 * (-p[0].kt * R2 * u + p[0].A2 * v + leak) - d2 * i2a2
     return v, dv, dP1, dP2
 
 
 @njit(nogil=True)
 def plant_chain_reciprocal(n, x0, u, dist, h, p):
-    im, i2a1, i2a2 = 1.0 / p[pl.M], 0.5 / p[pl.A1], 0.5 / p[pl.A2]
+    im, i2a1, i2a2 = 1.0 / p[0].m, 0.5 / p[0].A1, 0.5 / p[0].A2
     y, v, P1, P2 = x0[0], x0[1], x0[2], x0[3]
     hh = 0.5 * h
     w = h / 6.0
@@ -178,8 +179,8 @@ def plant_chain_reciprocal(n, x0, u, dist, h, p):
 # ------------------------------------------------------------------ prototype: lockstep
 @njit(nogil=True)
 def plant_lockstep(n, X, u, dist, h, P):
-    """R plants (columns of X (4, R) and of the parameters P (12, R)) advanced together; the
-    inner loop over runs calls the package's scalar rk4_step."""
+    """R plants (columns of X (4, R), elements of the plant record array P (R,)) advanced
+    together; the inner loop over runs calls the package's scalar rk4_step."""
     R = X.shape[1]
     y, v, P1, P2 = X[0].copy(), X[1].copy(), X[2].copy(), X[3].copy()
     for k in range(n):
@@ -189,7 +190,7 @@ def plant_lockstep(n, X, u, dist, h, P):
                                   dist[0, j + 2], dist[1, j + 2])
         for r in range(R):
             y[r], v[r], P1[r], P2[r] = pl.rk4_step(y[r], v[r], P1[r], P2[r], uk, h, a1, a2,
-                                                   m1, m2, b1, b2, P[:, r])
+                                                   m1, m2, b1, b2, P[r:r + 1])
     return y.sum() + v.sum() + P1.sum() + P2.sum()
 
 
@@ -226,7 +227,7 @@ def c1_lockstep(n, cp, CS, pm, PT, X, ref, dist, Ts, h, diag):
         for r in range(R):
             y[r], v[r], P1[r], P2[r] = pl.rk4_step(
                 y[r], v[r], P1[r], P2[r], u[r], h, dist[0, j], dist[1, j], dist[0, j + 1],
-                dist[1, j + 1], dist[0, j + 2], dist[1, j + 2], PT[:, r])
+                dist[1, j + 1], dist[0, j + 2], dist[1, j + 2], PT[r:r + 1])
         acc += y[0]
     return acc
 
@@ -248,8 +249,9 @@ def c1_single(n, cp, cs, pm, pt, x0, ref, dist, Ts, h, diag):
 
 def plant_soa(n, X, u, dist, h, p):
     """R plants in one (4, R) state array, advanced in place: the package's scalar rk4_step
-    in the inner loop, ``p`` either the packed parameter array or the same values as a tuple
-    (a tuple is in registers: no load that a store to X might alias, so LLVM vectorises)."""
+    in the inner loop, ``p`` either the packed parameter record array or the same values as a
+    one-element tuple of a namedtuple, read by the same names (a tuple is in registers: no
+    load that a store to X might alias, so LLVM vectorises)."""
     R = X.shape[1]
     for k in range(n):
         j = 2 * k
@@ -459,10 +461,9 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
         "plant_chain", "plant_lockstep", "plant_lockstep_shared", "c1_lockstep", "c1_single")}
     for R in (8, 64):
         rng = np.random.default_rng(np.random.SeedSequence(12))
-        PT = np.repeat(pt[:, None], R, axis=1)
-        PT[pl.M] *= rng.uniform(0.8, 1.2, R)
-        PT[pl.BETA_E] *= rng.uniform(0.8, 1.2, R)
-        PT = np.ascontiguousarray(PT)
+        PT = np.repeat(pt, R)  # one plant record per run
+        PT["m"] *= rng.uniform(0.8, 1.2, R)
+        PT["beta_e"] *= rng.uniform(0.8, 1.2, R)
         X = np.repeat(x0[:, None], R, axis=1)
         CS = np.zeros((R, C.N_STATE))
         for tag, fns in variants.items():
@@ -474,7 +475,7 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
     # parameters as a tuple: the plant loop vectorises
     R = 64
     X0 = np.ascontiguousarray(np.repeat(x0[:, None], R, axis=1))
-    ptup = tuple(float(x) for x in pt)
+    ptup = (collections.namedtuple("PlantTuple", pt.dtype.names)(*pt[0].tolist()),)
     steps = n // 10
     for tag, fast in (("exact", False), ("fastmath", FAST_FLAGS)):
         mods = rejit_copy([pl], fastmath=fast, inline=True, error_model="numpy")
@@ -493,7 +494,7 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
         one = best["single"] / steps * 1e9
         for kind in ("array", "tuple"):
             per = best[kind] / steps / R * 1e9
-            sig = [s for s in soa.signatures if (str(s[-1]).startswith("UniTuple")) == (
+            sig = [s for s in soa.signatures if ("PlantTuple" in str(s[-1])) == (
                 kind == "tuple")][0]
             asm = soa.inspect_asm(sig)
             counts = {op: len(re.findall(pat, asm)) for op, pat in (

@@ -48,7 +48,6 @@ if hasattr(ehss, "register_controller"):
     from pydantic.dataclasses import dataclass
 
     from ehss._params import CONFIG, NonNegative
-    from ehss._plant import U_MAX
     from ehss._registry import STEP_OK
 
     @dataclass(frozen=True, config=CONFIG)
@@ -64,7 +63,7 @@ if hasattr(ehss, "register_controller"):
     def pi_array_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
         e1 = y - xd
         u = -(cp[0] * e1 + cp[1] * cs[0])  # C3's law, gains by index
-        um = pm[U_MAX]
+        um = pm[0].u_max
         u = min(max(u, -um), um)
         cs[0] += Ts * e1
         return u, STEP_OK

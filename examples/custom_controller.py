@@ -15,7 +15,6 @@ from pydantic.dataclasses import dataclass
 
 import ehss
 from ehss._params import CONFIG, Positive
-from ehss._plant import A1, KT, PS, U_MAX
 from ehss._registry import STEP_OK
 
 
@@ -40,10 +39,10 @@ class PFeedforward:
 @njit(cache=False, nogil=True)  # defined in __main__: compiled per process (no cache)
 def p_feedforward_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     e1 = y - xd
-    u_ff = xd1 * pm[A1] / (pm[KT] * math.sqrt(0.5 * pm[PS]))
+    u_ff = xd1 * pm[0].A1 / (pm[0].kt * math.sqrt(0.5 * pm[0].Ps))
     diag[0] = u_ff
     u = u_ff - cp[0].kp * e1
-    um = pm[U_MAX]
+    um = pm[0].u_max
     return min(max(u, -um), um), STEP_OK
 
 

@@ -18,7 +18,6 @@ from pydantic.dataclasses import dataclass
 
 import ehss
 from ehss._params import CONFIG, NonNegative, Positive
-from ehss._plant import U_MAX
 from ehss._registry import STEP_OK, unregister_controller
 from ehss._scenario import ScenarioError
 
@@ -48,7 +47,7 @@ def filtered_pd_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, d
     cs[1] += Ts / (p.tau + Ts) * ((e1 - cs[0]) / Ts - cs[1])
     cs[0] = e1
     u = -(p.kp * e1 + p.kd * cs[1])
-    um = pm[U_MAX]
+    um = pm[0].u_max
     diag[0] = cs[1]
     return min(max(u, -um), um), STEP_OK
 

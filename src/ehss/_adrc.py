@@ -49,10 +49,10 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
+from ._jit import kernel
 from ._params import CONFIG, Finite, NonNegative, Positive
 from ._registry import STEP_OK, register_controller
 
@@ -109,14 +109,14 @@ class AdrcController:
                           float(self.model == "hydraulic"))], dtype=ADRC_DTYPE)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def adrc_b0(y: float, pm: npt.NDArray[np.float64]) -> float:
     """b0 = f1/m (11) at position ``y`` (m), u > 0, static pressures of a centred load."""
     P1, P2 = pl.static_pressures(0.0, pm)
-    return pl.force_term_f1(y, P1, P2, True, pm) / pm[pl.M]  # (11)
+    return pl.force_term_f1(y, P1, P2, True, pm) / pm[0].m  # (11)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """One sample of linear ADRC: state feedback on the LESO's estimates, then the LESO."""
     p = cp[0]
@@ -125,8 +125,8 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
         cs[B0] = p.b0 if p.b0 > 0.0 else adrc_b0(p.y_nominal, pm)
         if p.model > 0.5:  # the linear part of the nominal plant at y_nominal, (1), (11)
             V1, V2 = pl.volumes(p.y_nominal, pm)
-            cs[A1N] = pm[pl.BETA_E] * (pm[pl.A1] ** 2 / V1 + pm[pl.A2] ** 2 / V2) / pm[pl.M]
-            cs[A2N] = pm[pl.B] / pm[pl.M]
+            cs[A1N] = pm[0].beta_e * (pm[0].A1 ** 2 / V1 + pm[0].A2 ** 2 / V2) / pm[0].m
+            cs[A2N] = pm[0].B / pm[0].m
         cs[INIT] = 1.0
     wc, wo, b0 = p.wc, p.wo, cs[B0]
     a1, a2 = cs[A1N], cs[A2N]
@@ -135,7 +135,7 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
           + xd3)  # (s + ωc)³ on the tracking error
     known = -a1 * z2 - a2 * z3  # 0 for the chain of integrators
     u = (u0 - z4 - known) / b0
-    um = pm[pl.U_MAX]
+    um = pm[0].u_max
     u = min(max(u, -um), um)
     # LESO, error poles at −ωo: l = (4ωo, 6ωo², 4ωo³, ωo⁴), with the applied u
     e = y - z1
@@ -144,7 +144,7 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     cs[Z3] = z3 + Ts * (z4 + known + b0 * u + 4.0 * wo * wo * wo * e)
     cs[Z4] = z4 + Ts * (wo * wo * wo * wo * e)
     diag[0] = z2
-    diag[1] = pm[pl.M] * z3
+    diag[1] = pm[0].m * z3
     diag[2] = z4
     return u, STEP_OK
 

@@ -39,11 +39,10 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic import model_validator
 from pydantic.dataclasses import dataclass
 
-from . import _plant as pl
+from ._jit import kernel
 from ._params import CONFIG, Finite, NonNegative, Positive
 from ._plant import force_term_f1, force_terms_f2_f3
 from ._registry import STEP_OK, register_controller
@@ -147,7 +146,7 @@ class AdaptiveRobustController:
             self.d2_range[1], float(self.initial == "rest"))], dtype=ARC_DTYPE)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def projected(theta: float, rate: float, lo: float, hi: float, Ts: float) -> float:
     """One Euler step of the discontinuous projection: no rate out of [lo, hi], then clip."""
     if (theta >= hi and rate > 0.0) or (theta <= lo and rate < 0.0):
@@ -155,15 +154,15 @@ def projected(theta: float, rate: float, lo: float, hi: float, Ts: float) -> flo
     return min(max(theta + Ts * rate, lo), hi)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def arc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """One sample of ARC: the law with the current estimates, then the projected adaptation."""
     p = cp[0]
-    m_n, B_n = pm[pl.M], pm[pl.B]
+    m_n, B_n = pm[0].m, pm[0].B
     B_ref = B_n if B_n > 0.0 else 100.0
     m_lo, m_hi = p.m_lo * m_n, p.m_hi * m_n
     B_lo, B_hi = p.B_lo * B_ref, p.B_hi * B_ref
-    x3 = pm[pl.A1] * P1 - pm[pl.A2] * P2  # (9)
+    x3 = pm[0].A1 * P1 - pm[0].A2 * P2  # (9)
     if cs[INIT] == 0.0:
         cs[TH_M] = m_n
         cs[TH_B] = B_n
@@ -205,7 +204,7 @@ def arc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     f2, f3 = force_terms_f2_f3(y, v, P1, P2, pm)  # (11)
     num = f2 + f3 - d2h + alpha2_dot - k3s * z3
     f1 = force_term_f1(y, P1, P2, num >= 0.0, pm)  # (11)
-    um = pm[pl.U_MAX]
+    um = pm[0].u_max
     u = num / f1 if f1 > 0.0 else math.copysign(um, num)
     u = min(max(u, -um), um)
     cs[TH_M], cs[TH_B], cs[TH_D1], cs[TH_D2] = mh_new, Bh_new, d1h_new, d2h_new

@@ -16,9 +16,8 @@ it with C1 isolates what the RISE integrals and the PPF add (docs/controllers.md
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-import numpy as np
 import numpy.typing as npt
 from pydantic.dataclasses import dataclass
 
@@ -68,17 +67,14 @@ class BacksteppingEsoController:
     observer_init: Literal["rest", "zero"] = "rest"
     velocity: Literal["eso", "measured"] = "eso"
 
-    def pack(self) -> npt.NDArray[np.float64]:
-        cp = np.zeros(rc.N_RISE_PARAMS)  # kr1 = kr2 = ks = β1 = β2 = 0: no RISE terms
-        cp[rc.K1], cp[rc.K2], cp[rc.K3] = self.k1, self.k2, self.k3
-        cp[rc.WE1], cp[rc.WE2] = self.we1, self.we2
-        cp[rc.ADOT_METHOD] = rc.ALPHA2_DOT_METHODS.index(self.alpha2_dot)
-        cp[rc.ADOT_TAU], cp[rc.ADOT_WN] = self.alpha2_dot_tau, self.alpha2_dot_wn
-        cp[rc.USE_PPF], cp[rc.USE_ESO] = 0.0, 1.0
-        cp[rc.REST_INIT] = float(self.observer_init == "rest")
-        cp[rc.VEL_SRC], cp[rc.VEL_TAU] = rc.VELOCITY_SOURCES.index(self.velocity), 1.0
-        cp[rc.AW_MODE], cp[rc.AW_GAIN] = 0.0, 1.0
-        return cp
+    def pack(self) -> npt.NDArray[Any]:
+        return rc.pack_rise(  # kr1 = kr2 = ks = β1 = β2 = 0: no RISE terms
+            k1=self.k1, k2=self.k2, k3=self.k3, we1=self.we1, we2=self.we2,
+            alpha2_dot_method=rc.ALPHA2_DOT_METHODS.index(self.alpha2_dot),
+            alpha2_dot_tau=self.alpha2_dot_tau, alpha2_dot_wn=self.alpha2_dot_wn,
+            use_ppf=0, use_eso=1, rest_init=int(self.observer_init == "rest"),
+            velocity_source=rc.VELOCITY_SOURCES.index(self.velocity), velocity_tau=1.0,
+            anti_windup_mode=0, anti_windup_gain=1.0)
 
 
 register_controller(BacksteppingEsoController, rc.rise_family_step, n_state=rc.N_STATE,

@@ -15,14 +15,13 @@ same law; every default is the paper's law.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 from pydantic import model_validator
 from pydantic.dataclasses import dataclass
 
-from . import _plant as pl
 from ._jit import kernel
 from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._params import CONFIG, NonNegative, Positive
@@ -46,11 +45,33 @@ VELOCITY_SOURCES = ("eso", "measured", "filtered_difference")
 ANTI_WINDUP = ("off", "clamp", "back_calculation")
 AntiWindup = Literal["off", "clamp", "back_calculation"]
 
-# packed parameters of the RISE family
-(K1, K2, K3, KR1, KR2, KS, BETA1, BETA2, WE1, WE2, TU, TL, KMU, MU0, MUINF,
- ADOT_METHOD, ADOT_TAU, ADOT_WN, USE_PPF, USE_ESO, REST_INIT, VEL_SRC, VEL_TAU, ESO1_PRINTED,
- AW_MODE, AW_GAIN) = range(26)
-N_RISE_PARAMS = 26
+#: the packed parameters of the RISE family, read by name in the kernels (``cp[0].k1``): one
+#: numpy structured record.  Gains in the units of the configs' fields; the PPF fields are 0
+#: without PPF; ``alpha2_dot_method``, ``velocity_source`` and ``anti_windup_mode`` index
+#: ALPHA2_DOT_METHODS, VELOCITY_SOURCES and ANTI_WINDUP; ``use_ppf``, ``use_eso``,
+#: ``rest_init`` (observers started at rest) and ``eso1_printed`` are 0 or 1.
+RISE_DTYPE = np.dtype([
+    ("k1", np.float64), ("k2", np.float64), ("k3", np.float64), ("kr1", np.float64),
+    ("kr2", np.float64), ("ks", np.float64), ("beta1", np.float64), ("beta2", np.float64),
+    ("we1", np.float64), ("we2", np.float64), ("theta_upper", np.float64),
+    ("theta_lower", np.float64), ("k_mu", np.float64), ("mu0", np.float64),
+    ("mu_inf", np.float64), ("alpha2_dot_method", np.int64), ("alpha2_dot_tau", np.float64),
+    ("alpha2_dot_wn", np.float64), ("use_ppf", np.int64), ("use_eso", np.int64),
+    ("rest_init", np.int64), ("velocity_source", np.int64), ("velocity_tau", np.float64),
+    ("eso1_printed", np.int64), ("anti_windup_mode", np.int64),
+    ("anti_windup_gain", np.float64),
+], align=True)
+
+
+def pack_rise(**fields: float) -> npt.NDArray[Any]:
+    """A one-element record array of :data:`RISE_DTYPE`; fields not given are 0.
+
+    A record array: ``cp[0].k1`` compiled, and in plain Python under NUMBA_DISABLE_JIT=1.
+    """
+    r = np.zeros(1, dtype=RISE_DTYPE)
+    for name, value in fields.items():
+        r[name] = value  # an unknown name raises ValueError
+    return r.view(np.recarray)
 
 # controller state of the RISE family
 XH1, XH2, XHE1, XH3, XHE2, I1, I2, APREV, ADF, CFA, CFAD, INIT, VF, YPREV = range(14)
@@ -92,23 +113,20 @@ class _RiseGains:
 
     def _pack_rise(self, use_ppf: bool, use_eso: bool, we1: float, we2: float,
                    ppf: PrescribedPerformance | None, velocity: str, velocity_tau: float,
-                   rest: bool, eso1_printed: bool) -> npt.NDArray[np.float64]:
-        cp = np.zeros(N_RISE_PARAMS)
-        cp[K1], cp[K2], cp[K3] = self.k1, self.k2, self.k3
-        cp[KR1], cp[KR2], cp[KS] = self.kr1, self.kr2, self.ks
-        cp[BETA1], cp[BETA2] = self.beta1, self.beta2
-        cp[WE1], cp[WE2] = we1, we2
-        if ppf is not None:
-            cp[TU], cp[TL], cp[KMU] = ppf.theta_upper, ppf.theta_lower, ppf.k_mu
-            cp[MU0], cp[MUINF] = ppf.mu0, ppf.mu_inf
-        cp[ADOT_METHOD] = ALPHA2_DOT_METHODS.index(self.alpha2_dot)
-        cp[ADOT_TAU], cp[ADOT_WN] = self.alpha2_dot_tau, self.alpha2_dot_wn
-        cp[USE_PPF], cp[USE_ESO] = float(use_ppf), float(use_eso)
-        cp[REST_INIT] = float(rest)
-        cp[VEL_SRC], cp[VEL_TAU] = VELOCITY_SOURCES.index(velocity), velocity_tau
-        cp[ESO1_PRINTED] = float(eso1_printed)
-        cp[AW_MODE], cp[AW_GAIN] = ANTI_WINDUP.index(self.anti_windup), self.anti_windup_gain
-        return cp
+                   rest: bool, eso1_printed: bool) -> npt.NDArray[Any]:
+        theta = (ppf.theta_upper, ppf.theta_lower, ppf.k_mu, ppf.mu0, ppf.mu_inf) if ppf \
+            else (0.0, 0.0, 0.0, 0.0, 0.0)
+        return pack_rise(
+            k1=self.k1, k2=self.k2, k3=self.k3, kr1=self.kr1, kr2=self.kr2, ks=self.ks,
+            beta1=self.beta1, beta2=self.beta2, we1=we1, we2=we2,
+            theta_upper=theta[0], theta_lower=theta[1], k_mu=theta[2], mu0=theta[3],
+            mu_inf=theta[4], alpha2_dot_method=ALPHA2_DOT_METHODS.index(self.alpha2_dot),
+            alpha2_dot_tau=self.alpha2_dot_tau, alpha2_dot_wn=self.alpha2_dot_wn,
+            use_ppf=int(use_ppf), use_eso=int(use_eso), rest_init=int(rest),
+            velocity_source=VELOCITY_SOURCES.index(velocity), velocity_tau=velocity_tau,
+            eso1_printed=int(eso1_printed),
+            anti_windup_mode=ANTI_WINDUP.index(self.anti_windup),
+            anti_windup_gain=self.anti_windup_gain)
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -192,7 +210,7 @@ class PpfDesoRiseController(_RiseGains):
             mu0=self.mu0, mu_inf=self.mu_inf,
         )
 
-    def pack(self) -> npt.NDArray[np.float64]:
+    def pack(self) -> npt.NDArray[Any]:
         return self._pack_rise(
             self.ppf, self.desos, self.we1, self.we2, self.funnel, self.velocity, 1.0,
             self.observer_init == "rest", self.eso1_gains == "printed")
@@ -240,7 +258,7 @@ class RiseController(_RiseGains):
     velocity_tau: Positive = 1.0e-3
     integral_init: Literal["zero", "rest"] = "zero"
 
-    def pack(self) -> npt.NDArray[np.float64]:
+    def pack(self) -> npt.NDArray[Any]:
         return self._pack_rise(
             False, False, 1.0, 1.0, None, self.velocity, self.velocity_tau,
             self.integral_init == "rest", False)
@@ -263,12 +281,12 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
     α2s2 and ``h`` ħ of (22); ``ok`` is False when e1 is on the funnel's edge (the rest is
     then 0).
     """
-    k1, k2 = cp[K1], cp[K2]
-    krs = cp[KR1] + cp[KS]
+    k1, k2 = cp[0].k1, cp[0].k2
+    krs = cp[0].kr1 + cp[0].ks
     if use_ppf:
-        mu, mud, mudd, muddd = mu_derivatives(t, cp[MU0], cp[MUINF], cp[KMU])  # (14)
+        mu, mud, mudd, muddd = mu_derivatives(t, cp[0].mu0, cp[0].mu_inf, cp[0].k_mu)  # (14)
         ok, zeta, z1, z1d, z1dd, h, hd, hdd, Phi, Phid = transform(
-            e1, e1d, e1dd, mu, mud, mudd, muddd, cp[TU], cp[TL])  # (18)–(22)
+            e1, e1d, e1dd, mu, mud, mudd, muddd, cp[0].theta_upper, cp[0].theta_lower)  # (18)–(22)
         if not ok:
             return False, zeta, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     else:  # C2: z1 = e1, ħ = 1, the μ terms vanish
@@ -283,7 +301,7 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
     a2a = Fn - E - m * h * xe1  # (38)
     a2s1 = -krs * z2  # (38)
     a2s2 = I1  # (38), integral state
-    dI1 = -(krs * k2 * z2 + cp[BETA1] * _sign(z2))  # integrand of α2s2, (38)
+    dI1 = -(krs * k2 * z2 + cp[0].beta1 * _sign(z2))  # integrand of α2s2, (38)
     num = a2a + a2s1 + a2s2
     alpha2 = num / h  # (38)
     numd = Fnd - Ed - m * (hd * xe1 + h * xe1d) - krs * z2d + dI1
@@ -294,32 +312,32 @@ def alpha2_law(cp, m, B, t, e1, e1d, e1dd, vel, acc, xe1, xe1d, xd2, xd3, I1, us
 @kernel
 def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     """One sample of the RISE backstepping law (34)–(43), with PPF and DESOs when enabled."""
-    use_ppf = cp[USE_PPF] > 0.5
-    use_eso = cp[USE_ESO] > 0.5
-    vsrc = int(cp[VEL_SRC])
-    k3, kr2 = cp[K3], cp[KR2]
-    m, B = pm[pl.M], pm[pl.B]
-    x3 = pm[pl.A1] * P1 - pm[pl.A2] * P2  # (9), measured
+    use_ppf = cp[0].use_ppf != 0
+    use_eso = cp[0].use_eso != 0
+    vsrc = cp[0].velocity_source
+    k3, kr2 = cp[0].k3, cp[0].kr2
+    m, B = pm[0].m, pm[0].B
+    x3 = pm[0].A1 * P1 - pm[0].A2 * P2  # (9), measured
     first = cs[INIT] == 0.0
     if first:
         cs[XH1] = y
         cs[XH3] = x3
         cs[YPREV] = y
         cs[VF] = 0.0
-        if use_eso and cp[REST_INIT] > 0.5:  # plant at rest: ẍ1 = 0, so Δ1/m = −(x3 − B·0)/m
+        if use_eso and cp[0].rest_init != 0:  # plant at rest: ẍ1 = 0, so Δ1/m = −(x3 − B·0)/m
             cs[XHE1] = -x3 / m
-    we1, we2 = cp[WE1], cp[WE2]
+    we1, we2 = cp[0].we1, cp[0].we2
     xh2 = cs[XH2]  # ESO 1's velocity estimate at this sample
     if use_eso:
         xhe1, xhe2 = cs[XHE1], cs[XHE2]
         if vsrc == 1:  # the plant's x2 in B·x2 of (26) and in the law, as printed
-            l1, l2, l3 = eso1_gains(we1, 0.0, cp[ESO1_PRINTED] > 0.5)
+            l1, l2, l3 = eso1_gains(we1, 0.0, cp[0].eso1_printed != 0)
             dxh1, dxh2, dxhe1 = eso1_rhs(y, x3, cs[XH1], xh2, xhe1, v, l1, l2, l3,
                                          m, B)  # (26)
             vel = v
             acc = (x3 - B * v) / m + xhe1  # (10) with the estimated disturbance
         else:  # x̂2 replaces x2 everywhere in C1
-            l1, l2, l3 = eso1_gains(we1, B / m, cp[ESO1_PRINTED] > 0.5)
+            l1, l2, l3 = eso1_gains(we1, B / m, cp[0].eso1_printed != 0)
             dxh1, dxh2, dxhe1 = eso1_rhs(y, x3, cs[XH1], xh2, xhe1, xh2, l1, l2, l3,
                                          m, B)  # (26)
             vel = xh2
@@ -330,7 +348,7 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
         dxh1, dxh2, dxhe1 = 0.0, 0.0, 0.0
         if vsrc == 2:  # first-order filtered backward difference of y
             raw = (y - cs[YPREV]) / Ts
-            step = Ts / (cp[VEL_TAU] + Ts) * (raw - cs[VF])
+            step = Ts / (cp[0].velocity_tau + Ts) * (raw - cs[VF])
             cs[VF] += step
             vel = cs[VF]
             acc = step / Ts  # the filter's rate: the acceleration of the velocity in use
@@ -346,12 +364,12 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
         cp, m, B, t, e1, e1d, e1dd, vel, acc, xhe1, xe1d, xd2, xd3, cs[I1], use_ppf)
     if not ok:
         return 0.0, STEP_FUNNEL
-    if first and not use_eso and cp[REST_INIT] > 0.5:
+    if first and not use_eso and cp[0].rest_init != 0:
         # the same initial knowledge in the integral: α2 carries x3(0), as −m ħ x̂e1(0)/ħ does
         cs[I1] = h * x3
         alpha2 += x3
     # α̇2 of (42)
-    method = int(cp[ADOT_METHOD])
+    method = cp[0].alpha2_dot_method
     if first:
         cs[APREV] = alpha2
         cs[CFA] = alpha2
@@ -361,11 +379,11 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
         alpha2d = alpha2d_an
     elif method == 1:  # first-order filtered backward difference
         raw = (alpha2 - cs[APREV]) / Ts
-        cs[ADF] += Ts / (cp[ADOT_TAU] + Ts) * (raw - cs[ADF])
+        cs[ADF] += Ts / (cp[0].alpha2_dot_tau + Ts) * (raw - cs[ADF])
         alpha2d = cs[ADF]
     elif method == 2:  # critically damped second-order command filter
         alpha2d = cs[CFAD]
-        wn = cp[ADOT_WN]
+        wn = cp[0].alpha2_dot_wn
         cs[CFAD] += Ts * (wn * wn * (alpha2 - cs[CFA]) - 2.0 * wn * cs[CFAD])
         cs[CFA] += Ts * cs[CFAD]
     else:
@@ -379,14 +397,14 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
     num_u = ua + us1 + us2
     # f1 > 0 for either sign of u, so sign(u) = sign(num_u): R1, R2 from that sign
     f1 = force_term_f1(y, P1, P2, num_u >= 0.0, pm)  # (11)
-    um = pm[pl.U_MAX]
+    um = pm[0].u_max
     if f1 > 0.0:
         u = num_u / f1  # (42)
     else:
         u = um * _sign(num_u)
     u = min(max(u, -um), um)
-    dI2 = -(kr2 * k3 * z3 + cp[BETA2] * _sign(z3))  # integrand of us2, (42)
-    aw = int(cp[AW_MODE])
+    dI2 = -(kr2 * k3 * z3 + cp[0].beta2 * _sign(z3))  # integrand of us2, (42)
+    aw = cp[0].anti_windup_mode
     if aw == 1 and abs(u) >= um:  # clamp: no integration further into the limit
         if dI1 * u > 0.0:
             dI1 = 0.0
@@ -394,8 +412,8 @@ def rise_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, Ts, diag):
             dI2 = 0.0
     elif aw == 2:  # back-calculation with the force rate the valve did not deliver
         excess = f1 * u - num_u
-        dI2 += cp[AW_GAIN] * excess
-        dI1 += cp[AW_GAIN] * excess / (k3 + kr2)
+        dI2 += cp[0].anti_windup_gain * excess
+        dI1 += cp[0].anti_windup_gain * excess / (k3 + kr2)
     # advance the controller's state by one period, with the applied (saturated) u
     if use_eso:
         dxh3, dxhe2 = eso2_rhs(x3, f1 * u, f2, f3, cs[XH3], xhe2, we2)  # (27)

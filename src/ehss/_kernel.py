@@ -137,8 +137,8 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
     exit_t = math.nan
     margin_min = math.inf
     n_plant = 0.0
-    um = pt[pl.U_MAX]
-    p_lo, p_hi = pt[pl.PR], pt[pl.PS]
+    um = pt[0].u_max
+    p_lo, p_hi = pt[0].Pr, pt[0].Ps
     effects = False
     delay = 0
     p_cav = -math.inf
@@ -254,7 +254,7 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
             log[4, c] = u
             log[5, c] = P1
             log[6, c] = P2
-            log[7, c] = pt[pl.A1] * P1 - pt[pl.A2] * P2
+            log[7, c] = pt[0].A1 * P1 - pt[0].A2 * P2
             log[8, c] = v
             log[9, c] = scale1 * dist[0, jd]
             log[10, c] = scale2 * dist[1, jd]

@@ -14,7 +14,6 @@ import numpy.typing as npt
 from pydantic import field_validator
 from pydantic.dataclasses import dataclass
 
-from . import _plant as pl
 from ._expressions import Expression, ExpressionError, parse_expression
 from ._jit import kernel
 from ._params import CONFIG
@@ -61,7 +60,7 @@ class OpenLoopInput:
 @kernel
 def open_loop_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """The prescribed input, saturated at ±u_max."""
-    um = pm[pl.U_MAX]
+    um = pm[0].u_max
     return min(max(u_ol, -um), um), STEP_OK
 
 

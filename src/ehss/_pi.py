@@ -12,7 +12,6 @@ import numpy as np
 import numpy.typing as npt
 from pydantic.dataclasses import dataclass
 
-from . import _plant as pl
 from ._jit import kernel
 from ._params import CONFIG, NonNegative
 from ._registry import STEP_OK, register_controller
@@ -50,7 +49,7 @@ def pi_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     p = cp[0]
     e1 = y - xd
     u = -(p.kp * e1 + p.ki * cs[0])
-    um = pm[pl.U_MAX]
+    um = pm[0].u_max
     u = min(max(u, -um), um)
     cs[0] += Ts * e1
     return u, STEP_OK

@@ -25,10 +25,10 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
+from ._jit import kernel
 from ._params import CONFIG, NonNegative, Positive
 from ._registry import STEP_OK, register_controller
 
@@ -94,25 +94,25 @@ class PidFeedforwardController:
                           float(self.feedforward_pressure == "nominal"))], dtype=PID_DTYPE)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def velocity_feedforward(xd1: float, P1: float, P2: float, pm: npt.NDArray[np.float64]) -> float:
     """u (V) whose steady flow (7), (8) moves the piston at ``xd1`` (m/s) at pressures P1, P2."""
     if xd1 >= 0.0:  # chamber 1 fed from Ps: Q1 = kt·√(Ps − P1)·u = A1·ẋ
-        dp = pm[pl.PS] - P1
-        area = pm[pl.A1]
+        dp = pm[0].Ps - P1
+        area = pm[0].A1
     else:  # chamber 2 fed from Ps: Q2 = kt·√(Ps − P2)·u = A2·ẋ
-        dp = pm[pl.PS] - P2
-        area = pm[pl.A2]
-    dp = max(dp, 1e-3 * (pm[pl.PS] - pm[pl.PR]))  # a fed chamber near Ps: cap the inverse
-    return area * xd1 / (pm[pl.KT] * math.sqrt(dp))  # (7), (8) inverted
+        dp = pm[0].Ps - P2
+        area = pm[0].A2
+    dp = max(dp, 1e-3 * (pm[0].Ps - pm[0].Pr))  # a fed chamber near Ps: cap the inverse
+    return area * xd1 / (pm[0].kt * math.sqrt(dp))  # (7), (8) inverted
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def pid_ff_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """One sample of PID + feed-forward + dynamic pressure feedback."""
     p = cp[0]
     e1 = y - xd
-    x3 = pm[pl.A1] * P1 - pm[pl.A2] * P2  # (9)
+    x3 = pm[0].A1 * P1 - pm[0].A2 * P2  # (9)
     if cs[INIT] == 0.0:
         cs[EPREV] = e1
         cs[FLP] = x3
@@ -131,7 +131,7 @@ def pid_ff_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
         else:
             u_ff = velocity_feedforward(xd1, P1, P2, pm)
     uc = u_ff - p.kp * e1 - cs[INTEGRAL] - cs[DERIV] - p.kf * f_hp
-    um = pm[pl.U_MAX]
+    um = pm[0].u_max
     u = min(max(uc, -um), um)
     cs[INTEGRAL] += Ts * (p.ki * e1 + (uc - u) / p.Tt)  # back-calculation
     diag[0] = u_ff

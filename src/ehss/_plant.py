@@ -7,6 +7,7 @@ equation); :class:`PlantParameters` is the frozen, validated parameter object th
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -18,9 +19,10 @@ from ._params import CONFIG, NonNegative, Positive
 
 __all__ = ["PlantParameters"]
 
-# Index of each parameter in the packed float64 array the kernels read (order of the fields).
-M, A1, A2, B, BETA_E, V01, V02, KT, CT, PS, PR, U_MAX = range(12)
-N_PLANT_PARAMS = 12
+#: the packed parameters, read by name in the kernels (``p[0].A1``): one numpy structured
+#: record per plant, its fields those of :class:`PlantParameters` (SI units)
+PLANT_DTYPE = np.dtype([(name, np.float64) for name in (
+    "m", "A1", "A2", "B", "beta_e", "V01", "V02", "kt", "Ct", "Ps", "Pr", "u_max")], align=True)
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -74,13 +76,13 @@ class PlantParameters:
             raise ValueError(f"Ps must exceed Pr (got Ps={self.Ps:g} Pa, Pr={self.Pr:g} Pa)")
         return self
 
-    def pack(self) -> npt.NDArray[np.float64]:
-        """The parameters as the float64 array read by the kernels (field order)."""
-        return np.array(
-            [self.m, self.A1, self.A2, self.B, self.beta_e, self.V01, self.V02, self.kt,
-             self.Ct, self.Ps, self.Pr, self.u_max],
-            dtype=np.float64,
-        )
+    def pack(self) -> npt.NDArray[Any]:
+        """The parameters as the one-element record array of :data:`PLANT_DTYPE` the kernels
+        read by name (``p[0].A1``, compiled and in plain Python under NUMBA_DISABLE_JIT=1)."""
+        r = np.zeros(1, dtype=PLANT_DTYPE)
+        for name in PLANT_DTYPE.names or ():
+            r[name] = getattr(self, name)
+        return r.view(np.recarray)
 
     def volumes(self, y: float) -> tuple[float, float]:
         """Chamber volumes ``(V1, V2)`` in m³ at position ``y`` (m), equation (3)."""
@@ -122,55 +124,55 @@ class PlantParameters:
 
 
 @kernel
-def volumes(y: float, p: npt.NDArray[np.float64]) -> tuple[float, float]:
-    V1 = p[V01] + p[A1] * y  # (3)
-    V2 = p[V02] - p[A2] * y  # (3)
+def volumes(y: float, p: npt.NDArray[Any]) -> tuple[float, float]:
+    V1 = p[0].V01 + p[0].A1 * y  # (3)
+    V2 = p[0].V02 - p[0].A2 * y  # (3)
     return V1, V2
 
 
 @kernel
-def static_pressures(delta1: float, p: npt.NDArray[np.float64]) -> tuple[float, float]:
-    s = p[PS] + p[PR]
-    P1 = (p[A2] * s - delta1) / (p[A1] + p[A2])  # A1 P1 − A2 P2 + Δ1 = 0, P1 + P2 = Ps + Pr
+def static_pressures(delta1: float, p: npt.NDArray[Any]) -> tuple[float, float]:
+    s = p[0].Ps + p[0].Pr
+    P1 = (p[0].A2 * s - delta1) / (p[0].A1 + p[0].A2)  # A1 P1 − A2 P2 + Δ1 = 0, P1 + P2 = Ps + Pr
     return P1, s - P1
 
 
 @kernel
-def valve_roots(u_positive: bool, P1: float, P2: float, p: npt.NDArray[np.float64]):
+def valve_roots(u_positive: bool, P1: float, P2: float, p: npt.NDArray[Any]):
     """R1, R2 of (8) for the sign of ``u``; square-root arguments clamped at 0."""
     if u_positive:  # s(u) = 1, (6)
-        R1 = math.sqrt(max(p[PS] - P1, 0.0))
-        R2 = math.sqrt(max(P2 - p[PR], 0.0))
+        R1 = math.sqrt(max(p[0].Ps - P1, 0.0))
+        R2 = math.sqrt(max(P2 - p[0].Pr, 0.0))
     else:
-        R1 = math.sqrt(max(P1 - p[PR], 0.0))
-        R2 = math.sqrt(max(p[PS] - P2, 0.0))
+        R1 = math.sqrt(max(P1 - p[0].Pr, 0.0))
+        R2 = math.sqrt(max(p[0].Ps - P2, 0.0))
     return R1, R2
 
 
 @kernel
 def force_term_f1(y: float, P1: float, P2: float, u_positive: bool,
-                  p: npt.NDArray[np.float64]) -> float:
+                  p: npt.NDArray[Any]) -> float:
     """f1 of (11), the input gain of ẋ3 (N/(s·V)), for the sign of ``u``."""
     V1, V2 = volumes(y, p)
     R1, R2 = valve_roots(u_positive, P1, P2, p)
-    return p[BETA_E] * p[KT] * (p[A1] * R1 / V1 + p[A2] * R2 / V2)  # (11)
+    return p[0].beta_e * p[0].kt * (p[0].A1 * R1 / V1 + p[0].A2 * R2 / V2)  # (11)
 
 
 @kernel
 def force_terms_f2_f3(y: float, x2: float, P1: float, P2: float,
-                      p: npt.NDArray[np.float64]) -> tuple[float, float]:
+                      p: npt.NDArray[Any]) -> tuple[float, float]:
     """f2 and f3 of (11) (N/s) at position ``y``, velocity ``x2`` and the pressures."""
     V1, V2 = volumes(y, p)
-    be = p[BETA_E]
-    f2 = be * (p[A1] ** 2 / V1 + p[A2] ** 2 / V2) * x2  # (11)
-    f3 = be * p[CT] * (p[A1] / V1 + p[A2] / V2) * (P1 - P2)  # (11)
+    be = p[0].beta_e
+    f2 = be * (p[0].A1 ** 2 / V1 + p[0].A2 ** 2 / V2) * x2  # (11)
+    f3 = be * p[0].Ct * (p[0].A1 / V1 + p[0].A2 / V2) * (P1 - P2)  # (11)
     return f2, f3
 
 
 @kernel  # the paper's plant_rhs stays one function
 def hydraulics_rhs(
     y: float, v: float, P1: float, P2: float, xv: float, force: float, delta2: float,
-    p: npt.NDArray[np.float64],
+    p: npt.NDArray[Any],
 ) -> tuple[float, float, float, float]:
     """Time derivatives of ``(y, v, P1, P2)``: equations (1), (2), (7), (8), (12).
 
@@ -185,25 +187,25 @@ def hydraulics_rhs(
     """
     V1, V2 = volumes(y, p)
     R1, R2 = valve_roots(xv >= 0.0, P1, P2, p)
-    Q1 = p[KT] * R1 * xv  # (7)
-    Q2 = p[KT] * R2 * xv  # (7)
-    leak = p[CT] * (P1 - P2)  # Ct·PL
-    dv = (p[A1] * P1 - p[A2] * P2 - p[B] * v + force) / p[M]  # (1), force = Δ1 (+ rig)
+    Q1 = p[0].kt * R1 * xv  # (7)
+    Q2 = p[0].kt * R2 * xv  # (7)
+    leak = p[0].Ct * (P1 - P2)  # Ct·PL
+    dv = (p[0].A1 * P1 - p[0].A2 * P2 - p[0].B * v + force) / p[0].m  # (1), force = Δ1 (+ rig)
     # (2) with d1 = Δ2 V1/(2 βe A1), d2 = −Δ2 V2/(2 βe A2), so that
     # βe d1/V1 = Δ2/(2 A1) and βe d2/V2 = −Δ2/(2 A2)
-    dP1 = p[BETA_E] / V1 * (Q1 - p[A1] * v - leak) + delta2 / (2.0 * p[A1])  # (2)
-    dP2 = p[BETA_E] / V2 * (-Q2 + p[A2] * v + leak) - delta2 / (2.0 * p[A2])  # (2)
+    dP1 = p[0].beta_e / V1 * (Q1 - p[0].A1 * v - leak) + delta2 / (2.0 * p[0].A1)  # (2)
+    dP2 = p[0].beta_e / V2 * (-Q2 + p[0].A2 * v + leak) - delta2 / (2.0 * p[0].A2)  # (2)
     return v, dv, dP1, dP2
 
 
 @kernel
 def plant_rhs(
     y: float, v: float, P1: float, P2: float, u: float, delta1: float, delta2: float,
-    p: npt.NDArray[np.float64],
+    p: npt.NDArray[Any],
 ) -> tuple[float, float, float, float]:
     """Time derivatives of the paper's ideal plant (:func:`hydraulics_rhs` with xv = u, no
     extra force); ``u`` is clipped to ±u_max (valve saturation)."""
-    um = p[U_MAX]
+    um = p[0].u_max
     u = min(max(u, -um), um)
     return hydraulics_rhs(y, v, P1, P2, u, delta1, delta2, p)
 
@@ -212,7 +214,7 @@ def plant_rhs(
 def rk4_step(
     y: float, v: float, P1: float, P2: float, u: float, h: float,
     d1a: float, d2a: float, d1m: float, d2m: float, d1b: float, d2b: float,
-    p: npt.NDArray[np.float64],
+    p: npt.NDArray[Any],
 ) -> tuple[float, float, float, float]:
     """One classical Runge–Kutta step of length ``h`` (s) with the input held (ZOH).
 

@@ -35,7 +35,6 @@ import numpy.typing as npt
 from pydantic import Field, Strict, model_validator
 from pydantic.dataclasses import dataclass
 
-from . import _plant as pl
 from ._jit import kernel
 from ._params import CONFIG, Finite, NonNegative, Positive
 from ._plant import hydraulics_rhs
@@ -336,7 +335,7 @@ def spool_flow_input(xv, ui, r, u_max):
 def rig_rhs(y, v, P1, P2, xv, xvd, z, ui, d1, d2, p, r):
     """Derivatives of the true plant's state ``(y, v, P1, P2, xv, ẋv, z)`` for the spool input
     ``ui`` (V, from :func:`valve_input`)."""
-    um = p[pl.U_MAX]
+    um = p[0].u_max
     model = r.valve_model
     if model == 1:
         dxv = (ui - xv) / r.tau

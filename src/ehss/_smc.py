@@ -29,10 +29,9 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from pydantic.dataclasses import dataclass
 
-from . import _plant as pl
+from ._jit import kernel
 from ._params import CONFIG, Positive
 from ._plant import force_term_f1, force_terms_f2_f3
 from ._registry import STEP_OK, register_controller
@@ -72,12 +71,12 @@ class SlidingModeController:
         return np.array([(self.lam, self.K, self.phi)], dtype=SMC_DTYPE)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def smc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     """One sample of the boundary-layer SMC; ∫e by forward Euler, conditional integration."""
     p = cp[0]
-    lam, m, B = p.lam, pm[pl.M], pm[pl.B]
-    x3 = pm[pl.A1] * P1 - pm[pl.A2] * P2  # (9)
+    lam, m, B = p.lam, pm[0].m, pm[0].B
+    x3 = pm[0].A1 * P1 - pm[0].A2 * P2  # (9)
     acc = (x3 - B * v) / m  # (1) without Δ1
     e = y - xd
     ed = v - xd1
@@ -88,7 +87,7 @@ def smc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     num = f2 + f3 + B * acc + m * (xd3 - 3.0 * lam * edd - 3.0 * lam * lam * ed
                                    - lam * lam * lam * e - p.K * sat)
     f1 = force_term_f1(y, P1, P2, num >= 0.0, pm)  # (11), f1 > 0 for either sign of u
-    um = pm[pl.U_MAX]
+    um = pm[0].u_max
     u = num / f1 if f1 > 0.0 else math.copysign(um, num)
     u = min(max(u, -um), um)
     # ∂u/∂∫e < 0: integrating e pushes u further into the limit when e·u < 0
