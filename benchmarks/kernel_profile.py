@@ -405,14 +405,15 @@ def stages_and_fastmath(sc: Any, inputs: Any, n: int, Ts: float, h: float, x0: A
 
     def kernel(mod: Any, log: bool) -> tuple[Any, np.ndarray, np.ndarray]:
         csx = np.zeros(C.N_STATE)
-        met = np.zeros(kn.N_METRICS)
+        run_state, met = kn.new_run(x0)
         n_log = n // sc.simulation.log_every + 1 if log else 0
         logbuf = np.empty((kn.N_LOG_BASE + C.N_DIAG, n_log))
         funnel = np.vstack(f.bounds(inputs.t_samples))
-        st = mod.closed_loop(cp, csx, pt, pm, x0, inputs.ref, np.zeros(n + 1), inputs.dist,
-                             sc.disturbance.delta1_scale, sc.disturbance.delta2_scale, Ts, h,
-                             n, 1, funnel, np.array(kn.T_WINDOWS), sc.simulation.log_every,
-                             logbuf, np.zeros(C.N_DIAG), met, None, np.zeros((4, 0)),
+        st = mod.closed_loop(cp, csx, pt, pm, run_state, inputs.ref, np.zeros(n + 1),
+                             inputs.dist, sc.disturbance.delta1_scale,
+                             sc.disturbance.delta2_scale, Ts, h, n, 1, 0, n + 1, 0, funnel,
+                             np.array(kn.T_WINDOWS), sc.simulation.log_every, logbuf, 0,
+                             np.zeros(C.N_DIAG), met, None, np.zeros((4, 0)), np.zeros(1),
                              np.zeros(1))
         return st, met, logbuf
 

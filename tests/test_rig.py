@@ -267,11 +267,12 @@ def _run_kernel_open_loop(sc, u_samples):
     s = sc.simulation
     n = s.n_control
     log = np.empty((kn.N_LOG_BASE, n + 1))
+    st, met = kn.new_run(sc.initial_state())
     compiled(open_loop_step).closed_loop(
-        sc.controllers["OL"].pack(), np.zeros(1), sc.plant.pack(), sc.plant.pack(),
-        np.array(sc.initial_state()), inputs.ref, u_samples, inputs.dist, 1.0, 1.0,
-        s.control_period, s.plant_step, n, s.n_sub, np.empty((2, 0)), np.array([1.0]), 1, log,
-        np.zeros(0), np.zeros(kn.N_METRICS), None, np.zeros((4, 0)), np.zeros(1), np.zeros(1))
+        sc.controllers["OL"].pack(), np.zeros(1), sc.plant.pack(), sc.plant.pack(), st,
+        inputs.ref, u_samples, inputs.dist, 1.0, 1.0, s.control_period, s.plant_step, n,
+        s.n_sub, 0, n + 1, 0, np.empty((2, 0)), np.array([1.0]), 1, log, 0, np.zeros(0), met,
+        None, np.zeros((4, 0)), np.zeros(1), np.zeros(1))
     return {c: log[i] for i, c in enumerate(kn.LOG_BASE)}
 
 

@@ -229,7 +229,7 @@ def _simulate_overhead(sc: Scenario, repeats: int) -> dict[str, Any]:
                 t0 = time.perf_counter()
                 sm.simulate(sc, "C1")
                 totals.append(time.perf_counter() - t0)
-                ratios.append(totals[-1] / inner[0])
+                ratios.append(totals[-1] / sum(inner))
             out[mode] = (statistics.median(ratios), statistics.median(totals))
     finally:
         sm.compiled = real  # type: ignore[assignment]

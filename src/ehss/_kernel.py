@@ -14,6 +14,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from . import _plant as pl
 from . import _rig as rg
 from ._faults import FAULT_P1_RANGE, FAULT_V_NONFINITE, FAULT_Y_RANGE, measurement_fault
@@ -58,10 +61,56 @@ N_WINDOW_FIELDS = 6
 N_METRICS = N_BASE_METRICS + N_WINDOW_FIELDS * len(T_WINDOWS)
 
 
-def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
-                       n_sub, funnel_grid, t_after, log_every, log, diag, met, rig, noise,
-                       ubuf, done):  # pragma: no cover - compiled per controller by ehss._loops
-    """Run the sampled-data loop from t = 0 to n_ctrl·Ts.
+#: what a run carries from one chunk of samples to the next (besides the metric accumulators
+#: ``met``, the controller's state ``cs`` and the delay buffer ``ubuf``), read by name in the
+#: loop (``st[0].y``): the true plant's state, the input of the previous sample, the run's
+#: status and where it ended, and the count of logged samples
+LOOP_DTYPE = np.dtype([
+    ("y", np.float64), ("v", np.float64), ("P1", np.float64), ("P2", np.float64),
+    ("xv", np.float64), ("xvd", np.float64), ("zf", np.float64), ("u_prev", np.float64),
+    ("status", np.int64), ("k_end", np.int64), ("t_event", np.float64),
+    ("value_event", np.float64), ("n_logged", np.int64),
+])
+
+
+def new_run(x0: npt.ArrayLike) -> tuple[npt.NDArray[np.void], npt.NDArray[np.float64]]:
+    """The carried state and the metric accumulators of a run at t = 0.
+
+    Parameters
+    ----------
+    x0 : array_like
+        Initial ``(y, v, P1, P2)`` of the true plant, m, m/s, Pa, Pa.
+
+    Returns
+    -------
+    st : ndarray of :data:`LOOP_DTYPE`, shape (1,)
+        Spool, bristle and previous input 0, status ``STATUS_OK``, ``k_end`` −1, no event,
+        nothing logged.
+    met : ndarray, shape (N_METRICS,)
+        Zeros, but the first funnel exit time NaN and the minimum funnel margin +inf.
+    """
+    st = np.zeros(1, LOOP_DTYPE)
+    y, v, P1, P2 = (float(x) for x in np.asarray(x0, dtype=np.float64))
+    st[0]["y"], st[0]["v"], st[0]["P1"], st[0]["P2"] = y, v, P1, P2
+    st[0]["status"], st[0]["k_end"] = STATUS_OK, -1
+    st[0]["t_event"] = st[0]["value_event"] = math.nan
+    met = np.zeros(N_METRICS)
+    met[MT_EXIT_T] = math.nan
+    met[MT_MARGIN] = math.inf
+    return st, met
+
+
+def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
+                       n_sub, k0, k1, i0, funnel_grid, t_after, log_every, log, log_off, diag,
+                       met, rig, noise, ubuf, done):  # pragma: no cover - compiled by ehss._loops
+    """Advance a run over the samples k0 ≤ k < k1 of 0 … n_ctrl (t = k·Ts), resumably.
+
+    Everything a run carries over is read from ``st``, ``met``, ``cs`` and ``ubuf`` at the
+    start and written back at the end, so that calls over consecutive ranges [0, k1),
+    [k1, k2), … give the same run, bit for bit, as one call over [0, n_ctrl + 1).  The inputs
+    of the range are tabulated from sample ``i0`` on (``i0`` ≤ k0: the whole run's grids with
+    ``i0 = 0``, or one chunk's with ``i0 = k0``).  A run that has stopped (``st[0].status`` not
+    ``STATUS_OK``) is not advanced.
 
     Parameters
     ----------
@@ -70,73 +119,84 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
         ``cs`` is advanced in place.
     pt, pm : ndarray
         The true plant's parameters and the controller's nominal model (packed).
-    x0 : ndarray
-        Initial ``(y, v, P1, P2)``.
-    ref : ndarray, shape (4, n_ctrl + 1)
-        x1d and its first three derivatives at the samples.
-    u_ol : ndarray, shape (n_ctrl + 1,)
-        The controller's prescribed input at the samples (zeros for most controllers).
-    dist : ndarray, shape (2, 2·n_ctrl·n_sub + 1)
-        Δ1 (N) and Δ2 (N/s) on the grid of half plant steps, multiplied by ``scale1``, ``scale2``.
+    st : ndarray of :data:`LOOP_DTYPE`, shape (1,)
+        The run's carried state (:func:`new_run` at t = 0), advanced in place.
+    ref : ndarray, shape (4, ≥ k1 − i0)
+        x1d and its first three derivatives at the samples i0, i0 + 1, …
+    u_ol : ndarray, shape (≥ k1 − i0,)
+        The controller's prescribed input at the samples i0, … (zeros for most controllers).
+    dist : ndarray, shape (2, ≥ 2·(min(k1, n_ctrl) − i0)·n_sub + 1)
+        Δ1 (N) and Δ2 (N/s) on the grid of half plant steps from t = i0·Ts on, multiplied by
+        ``scale1``, ``scale2``.
     Ts, h : float
         Control period and plant step, s; ``Ts = n_sub·h``.
-    funnel_grid : ndarray, shape (2, n_ctrl + 1) or (2, 0)
-        The lower and upper funnel bounds −ϑ_μ(t), ϑ̄μ(t) (m) at the samples that the metrics
-        check (no columns: no funnel).
+    n_ctrl, n_sub : int
+        The run's last sample (its end, t = n_ctrl·Ts) and plant steps per sample.
+    k0, k1, i0 : int
+        The samples advanced, [k0, k1), and the sample of the inputs' first column.
+    funnel_grid : ndarray, shape (2, ≥ k1 − i0) or (2, 0)
+        The lower and upper funnel bounds −ϑ_μ(t), ϑ̄μ(t) (m) at the samples i0, … that the
+        metrics check (no columns: no funnel).
     t_after : ndarray
         Starts t0 (s) of the windows t ≥ t0 of the windowed metrics (``T_WINDOWS``).
     log_every : int
-        Log every ``log_every``-th sample into ``log`` (shape (N_LOG_BASE + len(diag), n_log):
-        the rows of ``LOG_BASE``, then the controller's signals; n_log = 0 for a metrics-only
-        run).
+        Log every ``log_every``-th sample (k % log_every == 0) into column
+        ``st[0].n_logged − log_off`` of ``log`` (shape (N_LOG_BASE + len(diag), n_cols): the
+        rows of ``LOG_BASE``, then the controller's signals), while that column exists (no
+        columns: a metrics-only run).
     diag, met : ndarray
         Scratch for the controller's diagnostics; the metric accumulators (``MT_*``, then the
-        windows, ``N_METRICS`` zeros).
+        windows; :func:`new_run`), advanced in place.
     rig : ndarray of :data:`ehss._rig.RIG_DTYPE`, shape (1,), or None
         The rig's effects, sensors and delay; None: the paper's ideal plant and sensors (numba
         compiles that case without the rig's branches, so the paper run pays nothing for them).
-    noise : ndarray, shape (4, n_ctrl + 1) or (4, 0)
-        Unit normal draws of the sensor noise of y, P1, P2, v (no columns: no noise).
+    noise : ndarray, shape (4, ≥ k1 − i0) or (4, 0)
+        Unit normal draws of the sensor noise of y, P1, P2, v at the samples i0, … (no
+        columns: no noise).
     ubuf : ndarray, shape (max(delay, 1),)
-        Scratch: the commanded inputs still in flight when ``rig.delay`` > 0.
+        The commanded inputs still in flight when ``rig.delay`` > 0 (zeros at t = 0).
     done : ndarray, shape (1,)
         Progress: ``done[0]`` is set to the samples computed every 1024 samples (a caller's
         thread may poll it while this loop runs without the GIL).
 
     Returns
     -------
-    status, k_end, t_event, value_event, n_logged
-        Run status (``STATUS_*``); the last sample whose e1 was measured (it counts in the e1
-        metrics even when it ended the run); when the run stopped early, the time (s) and the
-        offending value (e1 in m for a funnel exit, u, y or V in SI otherwise).
+    status : int
+        The run's status (``STATUS_*``) after the range; ``st`` holds the rest: ``k_end`` (the
+        last sample whose e1 was measured; it counts in the e1 metrics even when it ended the
+        run), when the run stopped early the time ``t_event`` (s) and the offending value
+        ``value_event`` (e1 in m for a funnel exit, u, y or V in SI otherwise), and
+        ``n_logged``.
     """
-    y, v, P1, P2 = x0[0], x0[1], x0[2], x0[3]
+    status = st[0].status
+    if status != STATUS_OK:
+        return status
+    y, v, P1, P2 = st[0].y, st[0].v, st[0].P1, st[0].P2
     have_funnel = funnel_grid.shape[1] > 0
     n_log_max = log.shape[1]
-    n_logged = 0
-    status = STATUS_OK
-    t_event = math.nan
-    value_event = math.nan
-    k_end = -1
+    n_logged = st[0].n_logged
+    t_event = st[0].t_event
+    value_event = st[0].value_event
+    k_end = st[0].k_end
     n_win = t_after.shape[0]
-    # the accumulators of the whole run live in registers and go to ``met`` at the end
-    n = 0.0
-    mean = 0.0
-    m2 = 0.0
-    sumsq = 0.0
-    maxabs = 0.0
-    mean_abs = 0.0
-    m2_abs = 0.0
-    final = 0.0
-    n_u = 0.0
-    umax = 0.0
-    usq = 0.0
-    n_sat = 0.0
-    n_press = 0.0
-    n_funnel = 0.0
-    exit_t = math.nan
-    margin_min = math.inf
-    n_plant = 0.0
+    # the accumulators of the whole run live in registers and go back to ``met`` at the end
+    n = met[MT_N]
+    mean = met[MT_MEAN]
+    m2 = met[MT_M2]
+    sumsq = met[MT_SUMSQ]
+    maxabs = met[MT_MAXABS]
+    mean_abs = met[MT_MEAN_ABS]
+    m2_abs = met[MT_M2_ABS]
+    final = met[MT_FINAL]
+    n_u = met[MT_N_U]
+    umax = met[MT_UMAX]
+    usq = met[MT_USQ]
+    n_sat = met[MT_NSAT]
+    n_press = met[MT_NPRESS]
+    n_funnel = met[MT_NFUNNEL]
+    exit_t = met[MT_EXIT_T]
+    margin_min = met[MT_MARGIN]
+    n_plant = met[MT_N_PLANT]
     um = pt[0].u_max
     p_lo, p_hi = pt[0].Pr, pt[0].Ps
     effects = False
@@ -147,34 +207,36 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
         effects = r.plant_effects != 0
         delay = r.delay
         p_cav = r.p_cav
-    xv, xvd, zf = 0.0, 0.0, 0.0  # spool state and LuGre bristle deflection of the true plant
-    n_cav = 0.0
-    tv_u = 0.0
-    u_prev = 0.0
-    for k in range(n_ctrl + 1):
+    # spool state and LuGre bristle deflection of the true plant
+    xv, xvd, zf = st[0].xv, st[0].xvd, st[0].zf
+    n_cav = met[MT_NCAV]
+    tv_u = met[MT_TVU]
+    u_prev = st[0].u_prev
+    for k in range(k0, min(k1, n_ctrl + 1)):
         if k & 1023 == 0:
             done[0] = k
         t = k * Ts
-        xd = ref[0, k]
+        kk = k - i0  # the column of the tabulated inputs
+        xd = ref[0, kk]
         fault = 0
         if rig is not None:
-            ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, k, noise, r)
+            ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, kk, noise, r)
             if r.sensors != 0:  # what a sensor delivers is checked as RealTimeController does
                 fault = measurement_fault(ym, vm, P1m, P2m, True, r.meas_limits)
         else:
             ym, vm, P1m, P2m = y, v, P1, P2
         if fault == 0:
             # the controller's step, bound per compiled loop by ehss._loops
-            u, st = controller_step(cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, k], ref[2, k],  # noqa: F821
-                                    ref[3, k], u_ol[k], Ts, diag)
+            u, stp = controller_step(cp, cs, pm, t, ym, vm, P1m, P2m, xd, ref[1, kk],  # noqa: F821
+                                     ref[2, kk], ref[3, kk], u_ol[kk], Ts, diag)
         else:  # the bad sample never reaches the law; the run stops below
-            u, st = 0.0, STEP_OK
+            u, stp = 0.0, STEP_OK
         e1 = y - xd
         k_end = k
         # metrics (13)–(15) and the funnel check: every sample whose e1 was measured counts,
         # the one that ends the run included
         if have_funnel:
-            lo, hi = funnel_grid[0, k], funnel_grid[1, k]
+            lo, hi = funnel_grid[0, kk], funnel_grid[1, kk]
             margin = min(e1 - lo, hi - e1)
             margin_min = min(margin_min, margin)
             if margin <= 0.0:
@@ -220,7 +282,7 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
                 value_event = P2m
             met[MT_FAULT] = fault
             break
-        if st == STEP_FUNNEL:
+        if stp == STEP_FUNNEL:
             status, t_event, value_event = STATUS_FUNNEL, t, e1
             break
         if not math.isfinite(u):
@@ -244,9 +306,9 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
             ui = rg.valve_input(ua, r, um) if effects else ua
         if au >= um * (1.0 - 1e-12):
             n_sat += 1.0
-        jd = 2 * k * n_sub
-        if n_logged < n_log_max and k % log_every == 0:
-            c = n_logged
+        jd = 2 * kk * n_sub  # the column of the half-step grid at t
+        c = n_logged - log_off
+        if c < n_log_max and k % log_every == 0:
             log[0, c] = t
             log[1, c] = xd
             log[2, c] = y
@@ -320,4 +382,10 @@ def closed_loop_source(cp, cs, pt, pm, x0, ref, u_ol, dist, scale1, scale2, Ts, 
     met[MT_N_PLANT] = n_plant
     met[MT_NCAV] = n_cav
     met[MT_TVU] = tv_u
-    return status, k_end, t_event, value_event, n_logged
+    s0 = st[0]
+    s0.y, s0.v, s0.P1, s0.P2 = y, v, P1, P2
+    s0.xv, s0.xvd, s0.zf = xv, xvd, zf
+    s0.u_prev = u_prev
+    s0.status, s0.k_end, s0.t_event, s0.value_event = status, k_end, t_event, value_event
+    s0.n_logged = n_logged
+    return status

@@ -199,19 +199,38 @@ class Sensors:
         turning one channel's noise on or off never changes another's.  ``seed`` overrides
         the section's (campaigns pass one spawned per case).
         """
+        streams = self.noise_streams(seed)
+        return noise_draws(streams, n) if streams is not None else np.zeros((4, 0))
+
+    def noise_streams(self, seed: int | np.random.SeedSequence | None = None
+                      ) -> list[np.random.Generator | None] | None:
+        """The generators of :meth:`noise`'s channels (y, P1, P2, v), None for a channel
+        without noise; None if no channel has any.
+
+        Consecutive draws of a stream concatenate to one long draw (numpy's Generator keeps
+        no cached normal between calls), so a run drawing its noise chunk by chunk
+        (:func:`noise_draws`) gets :meth:`noise`'s values bit for bit.
+        """
         sigmas = (self.position_noise, self.pressure_noise, self.pressure_noise,
                   self.velocity_noise)
         if not any(sigmas):
-            return np.zeros((4, 0))
+            return None
         ss = seed if isinstance(seed, np.random.SeedSequence) else \
             np.random.SeedSequence(self.seed if seed is None else seed)
-        out = np.zeros((4, n))
-        for i, s in enumerate(sigmas):
-            if s > 0.0:
-                # the i-th child of ss.spawn(4), built without mutating ss (reusable per case)
-                child = np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, i))
-                out[i] = np.random.default_rng(child).standard_normal(n)
-        return out
+        # the i-th child of ss.spawn(4), built without mutating ss (reusable per case)
+        return [np.random.default_rng(np.random.SeedSequence(ss.entropy,
+                                                             spawn_key=(*ss.spawn_key, i)))
+                if s > 0.0 else None for i, s in enumerate(sigmas)]
+
+
+def noise_draws(streams: list[np.random.Generator | None], n: int) -> npt.NDArray[np.float64]:
+    """The next ``n`` unit normal draws of each stream of :meth:`Sensors.noise_streams`,
+    shape (4, n); zeros for a channel without noise."""
+    out = np.zeros((4, n))
+    for i, g in enumerate(streams):
+        if g is not None:
+            out[i] = g.standard_normal(n)
+    return out
 
 
 @dataclass(frozen=True, config=CONFIG)

@@ -19,7 +19,7 @@ from ._loops import compiled
 from ._plant import PlantParameters
 from ._program import Program
 from ._registry import STANDARD_SIGNALS, controller_spec
-from ._rig import pack_rig
+from ._rig import noise_draws, pack_rig
 from ._scenario import ControllerConfig, Scenario
 
 __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
@@ -165,9 +165,23 @@ _CACHE_ENTRIES = 4
 _CACHE_BYTES = 64 * 2**20
 _CACHE_LOCK = threading.Lock()
 
+#: samples per chunk of a run whose whole-run grids exceed ``_CACHE_BYTES`` (or that streams
+#: its log): its inputs are evaluated, and its log handed over, this many samples at a time
+CHUNK_SAMPLES = 2**15
 
-def _cached_inputs(scenario: Scenario) -> SimulationInputs:
-    """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`."""
+
+def _grid_bytes(scenario: Scenario) -> int:
+    """The memory of :func:`prepare`'s grids for ``scenario``, bytes."""
+    s = scenario.simulation
+    n = s.n_control
+    return 8 * (4 * (n + 1) + 2 * (2 * n * s.n_sub + 1) + (n + 1))
+
+
+def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
+    """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`; None
+    when they would exceed ``_CACHE_BYTES`` (the run then evaluates its inputs by chunks)."""
+    if _grid_bytes(scenario) > _CACHE_BYTES:
+        return None
     key = _input_key(scenario)
     with _CACHE_LOCK:
         hit = _INPUT_CACHE.get(key)
@@ -175,12 +189,38 @@ def _cached_inputs(scenario: Scenario) -> SimulationInputs:
             _INPUT_CACHE.move_to_end(key)
             return hit
     inputs = prepare(scenario)
-    if inputs.ref.nbytes + inputs.dist.nbytes + inputs.t_samples.nbytes <= _CACHE_BYTES:
-        with _CACHE_LOCK:
-            _INPUT_CACHE[key] = inputs
-            while len(_INPUT_CACHE) > _CACHE_ENTRIES:
-                _INPUT_CACHE.popitem(last=False)
+    with _CACHE_LOCK:
+        _INPUT_CACHE[key] = inputs
+        while len(_INPUT_CACHE) > _CACHE_ENTRIES:
+            _INPUT_CACHE.popitem(last=False)
     return inputs
+
+
+def _chunk_grids(scenario: Scenario, whole: SimulationInputs | None, k0: int, k1: int
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """x1d and its derivatives at the samples k0 ≤ k < k1, Δ1 and Δ2 on the half plant steps
+    from t = k0·Ts to min(k1, n)·Ts, and the sample times: the columns of :func:`prepare`'s
+    grids, bit for bit (sliced from ``whole``, or evaluated on the same grid values)."""
+    s = scenario.simulation
+    n, n_sub = s.n_control, s.n_sub
+    j0, j1 = 2 * k0 * n_sub, 2 * min(k1, n) * n_sub + 1
+    if whole is not None:
+        if k0 == 0 and k1 == n + 1:
+            return whole.ref, whole.dist, whole.t_samples
+        return (np.ascontiguousarray(whole.ref[:, k0:k1]),
+                np.ascontiguousarray(whole.dist[:, j0:j1]), whole.t_samples[k0:k1])
+    # the values of np.arange(n + 1) * Ts and np.arange(2 n n_sub + 1) * (h / 2), in pieces
+    tk = np.arange(k0, k1, dtype=np.float64) * s.control_period
+    th = np.arange(j0, j1, dtype=np.float64) * (0.5 * s.plant_step)
+    ref_prog, dist_prog = _programs(scenario)
+    ref = np.empty((4, tk.size))
+    ref_prog.evaluate_into(tk, ref)
+    dist = np.empty((2, th.size))
+    dist_prog.evaluate_into(th, dist)
+    for name, arr in (("reference.expr", ref), ("disturbance", dist)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: not finite everywhere on the simulation grid")
+    return ref, dist, tk
 
 
 def _series(column: str, doc: str) -> property:
@@ -283,6 +323,7 @@ def simulate(
     initial: tuple[float, float, float, float] | None = None,
     sensor_seed: int | np.random.SeedSequence | None = None,
     progress: Callable[[float], None] | None = None,
+    log_sink: Callable[[dict[str, FloatArray]], None] | None = None,
 ) -> SimulationResult:
     """Simulate one controller of a scenario in closed loop.
 
@@ -297,7 +338,9 @@ def simulate(
         controllers always keep the scenario's ``[plant]`` as their nominal model.
     inputs : SimulationInputs, optional
         The grids of :func:`prepare` (default: prepared for this scenario, and kept for the
-        next calls with the same reference, disturbances and grid; up to 64 MiB of grids).
+        next calls with the same reference, disturbances and grid, up to 64 MiB of grids;
+        a longer run evaluates them ``CHUNK_SAMPLES`` samples at a time, so that its memory
+        stays flat in its duration).
     log : bool
         Keep the time series (False: metrics only, for campaigns).
     disturbance_scale : (float, float), optional
@@ -311,6 +354,14 @@ def simulate(
     progress : callable, optional
         Called with the fraction of the run done (0 … 1) about every 0.1 s while the compiled
         loop runs (in a thread: it releases the GIL), and with 1.0 at the end.
+    log_sink : callable, optional
+        Streams the logged series instead of keeping them: called, in order, once per chunk
+        of ``CHUNK_SAMPLES`` samples that logged any, with a dict of exactly the keys, in the
+        order, of ``result.data``, holding that chunk's logged samples only (fresh arrays the
+        sink may keep); the result's ``data`` then holds zero-length arrays.  Concatenated,
+        the chunks are the ``data`` of the same run without ``log_sink``, bit for bit.  It is
+        called from the thread that runs the loop (a helper thread when ``progress`` is
+        given); an exception it raises ends the run and propagates.  Needs ``log=True``.
 
     Returns
     -------
@@ -320,15 +371,15 @@ def simulate(
         names = ", ".join(scenario.controllers) or "none"
         raise KeyError(f"scenario {scenario.name!r} has no controller {controller!r} "
                        f"(it has: {names})")
+    if log_sink is not None and not log:
+        raise ValueError("simulate: log_sink needs log=True")
     cfg = controller_config or scenario.controllers[controller]
-    inputs = inputs or _cached_inputs(scenario)
+    whole = inputs if inputs is not None else _cached_inputs(scenario)
     s = scenario.simulation
-    n, n_sub = s.n_control, s.n_sub
+    n = s.n_control
     spec = controller_spec(cfg)
     cp = cfg.pack()
     prescribed = getattr(cfg, "prescribed_input", None)
-    u_ol = (np.ascontiguousarray(prescribed(inputs.t_samples), dtype=np.float64)
-            if prescribed is not None else np.zeros(n + 1))
     cs = np.zeros(spec.n_state)
     pm = scenario.plant.pack()
     true_plant = plant or scenario.simulated_plant
@@ -337,35 +388,58 @@ def simulate(
     rig = (pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
                     scenario.computation, measurement_limits(scenario.plant))
            if any(sec is not None for sec in sections.values()) else None)
-    noise = (scenario.sensors.noise(n + 1, sensor_seed) if scenario.sensors is not None
-             else np.zeros((4, 0)))
+    streams = (scenario.sensors.noise_streams(sensor_seed) if scenario.sensors is not None
+               else None)
     ubuf = np.zeros(max(int(rig["delay"][0]) if rig is not None else 0, 1))
     if disturbance_scale is None:
         disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
-    x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
+    st, met = kn.new_run(initial or scenario.initial_state())
     funnel_cfg = getattr(cfg, "funnel", None) or scenario.funnel_for_metrics(controller)
-    funnel = (np.vstack(funnel_cfg.bounds(inputs.t_samples)) if funnel_cfg is not None
-              else np.empty((2, 0)))
-    n_log = n // s.log_every + 1 if log else 0
     n_sig = len(spec.signals)
-    logbuf = np.empty((kn.N_LOG_BASE + n_sig, n_log))
-    met = np.zeros(kn.N_METRICS)
+    n_rows = kn.N_LOG_BASE + n_sig
+    # in memory: one buffer for the whole run; streamed: one per chunk
+    logbuf = np.empty((n_rows, n // s.log_every + 1 if log and log_sink is None else 0))
     diag = np.zeros(n_sig)
     done = np.zeros(1)
     loop = compiled(spec.step).closed_loop
-    args = (cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
-            float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
-            s.plant_step, n, n_sub, funnel, np.array(T_WINDOWS), s.log_every, logbuf, diag, met,
-            rig, noise, ubuf, done)
+    chunk = n + 1 if whole is not None and log_sink is None else CHUNK_SAMPLES
+    t_after = np.array(T_WINDOWS)
+    scale1, scale2 = float(disturbance_scale[0]), float(disturbance_scale[1])
+
+    def run() -> None:
+        for k0 in range(0, n + 1, chunk):
+            k1 = min(k0 + chunk, n + 1)
+            ref, dist, tk = _chunk_grids(scenario, whole, k0, k1)
+            u_ol = (np.ascontiguousarray(prescribed(tk), dtype=np.float64)
+                    if prescribed is not None else np.zeros(tk.size))
+            funnel = (np.vstack(funnel_cfg.bounds(tk)) if funnel_cfg is not None
+                      else np.empty((2, 0)))
+            noise = noise_draws(streams, tk.size) if streams is not None else np.zeros((4, 0))
+            buf, off = logbuf, 0
+            if log_sink is not None:  # the samples k % log_every == 0 of [k0, k1)
+                off = int(st[0]["n_logged"])
+                buf = np.empty((n_rows, (k1 - 1) // s.log_every - (k0 - 1) // s.log_every))
+            status = loop(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2,
+                          s.control_period, s.plant_step, n, s.n_sub, k0, k1, k0, funnel,
+                          t_after, s.log_every, buf, off, diag, met, rig, noise, ubuf, done)
+            if log_sink is not None and int(st[0]["n_logged"]) > off:
+                log_sink(_columns(buf[:, :int(st[0]["n_logged"]) - off], spec.signals,
+                                  sections))
+            if status != kn.STATUS_OK:
+                break
+
     if progress is None:
-        status, k_end, t_event, v_event, n_logged = loop(*args)
+        run()
     else:
-        status, k_end, t_event, v_event, n_logged = _run_polled(loop, args, done, n, progress)
-    data = _columns(logbuf[:, :n_logged], spec.signals, sections)
-    status_name = kn.STATUS_NAMES[status]
-    message = _message(status_name, t_event, v_event, s.duration, int(met[kn.MT_FAULT]))
-    metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
-                       t_event)
+        _run_polled(run, done, n, progress)
+    data = _columns(logbuf[:, :int(st[0]["n_logged"]) if log_sink is None else 0],
+                    spec.signals, sections)
+    status_name = kn.STATUS_NAMES[int(st[0]["status"])]
+    t_event = float(st[0]["t_event"])
+    message = _message(status_name, t_event, float(st[0]["value_event"]), s.duration,
+                       int(met[kn.MT_FAULT]))
+    metrics = _metrics(met, status_name, message, int(st[0]["k_end"]), s.control_period,
+                       funnel_cfg is not None, t_event)
     with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
     units = dict(PPF_UNITS if with_ppf else UNITS)
     units.update(kn.RIG_UNITS)
@@ -375,14 +449,15 @@ def simulate(
                             units)
 
 
-def _run_polled(loop: Any, args: tuple[Any, ...], done: FloatArray, n: int,
-                progress: Callable[[float], None]) -> tuple[int, int, float, float, int]:
-    """Run the compiled loop in a thread (it holds no GIL) and report ``done[0] / n``."""
-    box: dict[str, Any] = {}
+def _run_polled(run: Callable[[], None], done: FloatArray, n: int,
+                progress: Callable[[float], None]) -> None:
+    """Call ``run`` (the chunks of one run: the compiled loop holds no GIL) in a thread and
+    report ``done[0] / n`` every ``PROGRESS_POLL_S``."""
+    box: dict[str, BaseException] = {}
 
     def target() -> None:
         try:
-            box["out"] = loop(*args)
+            run()
         except BaseException as exc:  # re-raised in the caller's thread
             box["exc"] = exc
 
@@ -394,7 +469,6 @@ def _run_polled(loop: Any, args: tuple[Any, ...], done: FloatArray, n: int,
     if "exc" in box:
         raise box["exc"]
     progress(1.0)
-    return box["out"]  # type: ignore[no-any-return]
 
 
 def _columns(log: FloatArray, signals: tuple[str, ...],

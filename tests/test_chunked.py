@@ -1,0 +1,109 @@
+"""The resumable loop: a run in many chunks equals the run in one, bit for bit; streamed logs."""
+
+import dataclasses
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import ehss
+from ehss import _simulate as sm
+from ehss._rig import noise_draws
+
+
+def _same(a, b):
+    assert (a.status, a.message) == (b.status, b.message)
+    assert a.metrics == b.metrics
+    assert list(a.data) == list(b.data)
+    for c in a.data:
+        assert a.data[c].tobytes() == b.data[c].tobytes(), c
+
+
+@pytest.fixture
+def chunked(monkeypatch):
+    """Runs evaluate their inputs by chunks of 4093 samples (no whole-run grids)."""
+    monkeypatch.setattr(sm, "_CACHE_BYTES", 0)
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 4093)
+
+
+def _rig_with_noise():
+    rig = ehss.load_scenario("rig")  # pressure and velocity noise, one sample of delay
+    sensors = dataclasses.replace(rig.sensors, position_noise=2e-7)
+    return dataclasses.replace(rig, sensors=sensors)
+
+
+def test_rig_has_noise_and_delay():
+    rig = _rig_with_noise()
+    assert rig.computation.delay == 1
+    assert rig.sensors.position_noise > 0 and rig.sensors.pressure_noise > 0
+
+
+@pytest.mark.parametrize("scenario, controller", [("paper", "C1"), ("rig", "C1v"),
+                                                  ("rig", "C2")])
+def test_a_chunked_run_equals_the_one_chunk_run(scenario, controller, monkeypatch):
+    sc = _rig_with_noise() if scenario == "rig" else ehss.load_scenario(scenario)
+    whole = ehss.simulate(sc, controller, inputs=ehss.prepare(sc))
+    whole_m = ehss.simulate(sc, controller, inputs=ehss.prepare(sc), log=False)
+    monkeypatch.setattr(sm, "_CACHE_BYTES", 0)
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 4093)  # 49 chunks, not a multiple of log_every
+    assert sm._cached_inputs(sc) is None
+    _same(ehss.simulate(sc, controller), whole)
+    _same(ehss.simulate(sc, controller, log=False), whole_m)
+
+
+def test_a_run_that_stops_inside_a_later_chunk(chunked, monkeypatch):
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 1021)
+    rig = ehss.load_scenario("rig")
+    seed = np.random.SeedSequence(3, spawn_key=(5,))
+    whole = ehss.simulate(rig, "C1", inputs=ehss.prepare(rig), sensor_seed=seed)
+    assert whole.status == "funnel_exit" and whole.metrics["samples"] > 3 * 1021
+    _same(ehss.simulate(rig, "C1", sensor_seed=seed), whole)
+
+
+def test_noise_drawn_by_chunks_is_the_whole_draw():
+    sens = _rig_with_noise().sensors
+    whole = sens.noise(10_001, 9)
+    streams = sens.noise_streams(9)
+    parts = [noise_draws(streams, m) for m in (1, 4093, 2, 5905)]
+    assert np.concatenate(parts, axis=1).tobytes() == whole.tobytes()
+    assert not np.any(whole[0] == 0.0) and not np.any(whole[3] == 0.0)
+
+
+@pytest.mark.parametrize("grids", ["whole", "chunked"])
+def test_log_sink_gets_the_chunks_of_data_in_order(grids, monkeypatch):
+    if grids == "chunked":
+        monkeypatch.setattr(sm, "_CACHE_BYTES", 0)
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 3001)
+    sc = _rig_with_noise()
+    ref = ehss.simulate(sc, "C2", inputs=ehss.prepare(sc))
+    parts = []
+    res = ehss.simulate(sc, "C2", log_sink=parts.append)
+    assert len(parts) == -(-sc.simulation.n_control // 3001)
+    assert all(list(p) == list(ref.data) for p in parts)
+    assert list(res.data) == list(ref.data)
+    assert all(v.shape == (0,) for v in res.data.values())
+    assert res.metrics == ref.metrics
+    for c in ref.data:
+        assert np.concatenate([p[c] for p in parts]).tobytes() == ref.data[c].tobytes(), c
+
+
+def test_log_sink_needs_the_log(paper):
+    with pytest.raises(ValueError, match="log_sink"):
+        ehss.simulate(paper, "C1", log=False, log_sink=lambda chunk: None)
+
+
+def test_a_long_metrics_only_run_keeps_no_whole_run_grids(paper, monkeypatch):
+    # 30 s: whole-run grids (ref, Δ, t, funnel) would take 26 MB; chunks take a few
+    monkeypatch.setattr(sm, "_CACHE_BYTES", 2**20)
+    sim = dataclasses.replace(paper.simulation, duration=30.0)
+    sc = dataclasses.replace(paper, simulation=sim)
+    assert sm._grid_bytes(sc) > 20e6
+    ehss.simulate(sc, "C1", log=False)  # programs compiled, kernels loaded
+    tracemalloc.start()
+    try:
+        res = ehss.simulate(sc, "C1", log=False)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert res.ok and res.metrics["samples"] == sim.n_control + 1
+    assert peak < 10e6, peak
