@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import platform
 import statistics
@@ -479,10 +480,15 @@ def run_bench(out: Path, quick: bool = False,
     res["step_kernel_ns"] = dt / n_step * 1e9
     say("real-time step")
     # cost and memory against the simulated duration (metrics only, one child process each)
-    rows = ([_duration_run(d) for d in ((20.0, 200.0) if quick else (20.0, 200.0, 2000.0))]
+    # (issue 12 target: 3600 s under 400 MB peak RSS, in 180× the 20 s run's time ± 10 %)
+    rows = ([_duration_run(d) for d in ((20.0, 200.0) if quick
+                                        else (20.0, 200.0, 2000.0, 3600.0))]
             if Path("/proc/self/status").exists() else [])
     for row in rows:
         row["wall_per_simulated_s"] = row["wall_s"] / row["simulated_s"]
+        # the time against the shortest run's, and what cost linear in the duration gives
+        row["wall_ratio_to_shortest"] = row["wall_s"] / rows[0]["wall_s"]
+        row["duration_ratio_to_shortest"] = row["simulated_s"] / rows[0]["simulated_s"]
     res["duration_scaling"] = rows
     say("duration scaling")
     res["load_average_end"] = list(os.getloadavg())
@@ -568,12 +574,15 @@ def bench_markdown(r: dict[str, Any]) -> str:
                          f"{g(f'batch_{n}_runs_per_s_2core', '{:.1f}')} | "
                          f"{g(f'batch_{n}_scaling', '{:.2f}')}× |")
     lines += ["", "## Cost and memory against the simulated duration (metrics only, C1)", "",
-              "| simulated [s] | wall [s] | wall / simulated s [ms] | peak RSS [MB] | "
-              "peak RSS before the run [MB] |", "|---|---|---|---|---|"]
+              "| simulated [s] | wall [s] | wall / simulated s [ms] | wall / shortest run's "
+              "(linear) | peak RSS [MB] | peak RSS before the run [MB] |",
+              "|---|---|---|---|---|---|"]
     for row in r.get("duration_scaling", []):
         lines.append(f"| {row['simulated_s']:g} | {row['wall_s']:.3f} | "
-                     f"{row['wall_per_simulated_s'] * 1e3:.2f} | {row['peak_rss_mb']:.0f} | "
-                     f"{row['peak_rss_before_mb']:.0f} |")
+                     f"{row['wall_per_simulated_s'] * 1e3:.2f} | "
+                     f"{row.get('wall_ratio_to_shortest', math.nan):.1f} "
+                     f"({row.get('duration_ratio_to_shortest', math.nan):g}) | "
+                     f"{row['peak_rss_mb']:.0f} | {row['peak_rss_before_mb']:.0f} |")
     lines += ["", "## Real-time step", "",
               f"- `RealTimeController.step()` from Python: {g('step_us', '{:.2f}')} µs per call",
               f"- the same law inside a compiled loop: {g('step_kernel_ns', '{:.0f}')} ns per call",

@@ -167,7 +167,8 @@ _CACHE_LOCK = threading.Lock()
 
 #: samples per chunk of a run whose whole-run grids exceed ``_CACHE_BYTES`` (or that streams
 #: its log): its inputs are evaluated, and its log handed over, this many samples at a time
-CHUNK_SAMPLES = 2**15
+#: (benchmarks/chunk_length.py: a 100 s run costs the same within 7 % from 2**12 to 2**17)
+CHUNK_SAMPLES = 2**14
 
 
 def _grid_bytes(scenario: Scenario) -> int:
