@@ -1,0 +1,206 @@
+"""The one loop turned inside out: R runs advanced in lockstep per sample, measured.
+
+    PYTHONPATH=src python benchmarks/lockstep_inner.py [--duration 1] [--rounds 3]
+
+Issue 12 asks for one closed loop that advances R runs in lockstep (for each sample k, for
+each run r) with single runs as R = 1.  This script builds that loop from ehss's own
+``ehss._kernel.closed_loop_source`` mechanically (no hand-written copy: the sample body is
+cut out of the source text, its per-run arrays renamed to run ``q``'s views ``cp[q]``,
+``cs[q]``, ``pt[q:q + 1]`` … and wrapped in ``for k: for q:`` with the carried state loaded
+from and stored to the stacked ``st``/``met`` around each sample), compiles it in memory for
+C1's step exactly as ``ehss._loops`` compiles the shipped loop, checks that every run's
+metrics equal the shipped single run's bit for bit, and times it, min of interleaved rounds,
+against the shipped loop running the same runs one after another (paper scenario, C1, metrics
+only, the true plant's mass varied per run).  It also counts packed (SIMD) double-precision
+instructions in the two loops' assembly.  Printed with the load average.
+"""
+
+import argparse
+import dataclasses
+import inspect
+import os
+import re
+import time
+
+import numpy as np
+from numba import njit
+
+import ehss
+from ehss import _kernel as kn
+from ehss._bench import _with_duration
+from ehss._controllers import rise_family_step
+from ehss._loops import compiled
+from ehss._registry import controller_spec
+
+PER_RUN = {"cp": "cp_q", "cs": "cs_q", "pt": "pt_q", "pm": "pm_q", "met": "met_q",
+           "diag": "diag_q", "log": "log_q", "noise": "noise_q", "funnel_grid": "funnel_q",
+           "u_ol": "u_ol_q", "ubuf": "ubuf_q"}
+
+HEAD = '''
+def lockstep_loop(cp, cs, pt, pm, st, ref, u_ol, dist, scale, Ts, h, n_ctrl, n_sub, k0, k1,
+                  i0, funnel_grid, t_after, log_every, log, log_off, diag, met, rig, noise,
+                  ubuf, done):
+    n_runs = st.shape[0]
+    have_funnel = funnel_grid.shape[2] > 0
+    n_log_max = log.shape[2]
+    n_win = t_after.shape[0]
+    n_ok = 0
+    for k in range(k0, min(k1, n_ctrl + 1)):
+        if k & 1023 == 0:
+            done[0] = k
+        t = k * Ts
+        kk = k - i0
+        xd = ref[0, kk]
+        n_ok = 0
+        for q in range(n_runs):
+            if st[q].status != STATUS_OK:
+                continue
+            cp_q, cs_q, pt_q, pm_q, met_q, diag_q = cp[q], cs[q], pt[q:q + 1], pm[q:q + 1], \\
+                met[q], diag[q]
+            log_q, noise_q, funnel_q, u_ol_q, ubuf_q = log[q], noise[q], funnel_grid[q], \\
+                u_ol[q], ubuf[q]
+            scale1, scale2 = scale[q, 0], scale[q, 1]
+            s_q = st[q]
+            status = s_q.status
+            y, v, P1, P2 = s_q.y, s_q.v, s_q.P1, s_q.P2
+            xv, xvd, zf = s_q.xv, s_q.xvd, s_q.zf
+            u_prev = s_q.u_prev
+            n_logged = s_q.n_logged
+            t_event, value_event, k_end = s_q.t_event, s_q.value_event, s_q.k_end
+            n, mean, m2, sumsq = met_q[MT_N], met_q[MT_MEAN], met_q[MT_M2], met_q[MT_SUMSQ]
+            maxabs, mean_abs, m2_abs = met_q[MT_MAXABS], met_q[MT_MEAN_ABS], met_q[MT_M2_ABS]
+            final, n_u, umax, usq = met_q[MT_FINAL], met_q[MT_N_U], met_q[MT_UMAX], met_q[MT_USQ]
+            n_sat, n_press, n_funnel = met_q[MT_NSAT], met_q[MT_NPRESS], met_q[MT_NFUNNEL]
+            exit_t, margin_min, n_plant = met_q[MT_EXIT_T], met_q[MT_MARGIN], met_q[MT_N_PLANT]
+            n_cav, tv_u = met_q[MT_NCAV], met_q[MT_TVU]
+            um = pt_q[0].u_max
+            p_lo, p_hi = pt_q[0].Pr, pt_q[0].Ps
+            effects = False
+            delay = 0
+            p_cav = -math.inf
+            if rig is not None:
+                r = rig[q]
+                effects = r.plant_effects != 0
+                delay = r.delay
+                p_cav = r.p_cav
+            for _ in range(1):
+'''
+TAIL = '''
+            met_q[MT_N], met_q[MT_MEAN], met_q[MT_M2], met_q[MT_SUMSQ] = n, mean, m2, sumsq
+            met_q[MT_MAXABS], met_q[MT_MEAN_ABS], met_q[MT_M2_ABS] = maxabs, mean_abs, m2_abs
+            met_q[MT_FINAL], met_q[MT_N_U], met_q[MT_UMAX], met_q[MT_USQ] = final, n_u, umax, usq
+            met_q[MT_NSAT], met_q[MT_NPRESS], met_q[MT_NFUNNEL] = n_sat, n_press, n_funnel
+            met_q[MT_EXIT_T], met_q[MT_MARGIN], met_q[MT_N_PLANT] = exit_t, margin_min, n_plant
+            met_q[MT_NCAV], met_q[MT_TVU] = n_cav, tv_u
+            s_q.y, s_q.v, s_q.P1, s_q.P2 = y, v, P1, P2
+            s_q.xv, s_q.xvd, s_q.zf = xv, xvd, zf
+            s_q.u_prev = u_prev
+            s_q.status, s_q.k_end, s_q.t_event, s_q.value_event = status, k_end, t_event, \\
+                value_event
+            s_q.n_logged = n_logged
+            if status == STATUS_OK:
+                n_ok += 1
+        if n_ok == 0:
+            break
+    return n_ok
+'''
+
+
+def lockstep_source() -> str:
+    """The lockstep loop's source, cut from ``closed_loop_source``'s sample body."""
+    src = inspect.getsource(kn.closed_loop_source)
+    a, b = src.index("        fault = 0\n"), src.index("    met[MT_N] = n\n")
+    body = src[a:b]
+    pat = re.compile(r"(?<![\.\w])(" + "|".join(PER_RUN) + r")\b(?!\s*=[^=])")
+    body = pat.sub(lambda m: PER_RUN[m.group(0)], body)
+    body = body.replace("n_logged - log_off", "n_logged - log_off[q]")
+    body = "\n".join(("        " + line if line.strip() else line) for line in body.split("\n"))
+    return HEAD + body + TAIL
+
+
+def build(fastmath: bool = False):  # type: ignore[no-untyped-def]
+    ns = dict(vars(kn))
+    ns["controller_step"] = rise_family_step
+    exec(compile(lockstep_source(), "<lockstep loop>", "exec"), ns)  # noqa: S102
+    return njit(nogil=True, error_model="numpy", fastmath=fastmath)(ns["lockstep_loop"])
+
+
+def packed(asm: str) -> dict[str, int]:
+    """Packed double-precision instructions (SIMD) against scalar ones in ``asm``."""
+    return {"packed_pd": len(re.findall(r"\bv?\w+pd\s", asm)),
+            "scalar_sd": len(re.findall(r"\bv?\w+sd\s", asm))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--duration", type=float, default=1.0)
+    parser.add_argument("--rounds", type=int, default=3)
+    args = parser.parse_args()
+    sc = _with_duration(ehss.load_scenario("paper"), args.duration)
+    inp = ehss.prepare(sc)
+    s = sc.simulation
+    n = s.n_control
+    cfg = sc.controllers["C1"]
+    spec = controller_spec(cfg)
+    ns_, nd = spec.n_state, len(spec.signals)
+    funnel = np.vstack(sc.funnel_for_metrics("C1").bounds(inp.t_samples))
+    t_after = np.array(kn.T_WINDOWS)
+    single = compiled(rise_family_step).closed_loop
+    lock = build()
+    rng = np.random.default_rng(np.random.SeedSequence(12))
+
+    def fresh(R):  # type: ignore[no-untyped-def]
+        sts, mets = zip(*[kn.new_run(sc.initial_state()) for _ in range(R)], strict=True)
+        return np.concatenate(sts), np.stack(mets)
+
+    def batch(runs):  # type: ignore[no-untyped-def]
+        R = runs["R"]
+        st, met = fresh(R)
+        lock(runs["cp"], np.zeros((R, ns_)), runs["pt"], runs["pm"], st, inp.ref,
+             np.zeros((R, n + 1)), inp.dist, np.ones((R, 2)), s.control_period, s.plant_step,
+             n, s.n_sub, 0, n + 1, 0, np.stack([funnel] * R), t_after, s.log_every,
+             np.empty((R, kn.N_LOG_BASE + nd, 0)), np.zeros(R, np.int64), np.zeros((R, nd)),
+             met, None, np.zeros((R, 4, 0)), np.zeros((R, 1)), np.zeros(1))
+        return met
+
+    def one_by_one(runs):  # type: ignore[no-untyped-def]
+        out = []
+        for r in range(runs["R"]):
+            st, met = kn.new_run(sc.initial_state())
+            single(runs["cp"][r], np.zeros(ns_), runs["pt"][r:r + 1], runs["pm"][r:r + 1], st,
+                   inp.ref, np.zeros(n + 1), inp.dist, 1.0, 1.0, s.control_period,
+                   s.plant_step, n, s.n_sub, 0, n + 1, 0, funnel, t_after, s.log_every,
+                   np.empty((kn.N_LOG_BASE + nd, 0)), 0, np.zeros(nd), met, None,
+                   np.zeros((4, 0)), np.zeros(1), np.zeros(1))
+            out.append(met)
+        return np.stack(out)
+
+    print(f"load average {os.getloadavg()}")
+    for R in (1, 8, 32, 64):
+        plants = [dataclasses.replace(sc.plant, m=float(sc.plant.m * a))
+                  for a in rng.uniform(0.9, 1.1, R)]
+        runs = {"R": R, "cp": np.stack([cfg.pack()] * R),
+                "pt": np.concatenate([p.pack() for p in plants]),
+                "pm": np.concatenate([sc.plant.pack()] * R)}
+        assert batch(runs).tobytes() == one_by_one(runs).tobytes(), R
+        fns = {"shipped loop, one run after another": lambda runs=runs: one_by_one(runs),
+               "lockstep loop": lambda runs=runs: batch(runs)}
+        best = dict.fromkeys(fns, float("inf"))
+        for _ in range(args.rounds):
+            for name, fn in fns.items():
+                t0 = time.perf_counter()
+                fn()
+                best[name] = min(best[name], time.perf_counter() - t0)
+        ref_t = best["shipped loop, one run after another"]
+        print(f"R = {R} (load {os.getloadavg()[0]:.2f}), metrics equal bit for bit:")
+        for name, t in best.items():
+            print(f"  {name:36s} {t / (R * (n + 1)) * 1e9:6.1f} ns per run-sample "
+                  f"({ref_t / t:.2f}x)")
+    try:
+        print("lockstep loop asm:", packed(lock.inspect_asm(lock.signatures[0])))
+    except Exception as exc:  # noqa: BLE001 - inspection is best effort
+        print("asm not available:", exc)
+
+
+if __name__ == "__main__":
+    main()
