@@ -11,8 +11,10 @@ from and stored to the stacked ``st``/``met`` around each sample), compiles it i
 C1's step exactly as ``ehss._loops`` compiles the shipped loop, checks that every run's
 metrics equal the shipped single run's bit for bit, and times it, min of interleaved rounds,
 against the shipped loop running the same runs one after another (paper scenario, C1, metrics
-only, the true plant's mass varied per run).  It also counts packed (SIMD) double-precision
-instructions in the two loops' assembly.  Printed with the load average.
+only, the true plant's mass varied per run).  A second variant takes the per-run views of
+arrays re-made from their raw addresses (``numba.carray``: no reference counts on the views,
+which numba does not prune across this loop body).  It also counts packed (SIMD)
+double-precision instructions in the lockstep loop's assembly.  Printed with the load average.
 """
 
 import argparse
@@ -23,7 +25,8 @@ import re
 import time
 
 import numpy as np
-from numba import njit
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
 import ehss
 from ehss import _kernel as kn
@@ -106,7 +109,28 @@ TAIL = '''
 '''
 
 
-def lockstep_source() -> str:
+@intrinsic
+def _as_pointer(typingctx, addr, like):  # type: ignore[no-untyped-def]
+    """A pointer to ``like``'s element type at the integer address ``addr``."""
+    sig = types.CPointer(like.dtype)(addr, like)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+    return sig, codegen
+
+
+@njit
+def unref(a):  # type: ignore[no-untyped-def]
+    """``a`` without its memory-info (its views then carry no reference counts); only valid
+    while ``a`` is alive, as here inside one call."""
+    return carray(_as_pointer(a.ctypes.data, a), a.shape)
+
+
+STACKED = ("cp", "cs", "pt", "pm", "met", "diag", "log", "funnel_grid", "u_ol", "ubuf", "noise",
+           "st")
+
+
+def lockstep_source(no_refcounts: bool = False) -> str:
     """The lockstep loop's source, cut from ``closed_loop_source``'s sample body."""
     src = inspect.getsource(kn.closed_loop_source)
     a, b = src.index("        fault = 0\n"), src.index("    met[MT_N] = n\n")
@@ -115,14 +139,19 @@ def lockstep_source() -> str:
     body = pat.sub(lambda m: PER_RUN[m.group(0)], body)
     body = body.replace("n_logged - log_off", "n_logged - log_off[q]")
     body = "\n".join(("        " + line if line.strip() else line) for line in body.split("\n"))
-    return HEAD + body + TAIL
+    head = HEAD
+    if no_refcounts:
+        mark = "    n_runs = st.shape[0]\n"
+        head = head.replace(mark, mark + "".join(f"    {a} = unref({a})\n" for a in STACKED))
+    return head + body + TAIL
 
 
-def build(fastmath: bool = False):  # type: ignore[no-untyped-def]
+def build(no_refcounts: bool = False):  # type: ignore[no-untyped-def]
     ns = dict(vars(kn))
     ns["controller_step"] = rise_family_step
-    exec(compile(lockstep_source(), "<lockstep loop>", "exec"), ns)  # noqa: S102
-    return njit(nogil=True, error_model="numpy", fastmath=fastmath)(ns["lockstep_loop"])
+    ns["unref"] = unref
+    exec(compile(lockstep_source(no_refcounts), "<lockstep loop>", "exec"), ns)  # noqa: S102
+    return njit(nogil=True, error_model="numpy")(ns["lockstep_loop"])
 
 
 def packed(asm: str) -> dict[str, int]:
@@ -146,14 +175,14 @@ def main() -> None:
     funnel = np.vstack(sc.funnel_for_metrics("C1").bounds(inp.t_samples))
     t_after = np.array(kn.T_WINDOWS)
     single = compiled(rise_family_step).closed_loop
-    lock = build()
+    locks = {"lockstep loop": build(), "lockstep loop, views unreferenced": build(True)}
     rng = np.random.default_rng(np.random.SeedSequence(12))
 
     def fresh(R):  # type: ignore[no-untyped-def]
         sts, mets = zip(*[kn.new_run(sc.initial_state()) for _ in range(R)], strict=True)
         return np.concatenate(sts), np.stack(mets)
 
-    def batch(runs):  # type: ignore[no-untyped-def]
+    def batch(runs, lock):  # type: ignore[no-untyped-def]
         R = runs["R"]
         st, met = fresh(R)
         lock(runs["cp"], np.zeros((R, ns_)), runs["pt"], runs["pm"], st, inp.ref,
@@ -182,9 +211,11 @@ def main() -> None:
         runs = {"R": R, "cp": np.stack([cfg.pack()] * R),
                 "pt": np.concatenate([p.pack() for p in plants]),
                 "pm": np.concatenate([sc.plant.pack()] * R)}
-        assert batch(runs).tobytes() == one_by_one(runs).tobytes(), R
-        fns = {"shipped loop, one run after another": lambda runs=runs: one_by_one(runs),
-               "lockstep loop": lambda runs=runs: batch(runs)}
+        ref = one_by_one(runs).tobytes()
+        fns = {"shipped loop, one run after another": lambda runs=runs: one_by_one(runs)}
+        for name, lock in locks.items():
+            assert batch(runs, lock).tobytes() == ref, (R, name)
+            fns[name] = lambda runs=runs, lock=lock: batch(runs, lock)
         best = dict.fromkeys(fns, float("inf"))
         for _ in range(args.rounds):
             for name, fn in fns.items():
@@ -196,10 +227,8 @@ def main() -> None:
         for name, t in best.items():
             print(f"  {name:36s} {t / (R * (n + 1)) * 1e9:6.1f} ns per run-sample "
                   f"({ref_t / t:.2f}x)")
-    try:
-        print("lockstep loop asm:", packed(lock.inspect_asm(lock.signatures[0])))
-    except Exception as exc:  # noqa: BLE001 - inspection is best effort
-        print("asm not available:", exc)
+    for name, lock in locks.items():
+        print(f"{name}, assembly:", packed(lock.inspect_asm(lock.signatures[0])))
 
 
 if __name__ == "__main__":

@@ -107,3 +107,10 @@ def test_a_long_metrics_only_run_keeps_no_whole_run_grids(paper, monkeypatch):
         tracemalloc.stop()
     assert res.ok and res.metrics["samples"] == sim.n_control + 1
     assert peak < 10e6, peak
+
+
+def test_progress_of_a_chunked_run_rises_to_one(paper, chunked):
+    seen = []
+    res = ehss.simulate(paper, "C1", log=False, progress=seen.append)
+    assert res.ok and seen[-1] == 1.0
+    assert seen == sorted(seen)

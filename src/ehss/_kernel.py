@@ -8,6 +8,12 @@ compiles it once per registered step with that step inlined (``ehss._loops.compi
 .closed_loop``).  Nothing is allocated inside the time loop: the time series go into a
 preallocated array (or nowhere, in metrics-only mode) and the metrics are accumulated on the
 fly (Welford's algorithm for the standard deviation).
+
+The loop is resumable: it advances a run over any range of samples [k0, k1) from the state it
+carries (:data:`LOOP_DTYPE` and the accumulators ``met``, set up by :func:`new_run`), so that
+:func:`ehss.simulate` can run a long run chunk by chunk with inputs evaluated per chunk
+(memory flat in the duration) and hand its log over per chunk; the chunks give the one-call
+run bit for bit.
 """
 
 from __future__ import annotations
