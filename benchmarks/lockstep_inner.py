@@ -1,20 +1,27 @@
-"""The one loop turned inside out: R runs advanced in lockstep per sample, measured.
+"""Lockstep batches of R runs, built from the one loop of ehss, measured against single runs.
 
     PYTHONPATH=src python benchmarks/lockstep_inner.py [--duration 1] [--rounds 3]
 
-Issue 12 asks for one closed loop that advances R runs in lockstep (for each sample k, for
-each run r) with single runs as R = 1.  This script builds that loop from ehss's own
-``ehss._kernel.closed_loop_source`` mechanically (no hand-written copy: the sample body is
-cut out of the source text, its per-run arrays renamed to run ``q``'s views ``cp[q]``,
-``cs[q]``, ``pt[q:q + 1]`` … and wrapped in ``for k: for q:`` with the carried state loaded
-from and stored to the stacked ``st``/``met`` around each sample), compiles it in memory for
-C1's step exactly as ``ehss._loops`` compiles the shipped loop, checks that every run's
-metrics equal the shipped single run's bit for bit, and times it, min of interleaved rounds,
-against the shipped loop running the same runs one after another (paper scenario, C1, metrics
-only, the true plant's mass varied per run).  A second variant takes the per-run views of
-arrays re-made from their raw addresses (``numba.carray``: no reference counts on the views,
-which numba does not prune across this loop body).  It also counts packed (SIMD)
-double-precision instructions in the lockstep loop's assembly.  Printed with the load average.
+Issue 12 asks for a loop that advances R runs in lockstep (for each sample k, for each run r)
+with single runs as R = 1.  Every variant here is built from ehss's one loop, without a
+hand-written copy, and checked to give every run's metrics bit for bit:
+
+1. ``blocked``: the shipped compiled ``closed_loop`` advances one run over any range of samples
+   [k0, k1) from its carried state, so a batch calls it for every run still going, block of
+   ``block`` samples after block (block 1: lockstep per sample).
+2. ``lockstep loop``: the loop turned inside out.  The sample body is cut out of
+   ``ehss._kernel.closed_loop_source``'s text, its per-run arrays renamed to run ``q``'s
+   views (``cp[q]``, ``cs[q]``, ``pt[q:q + 1]`` …), wrapped in ``for k: for q:`` with the
+   carried state loaded from and stored to the stacked ``st``/``met`` around each sample,
+   and compiled in memory for C1's step as ``ehss._loops`` compiles the shipped loop.
+3. ``views unreferenced``: the same, with the stacked arrays re-made from their raw addresses
+   (``numba.carray``), so that the per-run views carry no reference counts (numba does not
+   prune them across this loop body).
+
+Each is timed, minimum of interleaved rounds, against the shipped loop running the same runs
+one after another (paper scenario, C1, metrics only, the true plant's mass varied per run);
+packed (SIMD) against scalar double-precision instructions are counted in the lockstep loops'
+assembly.  Printed with the load average.
 """
 
 import argparse
@@ -130,6 +137,25 @@ STACKED = ("cp", "cs", "pt", "pm", "met", "diag", "log", "funnel_grid", "u_ol", 
            "st")
 
 
+@njit(nogil=True)
+def blocked(loop, cp, cs, pt, pm, st, ref, u_ol, dist, Ts, h, n_ctrl, n_sub, funnel, t_after,
+            log_every, log, diag, met, noise, ubuf, done, block):  # type: ignore[no-untyped-def]
+    """R runs over [0, n_ctrl] through ``loop`` (the shipped one) in blocks of ``block``
+    samples (the paper's plant, no rig)."""
+    for kb in range(0, n_ctrl + 1, block):
+        kb1 = min(kb + block, n_ctrl + 1)
+        n_ok = 0
+        for r in range(st.shape[0]):
+            if st[r].status != kn.STATUS_OK:
+                continue
+            s = loop(cp[r], cs[r], pt[r:r + 1], pm[r:r + 1], st[r:r + 1], ref, u_ol[r], dist,
+                     1.0, 1.0, Ts, h, n_ctrl, n_sub, kb, kb1, 0, funnel[r], t_after,
+                     log_every, log[r], 0, diag[r], met[r], None, noise[r], ubuf[r], done)
+            n_ok += s == kn.STATUS_OK
+        if n_ok == 0:
+            break
+
+
 def lockstep_source(no_refcounts: bool = False) -> str:
     """The lockstep loop's source, cut from ``closed_loop_source``'s sample body."""
     src = inspect.getsource(kn.closed_loop_source)
@@ -175,7 +201,7 @@ def main() -> None:
     funnel = np.vstack(sc.funnel_for_metrics("C1").bounds(inp.t_samples))
     t_after = np.array(kn.T_WINDOWS)
     single = compiled(rise_family_step).closed_loop
-    locks = {"lockstep loop": build(), "lockstep loop, views unreferenced": build(True)}
+    locks = {"lockstep loop": build(), "views unreferenced": build(True)}
     rng = np.random.default_rng(np.random.SeedSequence(12))
 
     def fresh(R):  # type: ignore[no-untyped-def]
@@ -190,6 +216,16 @@ def main() -> None:
              n, s.n_sub, 0, n + 1, 0, np.stack([funnel] * R), t_after, s.log_every,
              np.empty((R, kn.N_LOG_BASE + nd, 0)), np.zeros(R, np.int64), np.zeros((R, nd)),
              met, None, np.zeros((R, 4, 0)), np.zeros((R, 1)), np.zeros(1))
+        return met
+
+    def in_blocks(runs, block):  # type: ignore[no-untyped-def]
+        R = runs["R"]
+        st, met = fresh(R)
+        blocked(single, runs["cp"], np.zeros((R, ns_)), runs["pt"], runs["pm"], st, inp.ref,
+                np.zeros((R, n + 1)), inp.dist, s.control_period, s.plant_step, n, s.n_sub,
+                np.stack([funnel] * R), t_after, s.log_every,
+                np.empty((R, kn.N_LOG_BASE + nd, 0)), np.zeros((R, nd)), met,
+                np.zeros((R, 4, 0)), np.zeros((R, 1)), np.zeros(1), block)
         return met
 
     def one_by_one(runs):  # type: ignore[no-untyped-def]
@@ -213,6 +249,10 @@ def main() -> None:
                 "pm": np.concatenate([sc.plant.pack()] * R)}
         ref = one_by_one(runs).tobytes()
         fns = {"shipped loop, one run after another": lambda runs=runs: one_by_one(runs)}
+        for block in (1, 16, 256):
+            name = f"blocked, block {block}"
+            assert in_blocks(runs, block).tobytes() == ref, (R, name)
+            fns[name] = lambda runs=runs, block=block: in_blocks(runs, block)
         for name, lock in locks.items():
             assert batch(runs, lock).tobytes() == ref, (R, name)
             fns[name] = lambda runs=runs, lock=lock: batch(runs, lock)

@@ -111,19 +111,29 @@ def prepare(scenario: Scenario) -> SimulationInputs:
     The expressions are compiled into one program each (:class:`ehss._program.Program`:
     common subexpressions computed once) and evaluated chunk by chunk into the grids.
     """
+    ref, dist, tk = _evaluate(scenario, 0, scenario.simulation.n_control + 1)
+    return SimulationInputs(ref=ref, dist=dist, t_samples=tk)
+
+
+def _evaluate(scenario: Scenario, k0: int, k1: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """x1d and its three derivatives at the samples k0 ≤ k < k1, Δ1 and Δ2 on the half plant
+    steps from t = k0·Ts to min(k1, n)·Ts, and the sample times: for any [k0, k1), the
+    columns of the whole grids ``np.arange(n + 1) * Ts`` and
+    ``np.arange(2 n n_sub + 1) * (h / 2)`` (the same values, evaluated elementwise)."""
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
-    tk = np.arange(n + 1, dtype=np.float64) * s.control_period
-    th = np.arange(2 * n * n_sub + 1, dtype=np.float64) * (0.5 * s.plant_step)
+    tk = np.arange(k0, k1, dtype=np.float64) * s.control_period
+    th = np.arange(2 * k0 * n_sub, 2 * min(k1, n) * n_sub + 1, dtype=np.float64) * (
+        0.5 * s.plant_step)
     ref_prog, dist_prog = _programs(scenario)
-    ref = np.empty((4, n + 1))
+    ref = np.empty((4, tk.size))
     ref_prog.evaluate_into(tk, ref)
     dist = np.empty((2, th.size))
     dist_prog.evaluate_into(th, dist)
     for name, arr in (("reference.expr", ref), ("disturbance", dist)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name}: not finite everywhere on the simulation grid")
-    return SimulationInputs(ref=ref, dist=dist, t_samples=tk)
+    return ref, dist, tk
 
 
 def _input_key(scenario: Scenario) -> tuple[Any, ...]:
@@ -199,29 +209,17 @@ def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
 
 def _chunk_grids(scenario: Scenario, whole: SimulationInputs | None, k0: int, k1: int
                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """x1d and its derivatives at the samples k0 ≤ k < k1, Δ1 and Δ2 on the half plant steps
-    from t = k0·Ts to min(k1, n)·Ts, and the sample times: the columns of :func:`prepare`'s
-    grids, bit for bit (sliced from ``whole``, or evaluated on the same grid values)."""
+    """The grids of the samples [k0, k1) (see :func:`_evaluate`), sliced from ``whole`` when
+    given (contiguous copies), else evaluated."""
+    if whole is None:
+        return _evaluate(scenario, k0, k1)
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
+    if k0 == 0 and k1 == n + 1:
+        return whole.ref, whole.dist, whole.t_samples
     j0, j1 = 2 * k0 * n_sub, 2 * min(k1, n) * n_sub + 1
-    if whole is not None:
-        if k0 == 0 and k1 == n + 1:
-            return whole.ref, whole.dist, whole.t_samples
-        return (np.ascontiguousarray(whole.ref[:, k0:k1]),
-                np.ascontiguousarray(whole.dist[:, j0:j1]), whole.t_samples[k0:k1])
-    # the values of np.arange(n + 1) * Ts and np.arange(2 n n_sub + 1) * (h / 2), in pieces
-    tk = np.arange(k0, k1, dtype=np.float64) * s.control_period
-    th = np.arange(j0, j1, dtype=np.float64) * (0.5 * s.plant_step)
-    ref_prog, dist_prog = _programs(scenario)
-    ref = np.empty((4, tk.size))
-    ref_prog.evaluate_into(tk, ref)
-    dist = np.empty((2, th.size))
-    dist_prog.evaluate_into(th, dist)
-    for name, arr in (("reference.expr", ref), ("disturbance", dist)):
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name}: not finite everywhere on the simulation grid")
-    return ref, dist, tk
+    return (np.ascontiguousarray(whole.ref[:, k0:k1]),
+            np.ascontiguousarray(whole.dist[:, j0:j1]), whole.t_samples[k0:k1])
 
 
 def _series(column: str, doc: str) -> property:
