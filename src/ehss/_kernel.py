@@ -89,7 +89,7 @@ def new_run(x0: npt.ArrayLike) -> tuple[npt.NDArray[np.void], npt.NDArray[np.flo
 
     Returns
     -------
-    st : ndarray of :data:`LOOP_DTYPE`, shape (1,)
+    st : recarray of :data:`LOOP_DTYPE`, shape (1,)
         Spool, bristle and previous input 0, status ``STATUS_OK``, ``k_end`` −1, no event,
         nothing logged.
     met : ndarray, shape (N_METRICS,)
@@ -103,7 +103,7 @@ def new_run(x0: npt.ArrayLike) -> tuple[npt.NDArray[np.void], npt.NDArray[np.flo
     met = np.zeros(N_METRICS)
     met[MT_EXIT_T] = math.nan
     met[MT_MARGIN] = math.inf
-    return st, met
+    return st.view(np.recarray), met  # read by name in plain Python too (NUMBA_DISABLE_JIT=1)
 
 
 def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
