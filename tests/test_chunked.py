@@ -114,3 +114,16 @@ def test_progress_of_a_chunked_run_rises_to_one(paper, chunked):
     res = ehss.simulate(paper, "C1", log=False, progress=seen.append)
     assert res.ok and seen[-1] == 1.0
     assert seen == sorted(seen)
+
+
+def test_an_exception_of_the_sink_ends_the_run_and_propagates(paper):
+    calls = []
+
+    def sink(chunk):
+        calls.append(len(chunk["t"]))
+        if len(calls) == 2:
+            raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        ehss.simulate(paper, "C1", log_sink=sink)
+    assert len(calls) == 2
