@@ -1,0 +1,87 @@
+"""The output writers: a series written in chunks is the series written at once; nothing
+half-written ever appears under the final name; non-finite values never reach a file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ehss._io import SeriesWriter, series_writer
+
+UNITS = {"t": "s", "e1": "m", "x2_hat": "m/s"}
+
+
+def _data(n: int) -> dict[str, np.ndarray]:
+    t = np.arange(n) * 1e-3
+    e1 = np.sin(t) * 1e-3
+    e1[3] = np.inf  # non-finite values must not reach the file
+    return {"t": t, "e1": e1, "x2_hat": np.full(n, np.nan)}
+
+
+def _chunks(data: dict[str, np.ndarray], sizes: list[int]) -> list[dict[str, np.ndarray]]:
+    out, j = [], 0
+    for s in sizes:
+        out.append({k: v[j:j + s] for k, v in data.items()})
+        j += s
+    return out
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_chunks_equal_one_write(tmp_path, fmt):
+    data = _data(50)
+    whole = SeriesWriter(tmp_path / f"a.{fmt}", fmt, list(data), UNITS)
+    whole.append(data)
+    whole.close("ok")
+    (tmp_path / "b").mkdir()
+    parts = series_writer(tmp_path / "b", "C1", "s", fmt, list(data), UNITS)
+    for chunk in _chunks(data, [7, 0, 20, 23]):
+        parts.append(chunk)
+    assert not (tmp_path / "b" / f"C1.{fmt}").exists()  # only at close()
+    parts.close("ok")
+    a, b = tmp_path / f"a.{fmt}", tmp_path / "b" / f"C1.{fmt}"
+    if fmt == "csv":
+        assert a.read_bytes() == b.read_bytes()
+        lines = a.read_text().splitlines()
+        assert lines[0] == "t [s],e1 [m],x2_hat [m/s]"
+        assert "inf" not in a.read_text() and "nan" not in a.read_text()
+        assert lines[4].split(",")[1:] == ["", ""]  # t = 3 ms: e1 inf and x2_hat NaN left empty
+    else:
+        import pyarrow.parquet as pq
+
+        ta, tb = pq.read_table(a), pq.read_table(b)
+        assert ta.num_rows == tb.num_rows == 50
+        for c in data:
+            assert ta.column(c).to_pylist() == tb.column(c).to_pylist()
+        assert tb.column("x2_hat").null_count == 50 and tb.column("e1").null_count == 1
+        assert tb.schema.field("e1").metadata[b"unit"] == b"m"
+        assert pq.ParquetFile(b).metadata.metadata[b"status"] == b"ok"
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == [f"C1.{fmt}"]
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_an_interrupted_series_leaves_nothing(tmp_path, fmt):
+    data = _data(10)
+    with pytest.raises(KeyboardInterrupt), SeriesWriter(tmp_path / f"x.{fmt}", fmt, list(data),
+                                                        UNITS) as w:
+        w.append(data)
+        raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+    w2 = SeriesWriter(tmp_path / f"y.{fmt}", fmt, list(data), UNITS)
+    w2.append(data)
+    w2.discard()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_chunks_and_formats_are_refused(tmp_path):
+    data = _data(5)
+    with pytest.raises(ValueError, match="format 'xml'"):
+        SeriesWriter(tmp_path / "a.xml", "xml", list(data), UNITS)
+    with pytest.raises(ValueError, match="no unit for the column"):
+        SeriesWriter(tmp_path / "a.csv", "csv", ["t", "q"], UNITS)
+    w = SeriesWriter(tmp_path / "a.csv", "csv", list(data), UNITS)
+    with pytest.raises(ValueError, match="chunk columns"):
+        w.append({"t": data["t"]})
+    with pytest.raises(ValueError, match="different lengths"):
+        w.append({**data, "t": data["t"][:2]})
+    w.discard()
+    assert list(tmp_path.iterdir()) == []
