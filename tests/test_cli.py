@@ -97,6 +97,10 @@ ERRORS = [
     (["run", "s.toml", "--out", "o", "-c", "C9"], "--controller C9: not in scenario"),
     (["run", "s.toml", "--out", "o", "-c", "c1"], "did you mean 'C1'?"),
     (["study", "observer", "--out", "o"], "did you mean 'observers'?"),
+    (["study", "convergence", "--out", "o", "--trials", "5"],
+     "--trials: only for `ehss study inverse`"),
+    (["study", "inverse", "--out", "o", "--trials", "1"], "--trials 1: at least 2"),
+    (["study", "inverse", "--out", "o", "--seed", "-3"], "--seed -3: must be >= 0"),
     (["scenarios", "--show", "papr"], "--show papr: no bundled scenario of that name"),
     (["scenarios", "--show", "papr"], "paper-tuned, rig); did you mean 'paper'?"),
 ]
@@ -303,3 +307,22 @@ def test_paper_writes_parquet(work, monkeypatch, capsys):
     assert not any(n.endswith(".csv") or n.endswith(".tmp") for n in names)
     doc = json.loads((work / "p" / "metrics.json").read_text())
     assert doc["units"]["series"]["C1"]["u"] == "V"
+
+
+def test_study_inverse_passes_trials_and_seed(work, monkeypatch, capsys):
+    """`ehss study inverse --trials N --seed S` runs the search with that budget and seed."""
+    import ehss._inverse as inv
+
+    seen = {}
+
+    def fake(out, scenario, tick=None, **kw):
+        seen.update(kw)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "inverse.md").write_text("table\n")
+        return {"evaluations": kw.get("trials")}
+
+    monkeypatch.setattr(inv, "run_inverse", fake)
+    code, _out, err = cli(monkeypatch, capsys, "study", "inverse", "--out", "inv",
+                          "--trials", "12", "--seed", "7")
+    assert code == 0, err
+    assert seen == {"trials": 12, "seed": 7}

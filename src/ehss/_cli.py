@@ -258,6 +258,10 @@ def study(
              "~10 min) | rig (the rig: docs/rig.md)")],
     out: Annotated[str, typer.Option("--out", "-o", help="output directory")] = "out/study",
     scenario: Annotated[str, typer.Option(help="base scenario")] = "paper",
+    trials: Annotated[int | None, typer.Option(
+        help="inverse only: evaluations, split between its two searches (default 800)")] = None,
+    seed: Annotated[int | None, typer.Option(
+        help="inverse only: the seed of its samplers (default 20250)")] = None,
 ) -> None:
     """The studies of docs/reproduction.md: NAME.json, NAME.md and figures in OUT."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
@@ -270,6 +274,13 @@ def study(
 
         hint = did_you_mean(name, [*STUDIES, "all"])
         raise _fail(f"study {name!r}: unknown (one of {', '.join(STUDIES)}, all){hint}")
+    for flag, value in (("--trials", trials), ("--seed", seed)):
+        if value is not None and name != "inverse":
+            raise _fail(f"{flag}: only for `ehss study inverse`")
+    if trials is not None and trials < 2:
+        raise _fail(f"--trials {trials}: at least 2 (one per search)")
+    if seed is not None and seed < 0:
+        raise _fail(f"--seed {seed}: must be >= 0")
     out_path = _out_dir(out)
     _load(scenario, ("C1", "C2", "C3"), "ehss study")
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
@@ -277,7 +288,7 @@ def study(
         task = bar.add_task(f"study {name}")
         try:
             docs = run_study(name, out_path, scenario,
-                             lambda s: bar.update(task, description=s))
+                             lambda s: bar.update(task, description=s), trials=trials, seed=seed)
         except ScenarioError as exc:  # a scenario a study derives from the base one
             raise _fail(str(exc)) from None
     for n, res in docs.items():

@@ -433,15 +433,22 @@ def _pct(x: float | None) -> str:
     return "—" if x is None else f"{x:.2f} %"
 
 
-def inverse(sc: Scenario, out: Path, tick: Progress) -> dict[str, Any]:
-    """The inverse reproduction (``ehss._inverse``); writes its own inverse.json."""
+def inverse(sc: Scenario, out: Path, tick: Progress, trials: int | None = None,
+            seed: int | None = None) -> dict[str, Any]:
+    """The inverse reproduction (``ehss._inverse``; ``trials`` evaluations, default 800, from
+    ``seed``, default 20250); writes its own inverse.json."""
     from ._inverse import run_inverse
 
-    doc = run_inverse(out, sc, tick=tick)
+    kw: dict[str, int] = {}
+    if trials is not None:
+        kw["trials"] = trials
+    if seed is not None:
+        kw["seed"] = seed
+    doc = run_inverse(out, sc, tick=tick, **kw)
     return {**doc, "table": (out / "inverse.md").read_text(encoding="utf-8")}
 
 
-STUDIES: dict[str, Callable[[Scenario, Path, Progress], dict[str, Any]]] = {
+STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
     "convergence": convergence,
     "observers": observers,
     "alpha2": alpha2,
@@ -458,9 +465,22 @@ SELF_WRITING = ("inverse",)
 SEPARATE = ("rig",)
 
 
+#: the options of the search studies (``ehss study inverse --trials N --seed S``)
+SEARCH_OPTIONS = ("trials", "seed")
+
+
 def run_study(name: str, out: Path, scenario: str = "paper",
-              tick: Progress | None = None) -> dict[str, Any]:
-    """Run study ``name`` (or ``"all"``) on ``scenario``; writes NAME.json, NAME.md, figures."""
+              tick: Progress | None = None, *, trials: int | None = None,
+              seed: int | None = None) -> dict[str, Any]:
+    """Run study ``name`` (or ``"all"``) on ``scenario``; writes NAME.json, NAME.md, figures.
+
+    ``trials`` and ``seed`` set the budget and the seed of the search study ``inverse`` (a
+    ``ValueError`` for another study)."""
+    given = [f"--{k}" for k, v in (("trials", trials), ("seed", seed)) if v is not None]
+    if given and name != "inverse":
+        raise ValueError(f"{' and '.join(given)}: only for `ehss study inverse`")
+    if trials is not None and trials < 2:
+        raise ValueError(f"--trials {trials}: at least 2 (one per search)")
     sc = load_scenario(scenario)
     sc.require(("C1", "C2", "C3"), "ehss study")
     out.mkdir(parents=True, exist_ok=True)
@@ -468,7 +488,8 @@ def run_study(name: str, out: Path, scenario: str = "paper",
              else [name])
     docs = {}
     for n in names:
-        res = STUDIES[n](sc, out, tick or (lambda _s: None))
+        extra = {"trials": trials, "seed": seed} if n == "inverse" else {}
+        res = STUDIES[n](sc, out, tick or (lambda _s: None), **extra)
         if n in SELF_WRITING:
             docs[n] = res
             continue
