@@ -18,11 +18,14 @@ import json, dataclasses, ehss
 sc = ehss.load_scenario("paper")
 sim = dataclasses.replace(sc.simulation, duration=0.03, output_period=1e-4)
 sc = dataclasses.replace(sc, simulation=sim)
+runs = {c: (c, None) for c in ("C1", "C2", "C3")}
+# every registered controller with its default configuration (the baselines included)
+runs.update({tag: ("C1", spec.config()) for tag, spec in ehss.registered_controllers().items()})
 out = {}
-for c in ("C1", "C2", "C3"):
-    r = ehss.simulate(sc, c)
-    out[c] = {"e1": r.error.tolist(), "u": r.input.tolist(), "P1": r.pressure1.tolist(),
-              "std": r.metrics["std_e1"]}
+for key, (c, cfg) in runs.items():
+    r = ehss.simulate(sc, c, controller_config=cfg)
+    out[key] = {"e1": r.error.tolist(), "u": r.input.tolist(), "P1": r.pressure1.tolist(),
+                "std": r.metrics["std_e1"]}
 print(json.dumps(out))
 """
 
@@ -36,7 +39,8 @@ def _run(jit_disabled: bool):
 
 def test_compiled_equals_plain_python_to_1e12():
     a, b = _run(False), _run(True)
-    for c in ("C1", "C2", "C3"):
+    assert set(a) == set(b) >= {"C1", "C2", "C3", *ehss.registered_controllers()}
+    for c in a:
         assert len(a[c]["e1"]) == len(b[c]["e1"]) == 301
         assert np.max(np.abs(np.subtract(a[c]["e1"], b[c]["e1"]))) <= 1e-12
         assert np.max(np.abs(np.subtract(a[c]["u"], b[c]["u"]))) <= 1e-12 * 10.0  # V

@@ -53,7 +53,7 @@ from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
 from ._jit import kernel
-from ._params import CONFIG, Finite, NonNegative, Positive
+from ._params import CONFIG, Finite, NonNegative, Positive, record
 from ._registry import STEP_OK, register_controller
 
 __all__ = ["AdrcController", "adrc_b0"]
@@ -105,8 +105,8 @@ class AdrcController:
     model: Literal["chain", "hydraulic"] = "hydraulic"
 
     def pack(self) -> npt.NDArray[Any]:
-        return np.array([(self.wc, self.wo, self.b0, self.y_nominal,
-                          float(self.model == "hydraulic"))], dtype=ADRC_DTYPE)
+        return record(ADRC_DTYPE, self.wc, self.wo, self.b0, self.y_nominal,
+                      float(self.model == "hydraulic"))
 
 
 @kernel

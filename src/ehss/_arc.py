@@ -43,7 +43,7 @@ from pydantic import model_validator
 from pydantic.dataclasses import dataclass
 
 from ._jit import kernel
-from ._params import CONFIG, Finite, NonNegative, Positive
+from ._params import CONFIG, Finite, NonNegative, Positive, record
 from ._plant import force_term_f1, force_terms_f2_f3
 from ._registry import STEP_OK, register_controller
 
@@ -138,12 +138,12 @@ class AdaptiveRobustController:
         return self
 
     def pack(self) -> npt.NDArray[Any]:
-        return np.array([(
-            self.k1, self.k2, self.k3, self.eps2, self.eps3, self.delta1, self.delta2,
+        return record(
+            ARC_DTYPE, self.k1, self.k2, self.k3, self.eps2, self.eps3, self.delta1, self.delta2,
             self.gamma_m, self.gamma_B, self.gamma_d1, self.gamma_d2,
             self.mass_range[0], self.mass_range[1], self.damping_range[0],
             self.damping_range[1], self.d1_range[0], self.d1_range[1], self.d2_range[0],
-            self.d2_range[1], float(self.initial == "rest"))], dtype=ARC_DTYPE)
+            self.d2_range[1], float(self.initial == "rest"))
 
 
 @kernel

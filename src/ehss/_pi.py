@@ -13,7 +13,7 @@ import numpy.typing as npt
 from pydantic.dataclasses import dataclass
 
 from ._jit import kernel
-from ._params import CONFIG, NonNegative
+from ._params import CONFIG, NonNegative, record
 from ._registry import STEP_OK, register_controller
 
 __all__ = ["PIController"]
@@ -39,8 +39,7 @@ class PIController:
     ki: NonNegative = 2.0
 
     def pack(self) -> npt.NDArray[Any]:
-        # a record array: ``cp[0].kp`` compiled, and in plain Python under NUMBA_DISABLE_JIT=1
-        return np.array([(self.kp, self.ki)], dtype=PI_DTYPE).view(np.recarray)
+        return record(PI_DTYPE, self.kp, self.ki)
 
 
 @kernel

@@ -29,7 +29,7 @@ from pydantic.dataclasses import dataclass
 
 from . import _plant as pl
 from ._jit import kernel
-from ._params import CONFIG, NonNegative, Positive
+from ._params import CONFIG, NonNegative, Positive, record
 from ._registry import STEP_OK, register_controller
 
 __all__ = ["PidFeedforwardController", "velocity_feedforward"]
@@ -89,9 +89,9 @@ class PidFeedforwardController:
     feedforward_pressure: Literal["measured", "nominal"] = "measured"
 
     def pack(self) -> npt.NDArray[Any]:
-        return np.array([(self.kp, self.ki, self.kd, self.tau_d, self.Tt, self.kf, self.tau_f,
-                          float(self.feedforward),
-                          float(self.feedforward_pressure == "nominal"))], dtype=PID_DTYPE)
+        return record(PID_DTYPE, self.kp, self.ki, self.kd, self.tau_d, self.Tt, self.kf,
+                      self.tau_f, float(self.feedforward),
+                      float(self.feedforward_pressure == "nominal"))
 
 
 @kernel

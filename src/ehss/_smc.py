@@ -32,7 +32,7 @@ import numpy.typing as npt
 from pydantic.dataclasses import dataclass
 
 from ._jit import kernel
-from ._params import CONFIG, Positive
+from ._params import CONFIG, Positive, record
 from ._plant import force_term_f1, force_terms_f2_f3
 from ._registry import STEP_OK, register_controller
 
@@ -68,7 +68,7 @@ class SlidingModeController:
     phi: Positive = 2.0
 
     def pack(self) -> npt.NDArray[Any]:
-        return np.array([(self.lam, self.K, self.phi)], dtype=SMC_DTYPE)
+        return record(SMC_DTYPE, self.lam, self.K, self.phi)
 
 
 @kernel
