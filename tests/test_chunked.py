@@ -127,3 +127,15 @@ def test_an_exception_of_the_sink_ends_the_run_and_propagates(paper):
     with pytest.raises(OSError, match="disk full"):
         ehss.simulate(paper, "C1", log_sink=sink)
     assert len(calls) == 2
+
+
+@pytest.mark.parametrize("scenario, controller", [("paper", "C1"), ("paper", "C3"),
+                                                  ("rig", "C2d")])
+def test_series_layout_is_the_runs_columns_and_units(scenario, controller):
+    sc = ehss.load_scenario(scenario)
+    short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+                                                                   duration=0.01))
+    columns, units = sm.series_layout(short, controller)
+    res = ehss.simulate(short, controller)
+    assert columns == tuple(res.data) and units == res.units
+    assert ("y_meas" in columns) == (scenario == "rig")

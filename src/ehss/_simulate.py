@@ -361,6 +361,7 @@ def simulate(
         the chunks are the ``data`` of the same run without ``log_sink``, bit for bit.  It is
         called from the thread that runs the loop (a helper thread when ``progress`` is
         given); an exception it raises ends the run and propagates.  Needs ``log=True``.
+        :func:`series_layout` gives the columns and units before the run.
 
     Returns
     -------
@@ -439,13 +440,8 @@ def simulate(
                        int(met[kn.MT_FAULT]))
     metrics = _metrics(met, status_name, message, int(st[0]["k_end"]), s.control_period,
                        funnel_cfg is not None, t_event)
-    with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
-    units = dict(PPF_UNITS if with_ppf else UNITS)
-    units.update(kn.RIG_UNITS)
-    units.update({sig: unit for sig, unit in zip(spec.signals, spec.units, strict=True)
-                  if sig not in STANDARD_SIGNALS})
     return SimulationResult(scenario.name, controller, status_name, message, data, metrics,
-                            units)
+                            _units(cfg, spec.signals, spec.units))
 
 
 def _run_polled(run: Callable[[], None], done: FloatArray, n: int,
@@ -470,23 +466,66 @@ def _run_polled(run: Callable[[], None], done: FloatArray, n: int,
     progress(1.0)
 
 
-def _columns(log: FloatArray, signals: tuple[str, ...],
-             sections: dict[str, Any]) -> dict[str, FloatArray]:
-    """The logged series by CSV column: the simulator's, the standard signals at their places
-    (NaN where the controller has none), the rig's when their section exists, then the
-    controller's other signals."""
+def _column_rows(signals: tuple[str, ...],
+                 sections: dict[str, Any]) -> list[tuple[str, int | None]]:
+    """The columns of ``data`` in order, each with its row of the log (None: NaN): the
+    simulator's, the standard signals at their places (NaN where the controller has none),
+    the rig's when their section exists, then the controller's other signals."""
     rows = {name: i for i, name in enumerate(kn.LOG_BASE)}
     rows.update({name: kn.N_LOG_BASE + i for i, name in enumerate(signals)})
+    out = [(name, rows.get(name)) for name in kn.COLUMNS
+           if not (name in kn.RIG_COLUMNS and sections[kn.RIG_COLUMNS[name]] is None)]
+    out += [(name, rows[name]) for name in signals if name not in STANDARD_SIGNALS]
+    return out
+
+
+def _columns(log: FloatArray, signals: tuple[str, ...],
+             sections: dict[str, Any]) -> dict[str, FloatArray]:
+    """The logged series by CSV column (:func:`_column_rows`), fresh arrays."""
     nan = np.full(log.shape[1], math.nan)
-    data: dict[str, FloatArray] = {}
-    for name in kn.COLUMNS:
-        if name in kn.RIG_COLUMNS and sections[kn.RIG_COLUMNS[name]] is None:
-            continue
-        data[name] = log[rows[name]].copy() if name in rows else nan.copy()
-    for name in signals:
-        if name not in STANDARD_SIGNALS:
-            data[name] = log[rows[name]].copy()
-    return data
+    return {name: log[row].copy() if row is not None else nan.copy()
+            for name, row in _column_rows(signals, sections)}
+
+
+def _units(cfg: Any, signals: tuple[str, ...], units: tuple[str, ...]) -> dict[str, str]:
+    """The SI units of a run's columns: z1, z2 per law, the rig's, the controller's own."""
+    with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
+    out = dict(PPF_UNITS if with_ppf else UNITS)
+    out.update(kn.RIG_UNITS)
+    out.update({sig: unit for sig, unit in zip(signals, units, strict=True)
+                if sig not in STANDARD_SIGNALS})
+    return out
+
+
+def series_layout(scenario: Scenario, controller: str = "C1", *,
+                  controller_config: ControllerConfig | None = None
+                  ) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The columns of ``simulate(scenario, controller, ...).data`` in order, and its
+    ``units``, known before the run (for the writer of a ``log_sink``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : str
+        Name of a controller of the scenario.
+    controller_config : controller parameters, optional
+        As in :func:`simulate`.
+
+    Returns
+    -------
+    columns : tuple of str
+        The keys of ``result.data`` and of every chunk a ``log_sink`` receives, in order.
+    units : dict of str to str
+        ``result.units``: the SI unit of every column (``"1"``: dimensionless).
+    """
+    if controller not in scenario.controllers:
+        names = ", ".join(scenario.controllers) or "none"
+        raise KeyError(f"scenario {scenario.name!r} has no controller {controller!r} "
+                       f"(it has: {names})")
+    cfg = controller_config or scenario.controllers[controller]
+    spec = controller_spec(cfg)
+    columns = tuple(name for name, _ in _column_rows(spec.signals, scenario.rig_sections))
+    return columns, _units(cfg, spec.signals, spec.units)
 
 
 def _message(status: str, t: float, value: float, duration: float, fault: int = 0) -> str:
