@@ -19,7 +19,7 @@ from ._loops import compiled
 from ._plant import PlantParameters
 from ._program import Program
 from ._registry import STANDARD_SIGNALS, controller_spec
-from ._rig import pack_rig
+from ._rig import noise_draws, pack_rig
 from ._scenario import ControllerConfig, Scenario
 
 __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
@@ -111,19 +111,29 @@ def prepare(scenario: Scenario) -> SimulationInputs:
     The expressions are compiled into one program each (:class:`ehss._program.Program`:
     common subexpressions computed once) and evaluated chunk by chunk into the grids.
     """
+    ref, dist, tk = _evaluate(scenario, 0, scenario.simulation.n_control + 1)
+    return SimulationInputs(ref=ref, dist=dist, t_samples=tk)
+
+
+def _evaluate(scenario: Scenario, k0: int, k1: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """x1d and its three derivatives at the samples k0 ≤ k < k1, Δ1 and Δ2 on the half plant
+    steps from t = k0·Ts to min(k1, n)·Ts, and the sample times: for any [k0, k1), the
+    columns of the whole grids ``np.arange(n + 1) * Ts`` and
+    ``np.arange(2 n n_sub + 1) * (h / 2)`` (the same values, evaluated elementwise)."""
     s = scenario.simulation
     n, n_sub = s.n_control, s.n_sub
-    tk = np.arange(n + 1, dtype=np.float64) * s.control_period
-    th = np.arange(2 * n * n_sub + 1, dtype=np.float64) * (0.5 * s.plant_step)
+    tk = np.arange(k0, k1, dtype=np.float64) * s.control_period
+    th = np.arange(2 * k0 * n_sub, 2 * min(k1, n) * n_sub + 1, dtype=np.float64) * (
+        0.5 * s.plant_step)
     ref_prog, dist_prog = _programs(scenario)
-    ref = np.empty((4, n + 1))
+    ref = np.empty((4, tk.size))
     ref_prog.evaluate_into(tk, ref)
     dist = np.empty((2, th.size))
     dist_prog.evaluate_into(th, dist)
     for name, arr in (("reference.expr", ref), ("disturbance", dist)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name}: not finite everywhere on the simulation grid")
-    return SimulationInputs(ref=ref, dist=dist, t_samples=tk)
+    return ref, dist, tk
 
 
 def _input_key(scenario: Scenario) -> tuple[Any, ...]:
@@ -165,9 +175,24 @@ _CACHE_ENTRIES = 4
 _CACHE_BYTES = 64 * 2**20
 _CACHE_LOCK = threading.Lock()
 
+#: samples per chunk of a run whose whole-run grids exceed ``_CACHE_BYTES`` (or that streams
+#: its log): its inputs are evaluated, and its log handed over, this many samples at a time
+#: (benchmarks/chunk_length.py: a 100 s run costs the same within 7 % from 2**12 to 2**17)
+CHUNK_SAMPLES = 2**14
 
-def _cached_inputs(scenario: Scenario) -> SimulationInputs:
-    """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`."""
+
+def _grid_bytes(scenario: Scenario) -> int:
+    """The memory of :func:`prepare`'s grids for ``scenario``, bytes."""
+    s = scenario.simulation
+    n = s.n_control
+    return 8 * (4 * (n + 1) + 2 * (2 * n * s.n_sub + 1) + (n + 1))
+
+
+def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
+    """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`; None
+    when they would exceed ``_CACHE_BYTES`` (the run then evaluates its inputs by chunks)."""
+    if _grid_bytes(scenario) > _CACHE_BYTES:
+        return None
     key = _input_key(scenario)
     with _CACHE_LOCK:
         hit = _INPUT_CACHE.get(key)
@@ -175,12 +200,26 @@ def _cached_inputs(scenario: Scenario) -> SimulationInputs:
             _INPUT_CACHE.move_to_end(key)
             return hit
     inputs = prepare(scenario)
-    if inputs.ref.nbytes + inputs.dist.nbytes + inputs.t_samples.nbytes <= _CACHE_BYTES:
-        with _CACHE_LOCK:
-            _INPUT_CACHE[key] = inputs
-            while len(_INPUT_CACHE) > _CACHE_ENTRIES:
-                _INPUT_CACHE.popitem(last=False)
+    with _CACHE_LOCK:
+        _INPUT_CACHE[key] = inputs
+        while len(_INPUT_CACHE) > _CACHE_ENTRIES:
+            _INPUT_CACHE.popitem(last=False)
     return inputs
+
+
+def _chunk_grids(scenario: Scenario, whole: SimulationInputs | None, k0: int, k1: int
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The grids of the samples [k0, k1) (see :func:`_evaluate`), sliced from ``whole`` when
+    given (contiguous copies), else evaluated."""
+    if whole is None:
+        return _evaluate(scenario, k0, k1)
+    s = scenario.simulation
+    n, n_sub = s.n_control, s.n_sub
+    if k0 == 0 and k1 == n + 1:
+        return whole.ref, whole.dist, whole.t_samples
+    j0, j1 = 2 * k0 * n_sub, 2 * min(k1, n) * n_sub + 1
+    return (np.ascontiguousarray(whole.ref[:, k0:k1]),
+            np.ascontiguousarray(whole.dist[:, j0:j1]), whole.t_samples[k0:k1])
 
 
 def _series(column: str, doc: str) -> property:
@@ -283,6 +322,7 @@ def simulate(
     initial: tuple[float, float, float, float] | None = None,
     sensor_seed: int | np.random.SeedSequence | None = None,
     progress: Callable[[float], None] | None = None,
+    log_sink: Callable[[dict[str, FloatArray]], None] | None = None,
 ) -> SimulationResult:
     """Simulate one controller of a scenario in closed loop.
 
@@ -297,7 +337,9 @@ def simulate(
         controllers always keep the scenario's ``[plant]`` as their nominal model.
     inputs : SimulationInputs, optional
         The grids of :func:`prepare` (default: prepared for this scenario, and kept for the
-        next calls with the same reference, disturbances and grid; up to 64 MiB of grids).
+        next calls with the same reference, disturbances and grid, up to 64 MiB of grids;
+        a longer run evaluates them ``CHUNK_SAMPLES`` samples at a time, so that its memory
+        stays flat in its duration).
     log : bool
         Keep the time series (False: metrics only, for campaigns).
     disturbance_scale : (float, float), optional
@@ -311,6 +353,15 @@ def simulate(
     progress : callable, optional
         Called with the fraction of the run done (0 … 1) about every 0.1 s while the compiled
         loop runs (in a thread: it releases the GIL), and with 1.0 at the end.
+    log_sink : callable, optional
+        Streams the logged series instead of keeping them: called, in order, once per chunk
+        of ``CHUNK_SAMPLES`` samples that logged any, with a dict of exactly the keys, in the
+        order, of ``result.data``, holding that chunk's logged samples only (fresh arrays the
+        sink may keep); the result's ``data`` then holds zero-length arrays.  Concatenated,
+        the chunks are the ``data`` of the same run without ``log_sink``, bit for bit.  It is
+        called from the thread that runs the loop (a helper thread when ``progress`` is
+        given); an exception it raises ends the run and propagates.  Needs ``log=True``.
+        :func:`series_layout` gives the columns and units before the run.
 
     Returns
     -------
@@ -320,15 +371,15 @@ def simulate(
         names = ", ".join(scenario.controllers) or "none"
         raise KeyError(f"scenario {scenario.name!r} has no controller {controller!r} "
                        f"(it has: {names})")
+    if log_sink is not None and not log:
+        raise ValueError("simulate: log_sink needs log=True")
     cfg = controller_config or scenario.controllers[controller]
-    inputs = inputs or _cached_inputs(scenario)
+    whole = inputs if inputs is not None else _cached_inputs(scenario)
     s = scenario.simulation
-    n, n_sub = s.n_control, s.n_sub
+    n = s.n_control
     spec = controller_spec(cfg)
     cp = cfg.pack()
     prescribed = getattr(cfg, "prescribed_input", None)
-    u_ol = (np.ascontiguousarray(prescribed(inputs.t_samples), dtype=np.float64)
-            if prescribed is not None else np.zeros(n + 1))
     cs = np.zeros(spec.n_state)
     pm = scenario.plant.pack()
     true_plant = plant or scenario.simulated_plant
@@ -337,52 +388,71 @@ def simulate(
     rig = (pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
                     scenario.computation, measurement_limits(scenario.plant))
            if any(sec is not None for sec in sections.values()) else None)
-    noise = (scenario.sensors.noise(n + 1, sensor_seed) if scenario.sensors is not None
-             else np.zeros((4, 0)))
+    streams = (scenario.sensors.noise_streams(sensor_seed) if scenario.sensors is not None
+               else None)
     ubuf = np.zeros(max(int(rig["delay"][0]) if rig is not None else 0, 1))
     if disturbance_scale is None:
         disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
-    x0 = np.array(initial or scenario.initial_state(), dtype=np.float64)
+    st, met = kn.new_run(initial or scenario.initial_state())
     funnel_cfg = getattr(cfg, "funnel", None) or scenario.funnel_for_metrics(controller)
-    funnel = (np.vstack(funnel_cfg.bounds(inputs.t_samples)) if funnel_cfg is not None
-              else np.empty((2, 0)))
-    n_log = n // s.log_every + 1 if log else 0
     n_sig = len(spec.signals)
-    logbuf = np.empty((kn.N_LOG_BASE + n_sig, n_log))
-    met = np.zeros(kn.N_METRICS)
+    n_rows = kn.N_LOG_BASE + n_sig
+    # in memory: one buffer for the whole run; streamed: one per chunk
+    logbuf = np.empty((n_rows, n // s.log_every + 1 if log and log_sink is None else 0))
     diag = np.zeros(n_sig)
     done = np.zeros(1)
     loop = compiled(spec.step).closed_loop
-    args = (cp, cs, pt, pm, x0, inputs.ref, u_ol, inputs.dist,
-            float(disturbance_scale[0]), float(disturbance_scale[1]), s.control_period,
-            s.plant_step, n, n_sub, funnel, np.array(T_WINDOWS), s.log_every, logbuf, diag, met,
-            rig, noise, ubuf, done)
+    chunk = n + 1 if whole is not None and log_sink is None else CHUNK_SAMPLES
+    t_after = np.array(T_WINDOWS)
+    scale1, scale2 = float(disturbance_scale[0]), float(disturbance_scale[1])
+
+    def run() -> None:
+        for k0 in range(0, n + 1, chunk):
+            k1 = min(k0 + chunk, n + 1)
+            ref, dist, tk = _chunk_grids(scenario, whole, k0, k1)
+            u_ol = (np.ascontiguousarray(prescribed(tk), dtype=np.float64)
+                    if prescribed is not None else np.zeros(tk.size))
+            funnel = (np.vstack(funnel_cfg.bounds(tk)) if funnel_cfg is not None
+                      else np.empty((2, 0)))
+            noise = noise_draws(streams, tk.size) if streams is not None else np.zeros((4, 0))
+            buf, off = logbuf, 0
+            if log_sink is not None:  # the samples k % log_every == 0 of [k0, k1)
+                off = int(st[0]["n_logged"])
+                buf = np.empty((n_rows, (k1 - 1) // s.log_every - (k0 - 1) // s.log_every))
+            status = loop(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2,
+                          s.control_period, s.plant_step, n, s.n_sub, k0, k1, k0, funnel,
+                          t_after, s.log_every, buf, off, diag, met, rig, noise, ubuf, done)
+            if log_sink is not None and int(st[0]["n_logged"]) > off:
+                log_sink(_columns(buf[:, :int(st[0]["n_logged"]) - off], spec.signals,
+                                  sections))
+            if status != kn.STATUS_OK:
+                break
+
     if progress is None:
-        status, k_end, t_event, v_event, n_logged = loop(*args)
+        run()
     else:
-        status, k_end, t_event, v_event, n_logged = _run_polled(loop, args, done, n, progress)
-    data = _columns(logbuf[:, :n_logged], spec.signals, sections)
-    status_name = kn.STATUS_NAMES[status]
-    message = _message(status_name, t_event, v_event, s.duration, int(met[kn.MT_FAULT]))
-    metrics = _metrics(met, status_name, message, k_end, s.control_period, funnel_cfg is not None,
-                       t_event)
-    with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
-    units = dict(PPF_UNITS if with_ppf else UNITS)
-    units.update(kn.RIG_UNITS)
-    units.update({sig: unit for sig, unit in zip(spec.signals, spec.units, strict=True)
-                  if sig not in STANDARD_SIGNALS})
+        _run_polled(run, done, n, progress)
+    data = _columns(logbuf[:, :int(st[0]["n_logged"]) if log_sink is None else 0],
+                    spec.signals, sections)
+    status_name = kn.STATUS_NAMES[int(st[0]["status"])]
+    t_event = float(st[0]["t_event"])
+    message = _message(status_name, t_event, float(st[0]["value_event"]), s.duration,
+                       int(met[kn.MT_FAULT]))
+    metrics = _metrics(met, status_name, message, int(st[0]["k_end"]), s.control_period,
+                       funnel_cfg is not None, t_event)
     return SimulationResult(scenario.name, controller, status_name, message, data, metrics,
-                            units)
+                            _units(cfg, spec.signals, spec.units))
 
 
-def _run_polled(loop: Any, args: tuple[Any, ...], done: FloatArray, n: int,
-                progress: Callable[[float], None]) -> tuple[int, int, float, float, int]:
-    """Run the compiled loop in a thread (it holds no GIL) and report ``done[0] / n``."""
-    box: dict[str, Any] = {}
+def _run_polled(run: Callable[[], None], done: FloatArray, n: int,
+                progress: Callable[[float], None]) -> None:
+    """Call ``run`` (the chunks of one run: the compiled loop holds no GIL) in a thread and
+    report ``done[0] / n`` every ``PROGRESS_POLL_S``."""
+    box: dict[str, BaseException] = {}
 
     def target() -> None:
         try:
-            box["out"] = loop(*args)
+            run()
         except BaseException as exc:  # re-raised in the caller's thread
             box["exc"] = exc
 
@@ -394,26 +464,68 @@ def _run_polled(loop: Any, args: tuple[Any, ...], done: FloatArray, n: int,
     if "exc" in box:
         raise box["exc"]
     progress(1.0)
-    return box["out"]  # type: ignore[no-any-return]
+
+
+def _column_rows(signals: tuple[str, ...],
+                 sections: dict[str, Any]) -> list[tuple[str, int | None]]:
+    """The columns of ``data`` in order, each with its row of the log (None: NaN): the
+    simulator's, the standard signals at their places (NaN where the controller has none),
+    the rig's when their section exists, then the controller's other signals."""
+    rows = {name: i for i, name in enumerate(kn.LOG_BASE)}
+    rows.update({name: kn.N_LOG_BASE + i for i, name in enumerate(signals)})
+    out = [(name, rows.get(name)) for name in kn.COLUMNS
+           if not (name in kn.RIG_COLUMNS and sections[kn.RIG_COLUMNS[name]] is None)]
+    out += [(name, rows[name]) for name in signals if name not in STANDARD_SIGNALS]
+    return out
 
 
 def _columns(log: FloatArray, signals: tuple[str, ...],
              sections: dict[str, Any]) -> dict[str, FloatArray]:
-    """The logged series by CSV column: the simulator's, the standard signals at their places
-    (NaN where the controller has none), the rig's when their section exists, then the
-    controller's other signals."""
-    rows = {name: i for i, name in enumerate(kn.LOG_BASE)}
-    rows.update({name: kn.N_LOG_BASE + i for i, name in enumerate(signals)})
+    """The logged series by CSV column (:func:`_column_rows`), fresh arrays."""
     nan = np.full(log.shape[1], math.nan)
-    data: dict[str, FloatArray] = {}
-    for name in kn.COLUMNS:
-        if name in kn.RIG_COLUMNS and sections[kn.RIG_COLUMNS[name]] is None:
-            continue
-        data[name] = log[rows[name]].copy() if name in rows else nan.copy()
-    for name in signals:
-        if name not in STANDARD_SIGNALS:
-            data[name] = log[rows[name]].copy()
-    return data
+    return {name: log[row].copy() if row is not None else nan.copy()
+            for name, row in _column_rows(signals, sections)}
+
+
+def _units(cfg: Any, signals: tuple[str, ...], units: tuple[str, ...]) -> dict[str, str]:
+    """The SI units of a run's columns: z1, z2 per law, the rig's, the controller's own."""
+    with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
+    out = dict(PPF_UNITS if with_ppf else UNITS)
+    out.update(kn.RIG_UNITS)
+    out.update({sig: unit for sig, unit in zip(signals, units, strict=True)
+                if sig not in STANDARD_SIGNALS})
+    return out
+
+
+def series_layout(scenario: Scenario, controller: str = "C1", *,
+                  controller_config: ControllerConfig | None = None
+                  ) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The columns of ``simulate(scenario, controller, ...).data`` in order, and its
+    ``units``, known before the run (for the writer of a ``log_sink``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : str
+        Name of a controller of the scenario.
+    controller_config : controller parameters, optional
+        As in :func:`simulate`.
+
+    Returns
+    -------
+    columns : tuple of str
+        The keys of ``result.data`` and of every chunk a ``log_sink`` receives, in order.
+    units : dict of str to str
+        ``result.units``: the SI unit of every column (``"1"``: dimensionless).
+    """
+    if controller not in scenario.controllers:
+        names = ", ".join(scenario.controllers) or "none"
+        raise KeyError(f"scenario {scenario.name!r} has no controller {controller!r} "
+                       f"(it has: {names})")
+    cfg = controller_config or scenario.controllers[controller]
+    spec = controller_spec(cfg)
+    columns = tuple(name for name, _ in _column_rows(spec.signals, scenario.rig_sections))
+    return columns, _units(cfg, spec.signals, spec.units)
 
 
 def _message(status: str, t: float, value: float, duration: float, fault: int = 0) -> str:
