@@ -85,3 +85,71 @@ def test_bad_chunks_and_formats_are_refused(tmp_path):
         w.append({**data, "t": data["t"][:2]})
     w.discard()
     assert list(tmp_path.iterdir()) == []
+
+
+def _short(duration: float = 0.2):
+    import dataclasses
+
+    import ehss
+
+    sc = ehss.load_scenario("paper")
+    return dataclasses.replace(sc, simulation=dataclasses.replace(
+        sc.simulation, duration=duration, output_period=1e-4))
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_run_streams_the_series_that_memory_would_write(tmp_path, fmt, monkeypatch):
+    """ehss run streams each run's series chunk by chunk (simulate's log_sink): the files are
+    those written from the in-memory results, byte for byte (CSV) or table for table."""
+    import ehss._simulate as sim
+    from ehss._run import run_scenario
+
+    monkeypatch.setattr(sim, "CHUNK_SAMPLES", 701)  # several chunks in a short run
+    sc = _short()
+    chunks = []
+    real = sim.simulate
+
+    def counting(*a, **kw):
+        if kw.get("log_sink") is not None:
+            sink = kw["log_sink"]
+            kw["log_sink"] = lambda c: (chunks.append(len(c["t"])), sink(c))
+        return real(*a, **kw)
+
+    monkeypatch.setattr("ehss._run.simulate", counting)
+    doc_s, res_s = run_scenario(sc, ["C1", "C3"], tmp_path / "s", series=fmt)
+    doc_m, res_m = run_scenario(sc, ["C1", "C3"], tmp_path / "m", series=fmt, log=True)
+    assert len(chunks) >= 2 * 3 and sum(chunks) == 2 * 2001
+    assert len(res_s["C1"].data["t"]) == 0 and len(res_m["C1"].data["t"]) == 2001
+    assert doc_s["controllers"] == doc_m["controllers"]
+    for name in ("C1", "C3"):
+        a, b = tmp_path / "s" / f"{name}.{fmt}", tmp_path / "m" / f"{name}.{fmt}"
+        if fmt == "csv":
+            assert a.read_bytes() == b.read_bytes()
+        else:
+            import pyarrow.parquet as pq
+
+            assert pq.read_table(a).equals(pq.read_table(b))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m", "s"]  # no staging left
+
+
+def test_a_run_that_fails_midway_writes_nothing(tmp_path, monkeypatch):
+    """A run interrupted after its first controller leaves no output directory, no staged
+    file, no temporary file."""
+    from ehss._run import run_scenario
+
+    sc = _short()
+    calls = []
+
+    def sink_then_interrupt(*a, **kw):
+        import ehss._simulate as sim
+
+        calls.append(a[1])
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return sim.simulate(*a, **kw)
+
+    monkeypatch.setattr("ehss._run.simulate", sink_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        run_scenario(sc, ["C1", "C2"], tmp_path / "deep" / "out", series="csv")
+    assert calls == ["C1", "C2"]
+    assert list(tmp_path.iterdir()) == []

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from ._plant import PlantParameters
 from ._scenario import ControllerConfig, Scenario
-from ._simulate import SimulationInputs, SimulationResult, prepare, simulate
+from ._simulate import SimulationInputs, SimulationResult, _cached_inputs, simulate
 
 __all__ = ["Variant", "simulate_batch"]
 
@@ -50,7 +50,9 @@ def simulate_batch(
     Parameters
     ----------
     scenario : Scenario
-        The base scenario; its grids are computed once and shared (read-only).
+        The base scenario; its grids are computed once and shared (read-only) when they fit
+        :func:`ehss.simulate`'s input cache (64 MiB, about 90 s at Ts = 1e-4 s); a longer
+        run evaluates its own, chunk by chunk.
     variants : sequence of Variant
     controller : str
         Controller name in the scenario.
@@ -64,7 +66,9 @@ def simulate_batch(
     -------
     list of SimulationResult, in the order of ``variants``.
     """
-    shared = inputs or prepare(scenario)
+    # the grids shared read-only by every run, when they fit the input cache; a longer run
+    # evaluates its own chunk by chunk (memory flat in duration, ~70 % more CPU per run)
+    shared = inputs if inputs is not None else _cached_inputs(scenario)
     n = workers or os.cpu_count() or 1
 
     def one(v: Variant) -> SimulationResult:

@@ -182,13 +182,13 @@ _CACHE: dict[tuple[str, float], tuple[Scenario, Any]] = {}
 
 
 def _prepared(spec: BenchmarkSpec, name: str, factor: float) -> tuple[Scenario, Any]:
-    from ._simulate import prepare
+    from ._simulate import _cached_inputs
 
     key = (name, factor)
     if key not in _CACHE:
         sc = _scenario(spec, name, factor)
         _CACHE.clear()
-        _CACHE[key] = (sc, prepare(sc))
+        _CACHE[key] = (sc, _cached_inputs(sc))  # None beyond the cache: chunks per run
     return _CACHE[key]
 
 

@@ -306,12 +306,14 @@ def _context(spec: dict[str, Any]) -> tuple[Campaign, Scenario, Any]:
     key = spec["key"]
     if key not in _WORKER_CACHE:
         from ._scenario import scenario_from_dict
-        from ._simulate import prepare
+        from ._simulate import _cached_inputs
 
         camp = _ADAPTER.validate_python(spec["campaign"])
         sc = scenario_from_dict(spec["scenario"])
         _WORKER_CACHE.clear()
-        _WORKER_CACHE[key] = (camp, sc, prepare(sc))
+        # whole grids when they fit the input cache, else None: each run evaluates its own
+        # chunk by chunk (memory flat in the duration)
+        _WORKER_CACHE[key] = (camp, sc, _cached_inputs(sc))
     return _WORKER_CACHE[key]
 
 

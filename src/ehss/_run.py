@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ._io import SERIES_FORMATS, write_json, write_series
+from ._io import SERIES_FORMATS, series_writer, write_json, write_series
 from ._rig import P_CAVITATION
 from ._scenario import Scenario
-from ._simulate import SimulationResult, metric_units, prepare, simulate
+from ._simulate import SimulationResult, metric_units, series_layout, simulate
 
 __all__ = ["check_controllers", "run_scenario", "settings_of", "units_of"]
 
@@ -75,30 +78,59 @@ def run_scenario(
 ) -> tuple[dict[str, Any], dict[str, SimulationResult]]:
     """Run ``controllers`` (all of the scenario's when None) and write the output files.
 
-    Every run is simulated before anything is written; ``out`` is created only then, and each
-    file is written atomically.  ``series`` is the time-series format (``"csv"``,
-    ``"parquet"``) or None for metrics.json only; the results keep their time series when
-    ``series`` or ``log`` is set.  ``progress(name, fraction)`` is called while
-    each controller runs.  Returns the metrics document and the results by controller name.
+    ``series`` is the time-series format (``"csv"``, ``"parquet"``) or None for metrics.json
+    only.  The time series stream to their files chunk by chunk while each run goes
+    (:class:`ehss._io.SeriesWriter` fed by ``simulate(..., log_sink=...)``), so a long run
+    needs the memory of one chunk, not of its whole series; the results then hold no series.
+    With ``log`` the results keep their series in memory (figures) and the files are written
+    from them.  Nothing appears in ``out`` before every run is done: the streamed files grow
+    in a staging directory beside it, are moved into ``out`` at the end and removed if a run
+    fails or is interrupted.  ``progress(name, fraction)`` is called while each controller
+    runs.  Returns the metrics document and the results by controller name.
     """
     names = check_controllers(scenario, controllers)
     if series is not None and series not in SERIES_FORMATS:
         raise ValueError(f"--format {series}: one of {', '.join(SERIES_FORMATS)}")
-    inputs = prepare(scenario)
     results: dict[str, SimulationResult] = {}
-    for name in names:
-        tick = None if progress is None else (lambda f, name=name: progress(name, f))
-        results[name] = simulate(scenario, name, inputs=inputs,
-                                 log=log or series is not None, progress=tick)
-    doc = {
-        "scenario": scenario.name,
-        "controllers": {n: r.metrics for n, r in results.items()},
-        "settings": settings_of(scenario),
-        "units": units_of(results),
-    }
-    out.mkdir(parents=True, exist_ok=True)
-    if series is not None:
-        for r in results.values():
-            write_series(r, out, series)
-    write_json(doc, out / "metrics.json")
+    stream = series is not None and not log
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial",
+                                  dir=_nearest_existing(out.parent))) if stream else None
+    try:
+        for name in names:
+            tick = None if progress is None else (lambda f, name=name: progress(name, f))
+            if stage is not None and series is not None:
+                columns, units = series_layout(scenario, name)
+                with series_writer(stage, name, scenario.name, series, columns,
+                                   units) as writer:
+                    res = simulate(scenario, name, log=True, progress=tick,
+                                   log_sink=writer.append)
+                    writer.close(res.status)
+            else:
+                res = simulate(scenario, name, log=log, progress=tick)
+            results[name] = res
+        doc = {
+            "scenario": scenario.name,
+            "controllers": {n: r.metrics for n, r in results.items()},
+            "settings": settings_of(scenario),
+            "units": units_of(results),
+        }
+        out.mkdir(parents=True, exist_ok=True)
+        if stage is not None:
+            for f in sorted(stage.iterdir()):
+                os.replace(f, out / f.name)
+        elif series is not None:
+            for r in results.values():
+                write_series(r, out, series)
+        write_json(doc, out / "metrics.json")
+    finally:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
     return doc, results
+
+
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest existing ancestor (where a staging directory may go)."""
+    path = path.absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
