@@ -188,23 +188,100 @@ def _grid_bytes(scenario: Scenario) -> int:
     return 8 * (4 * (n + 1) + 2 * (2 * n * s.n_sub + 1) + (n + 1))
 
 
-def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
-    """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`; None
-    when they would exceed ``_CACHE_BYTES`` (the run then evaluates its inputs by chunks)."""
-    if _grid_bytes(scenario) > _CACHE_BYTES:
-        return None
+def _cache_get(scenario: Scenario) -> SimulationInputs | None:
+    """The grids kept for ``scenario``'s content, or None."""
     key = _input_key(scenario)
     with _CACHE_LOCK:
         hit = _INPUT_CACHE.get(key)
         if hit is not None:
             _INPUT_CACHE.move_to_end(key)
-            return hit
-    inputs = prepare(scenario)
+        return hit
+
+
+def _cache_put(scenario: Scenario, inputs: SimulationInputs) -> None:
+    """Keep ``inputs`` for ``scenario``'s content (the ``_CACHE_ENTRIES`` latest)."""
     with _CACHE_LOCK:
-        _INPUT_CACHE[key] = inputs
+        _INPUT_CACHE[_input_key(scenario)] = inputs
         while len(_INPUT_CACHE) > _CACHE_ENTRIES:
             _INPUT_CACHE.popitem(last=False)
-    return inputs
+
+
+def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
+    """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`; None
+    when they would exceed ``_CACHE_BYTES`` (the run then evaluates its inputs by chunks)."""
+    if _grid_bytes(scenario) > _CACHE_BYTES:
+        return None
+    hit = _cache_get(scenario)
+    if hit is None:
+        hit = prepare(scenario)
+        _cache_put(scenario, hit)
+    return hit
+
+
+#: a first run of a scenario whose grids the cache keeps evaluates them in a helper thread,
+#: ``CHUNK_SAMPLES`` samples ahead of its loop (it uses a second core: the loop and numpy's
+#: evaluation both release the GIL); False: prepared whole before the loop
+PREFETCH = True
+
+
+class _Prefetch:
+    """:func:`prepare`'s whole-run grids, filled chunk by chunk by a helper thread; chunk ``i``
+    (the samples ``bounds[i]``, and the half steps up to the chunk's end) is there after
+    ``wait(i)``.  The values are :func:`prepare`'s bit for bit (the same grid values, the
+    same programs, evaluated elementwise)."""
+
+    def __init__(self, scenario: Scenario, chunk: int) -> None:
+        s = scenario.simulation
+        n, n_sub = s.n_control, s.n_sub
+        self.tk = np.arange(n + 1, dtype=np.float64) * s.control_period
+        self._th = np.arange(2 * n * n_sub + 1, dtype=np.float64) * (0.5 * s.plant_step)
+        self.ref = np.empty((4, n + 1))
+        self.dist = np.empty((2, self._th.size))
+        self.bounds = [(k0, min(k0 + chunk, n + 1)) for k0 in range(0, n + 1, chunk)]
+        self._n, self._n_sub = n, n_sub
+        self._ready = [threading.Event() for _ in self.bounds]
+        self._error: BaseException | None = None
+        self._cancel = False
+        self._programs = _programs(scenario)
+        self._thread = threading.Thread(target=self._fill, name="ehss-prefetch", daemon=True)
+        self._thread.start()
+
+    def _fill(self) -> None:
+        ref_prog, dist_prog = self._programs
+        try:
+            for i, (k0, k1) in enumerate(self.bounds):
+                if self._cancel:
+                    break
+                j0, j1 = 2 * k0 * self._n_sub, 2 * min(k1, self._n) * self._n_sub + 1
+                ref_prog.evaluate_into(self.tk[k0:k1], self.ref[:, k0:k1])
+                dist_prog.evaluate_into(self._th[j0:j1], self.dist[:, j0:j1])
+                for name, arr in (("reference.expr", self.ref[:, k0:k1]),
+                                  ("disturbance", self.dist[:, j0:j1])):
+                    if not np.all(np.isfinite(arr)):
+                        raise ValueError(f"{name}: not finite everywhere on the simulation grid")
+                self._ready[i].set()
+        except BaseException as exc:  # re-raised in the caller's thread by wait / result
+            self._error = exc
+        finally:
+            for ev in self._ready:
+                ev.set()
+
+    def wait(self, i: int) -> None:
+        """Until chunk ``i`` is evaluated; raises what the evaluation raised."""
+        self._ready[i].wait()
+        if self._error is not None:
+            raise self._error
+
+    def result(self) -> SimulationInputs:
+        """The whole grids, once all are evaluated; raises what the evaluation raised."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return SimulationInputs(ref=self.ref, dist=self.dist, t_samples=self.tk)
+
+    def cancel(self) -> None:
+        """Stop evaluating (the run ended with an exception)."""
+        self._cancel = True
 
 
 def _chunk_grids(scenario: Scenario, whole: SimulationInputs | None, k0: int, k1: int
@@ -374,7 +451,13 @@ def simulate(
     if log_sink is not None and not log:
         raise ValueError("simulate: log_sink needs log=True")
     cfg = controller_config or scenario.controllers[controller]
-    whole = inputs if inputs is not None else _cached_inputs(scenario)
+    whole, pre = inputs, None
+    if whole is None and _grid_bytes(scenario) <= _CACHE_BYTES:
+        whole = _cache_get(scenario)
+        if whole is None and PREFETCH:
+            pre = _Prefetch(scenario, CHUNK_SAMPLES)
+        elif whole is None:
+            whole = _cached_inputs(scenario)
     s = scenario.simulation
     n = s.n_control
     spec = controller_spec(cfg)
@@ -406,21 +489,33 @@ def simulate(
     t_after = np.array(T_WINDOWS)
     scale1, scale2 = float(disturbance_scale[0]), float(disturbance_scale[1])
 
+    def per_sample(tk: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """u_ol, the funnel bounds and the sensor noise at the sample times ``tk``."""
+        u_ol = (np.ascontiguousarray(prescribed(tk), dtype=np.float64)
+                if prescribed is not None else np.zeros(tk.size))
+        funnel = (np.vstack(funnel_cfg.bounds(tk)) if funnel_cfg is not None
+                  else np.empty((2, 0)))
+        noise = noise_draws(streams, tk.size) if streams is not None else np.zeros((4, 0))
+        return u_ol, funnel, noise
+
     def run() -> None:
-        for k0 in range(0, n + 1, chunk):
+        if pre is not None:  # the whole run's, beside the grids the helper thread fills
+            u_ol, funnel, noise = per_sample(pre.tk)
+        for i, k0 in enumerate(range(0, n + 1, chunk)):
             k1 = min(k0 + chunk, n + 1)
-            ref, dist, tk = _chunk_grids(scenario, whole, k0, k1)
-            u_ol = (np.ascontiguousarray(prescribed(tk), dtype=np.float64)
-                    if prescribed is not None else np.zeros(tk.size))
-            funnel = (np.vstack(funnel_cfg.bounds(tk)) if funnel_cfg is not None
-                      else np.empty((2, 0)))
-            noise = noise_draws(streams, tk.size) if streams is not None else np.zeros((4, 0))
+            if pre is not None:
+                pre.wait(i)
+                ref, dist, i0 = pre.ref, pre.dist, 0
+            else:
+                ref, dist, tk = _chunk_grids(scenario, whole, k0, k1)
+                u_ol, funnel, noise = per_sample(tk)
+                i0 = k0
             buf, off = logbuf, 0
             if log_sink is not None:  # the samples k % log_every == 0 of [k0, k1)
                 off = int(st[0]["n_logged"])
                 buf = np.empty((n_rows, (k1 - 1) // s.log_every - (k0 - 1) // s.log_every))
             status = loop(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2,
-                          s.control_period, s.plant_step, n, s.n_sub, k0, k1, k0, funnel,
+                          s.control_period, s.plant_step, n, s.n_sub, k0, k1, i0, funnel,
                           t_after, s.log_every, buf, off, diag, met, rig, noise, ubuf, done)
             if log_sink is not None and int(st[0]["n_logged"]) > off:
                 log_sink(_columns(buf[:, :int(st[0]["n_logged"]) - off], spec.signals,
@@ -428,10 +523,17 @@ def simulate(
             if status != kn.STATUS_OK:
                 break
 
-    if progress is None:
-        run()
-    else:
-        _run_polled(run, done, n, progress)
+    try:
+        if progress is None:
+            run()
+        else:
+            _run_polled(run, done, n, progress)
+    except BaseException:
+        if pre is not None:
+            pre.cancel()
+        raise
+    if pre is not None:
+        _cache_put(scenario, pre.result())
     data = _columns(logbuf[:, :int(st[0]["n_logged"]) if log_sink is None else 0],
                     spec.signals, sections)
     status_name = kn.STATUS_NAMES[int(st[0]["status"])]
