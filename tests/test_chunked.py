@@ -139,3 +139,46 @@ def test_series_layout_is_the_runs_columns_and_units(scenario, controller):
     res = ehss.simulate(short, controller)
     assert columns == tuple(res.data) and units == res.units
     assert ("y_meas" in columns) == (scenario == "rig")
+
+
+def _fresh(sc, duration):
+    """``sc`` with another duration: grids the input cache does not hold yet."""
+    return dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+                                                                  duration=duration))
+
+
+@pytest.mark.parametrize("scenario, controller", [("paper", "C1"), ("rig", "C2")])
+def test_a_first_run_with_prefetched_grids_equals_prepared_grids(scenario, controller,
+                                                                 monkeypatch):
+    """The first run of a scenario evaluates its grids in a helper thread one chunk ahead of
+    the loop (PREFETCH): the same run, bit for bit, and the cache then holds prepare()'s
+    grids."""
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 3001)
+    duration = 1.7 if scenario == "paper" else 1.3  # grids of their own: not in the cache
+    sc = _fresh(_rig_with_noise() if scenario == "rig" else ehss.load_scenario(scenario),
+                duration)
+    ref = ehss.simulate(sc, controller, inputs=ehss.prepare(sc))
+    monkeypatch.setattr(sm, "PREFETCH", True)
+    assert sm._cache_get(sc) is None
+    _same(ehss.simulate(sc, controller), ref)
+    kept, prepared = sm._cache_get(sc), ehss.prepare(sc)
+    assert kept is not None
+    assert kept.ref.tobytes() == prepared.ref.tobytes()
+    assert kept.dist.tobytes() == prepared.dist.tobytes()
+
+
+def test_a_prefetch_error_reaches_the_caller_and_caches_nothing(monkeypatch):
+    """Δ1 not finite on a later chunk's grid (t > 0.5 s): the helper thread's error is raised
+    by simulate() in the caller, and nothing is kept."""
+    import tomllib
+    from importlib.resources import files
+
+    monkeypatch.setattr(sm, "PREFETCH", True)
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 2000)
+    d = tomllib.loads(files("ehss").joinpath("scenarios", "paper.toml").read_text())
+    d["simulation"]["duration"] = 0.9
+    d["disturbance"]["delta1"] = "50 + 1/(t - 0.75)"
+    sc = ehss.scenario_from_dict(d)
+    with pytest.raises(ValueError, match="disturbance: not finite"):
+        ehss.simulate(sc, "C1")
+    assert sm._cache_get(sc) is None

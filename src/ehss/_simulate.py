@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -220,8 +221,12 @@ def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
 
 #: a first run of a scenario whose grids the cache keeps evaluates them in a helper thread,
 #: ``CHUNK_SAMPLES`` samples ahead of its loop (it uses a second core: the loop and numpy's
-#: evaluation both release the GIL); False: prepared whole before the loop
-PREFETCH = True
+#: evaluation both release the GIL); False: prepared whole before the loop.  On by default
+#: where the process may use more than one core.  Measured (docs/performance.md): the first
+#: paper run 31-34 ms against 48-52 ms with a free second core, 4 % slower when another
+#: process keeps that core busy.
+PREFETCH = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") else (
+    (os.cpu_count() or 1) > 1)
 
 
 class _Prefetch:
