@@ -36,8 +36,7 @@ from ._backstepping_eso import BacksteppingEsoController
 from ._pid_ff import PidFeedforwardController
 from ._smc import SlidingModeController
 from ._tune import TuneObjective, robust_objective
-
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = [
     "AdaptiveRobustController",

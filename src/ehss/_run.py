@@ -14,14 +14,13 @@ from ._io import SERIES_FORMATS, series_writer, write_json, write_series
 from ._rig import P_CAVITATION
 from ._scenario import Scenario
 from ._simulate import SimulationResult, metric_units, series_layout, simulate
+from ._version import __version__
 
 __all__ = ["check_controllers", "run_scenario", "settings_of", "units_of"]
 
 
 def settings_of(scenario: Scenario) -> dict[str, Any]:
     """The settings block of metrics.json: simulation settings, plant, initial state used."""
-    from . import __version__
-
     y, v, P1, P2 = scenario.initial_state()
     return {
         "ehss_version": __version__,
