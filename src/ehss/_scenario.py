@@ -53,8 +53,8 @@ ExprText = Annotated[str, Strict()] | Finite
 
 
 # importing the built-in controllers registers them, in this order (C1, C2, C3, open loop)
-for _module in ("_controllers", "_pi", "_open_loop"):
-    importlib.import_module(f"{__package__}.{_module}")
+for _module in ("ehss._controllers", "ehss._pi", "ehss._open_loop"):
+    importlib.import_module(_module)
 
 #: the ``type`` union of ``[controllers.X]``, built from the controller registry (rebuilt with it)
 if TYPE_CHECKING:  # the built-in controllers, for the type checker
