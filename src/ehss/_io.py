@@ -13,12 +13,13 @@ import os
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
-from ._simulate import SimulationResult
+if TYPE_CHECKING:  # annotations only: output files sit below the simulator
+    from ._simulate import SimulationResult
 
 __all__ = ["SERIES_FORMATS", "SeriesWriter", "clean_json", "series_writer", "write_csv",
            "write_json", "write_parquet", "write_series", "write_text"]
