@@ -26,11 +26,13 @@ def test_other_numba_code_keeps_numbas_locators():
 
 
 def test_digest_changes_with_any_kernel_module(tmp_path, monkeypatch):
-    for name in _jit._KERNEL_MODULES:
+    for name in _jit._KERNEL_MODULES:  # paths relative to the package, in its layers
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(_jit._PKG / name, tmp_path / name)
     monkeypatch.setattr(_jit, "_PKG", tmp_path)
     before = _jit._digest()
-    path = tmp_path / "_controllers.py"  # a module the closed loop inlines
+    # a module the closed loop inlines
+    path = tmp_path / next(n for n in _jit._KERNEL_MODULES if n.endswith("_controllers.py"))
     path.write_text(path.read_text() + "\n# edited\n")
     assert _jit._digest() != before
 

@@ -90,7 +90,7 @@ def install() -> None:
 
         @classmethod
         def from_function(cls, py_func, py_file):  # type: ignore[no-untyped-def]
-            if Path(py_file).resolve().parent != _PKG:
+            if not Path(py_file).resolve().is_relative_to(_PKG):  # ehss and its layers
                 return None
             return super(base_cls, cls).from_function(py_func, py_file)
 
