@@ -1,8 +1,8 @@
 """Backstepping with ESO compensation: C1 without the RISE integrals and without the PPF.
 
 One module, one registration.  The law is C1's, (34)–(43), run by the same compiled step
-(:func:`ehss._controllers.rise_family_step`, one implementation): this module only packs C1's
-parameter vector with
+(:func:`ehss._controllers.rise_family_step`, one implementation): this module only packs
+C1's parameter vector with
 
 * the PPF off (z1 = e1, ħ = 1: the law acts on e1 in metres);
 * the RISE terms off: kr1 = ks = kr2 = 0 and β1 = β2 = 0, so the robust terms α2s1, α2s2 of (38)

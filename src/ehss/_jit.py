@@ -22,10 +22,18 @@ from typing import Any
 __all__ = ["cache_dir", "install", "kernel"]
 
 _PKG = Path(__file__).resolve().parent
-_KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_faults.py",
-                   "_kernel.py", "_bench.py", "_rig.py", "_registry.py", "_loops.py", "_pi.py",
-                   "_open_loop.py", "_adrc.py", "_backstepping_eso.py", "_smc.py", "_pid_ff.py",
-                   "_arc.py", "_jit.py")  # _jit.py: the compile options
+#: the modules whose compiled functions the closed loop inlines or runs (paths relative to the
+#: package), grouped lowest layer first
+_KERNEL_MODULES = (
+    "_jit.py",  # the compile options
+    "_plant.py", "_rig.py",
+    "_registry.py", "_ppf.py", "_observers.py",
+    "_controllers.py", "_pi.py", "_open_loop.py",
+    "_adrc.py", "_backstepping_eso.py", "_smc.py",
+    "_pid_ff.py", "_arc.py",
+    "_faults.py", "_kernel.py", "_loops.py",
+    "_bench.py",
+)
 
 
 #: the options of every compiled function of the kernel modules: cached on disk; the GIL

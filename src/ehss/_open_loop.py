@@ -1,4 +1,6 @@
-"""A prescribed valve input u(t): one module, one registration (contract of :mod:`ehss._registry`).
+"""A prescribed valve input u(t): one module, one registration.
+
+The contract is that of :mod:`ehss._registry`.
 
 Valve tests and identification: u(t) is an expression of t, evaluated on the sample times by
 :meth:`OpenLoopInput.prescribed_input` and handed to the step as ``u_ol``.

@@ -1,4 +1,5 @@
-"""C3, the PI baseline: one module, one registration (the contract of :mod:`ehss._registry`).
+"""C3, the PI baseline: one module, one registration (the contract of
+:mod:`ehss._registry`).
 
 Its parameters reach the step by name: :meth:`PIController.pack` returns a one-element numpy
 structured array, read in the compiled step as ``cp[0].kp``.

@@ -1,10 +1,10 @@
 """Validated expression trees compiled into straight-line programs of numpy operations.
 
-:func:`ehss._expressions._evaluate` walks a tree node by node; it is the reference.  Preparing a
-run evaluates several trees on the same grid (x1d and its three derivatives, Δ1 and Δ2, which
-usually contain the reference's own trees), and the walker recomputes every shared subtree
-(``sin(0.5*t)`` appears in all six) and fills a whole array for every constant.  A
-:class:`Program` is the same evaluation compiled once:
+:func:`ehss._expressions._evaluate` walks a tree node by node; it is the reference.
+Preparing a run evaluates several trees on the same grid (x1d and its three derivatives, Δ1
+and Δ2, which usually contain the reference's own trees), and the walker recomputes every
+shared subtree (``sin(0.5*t)`` appears in all six) and fills a whole array for every
+constant.  A :class:`Program` is the same evaluation compiled once:
 
 - the trees become one directed acyclic graph: a subtree that occurs several times (sympy trees
   compare structurally) is one instruction, computed once (common subexpressions);

@@ -3,7 +3,8 @@
 One module, one registration.  Reference: J.-J. E. Slotine and W. Li, *Applied Nonlinear
 Control*, Prentice Hall 1991, ch. 7 (sliding surfaces of order n − 1 on the tracking error,
 integral action, the boundary layer sat(s/φ)); applied to the valve-controlled cylinder as in
-the electrohydraulic SMC literature (the relative degree 3 from u to y, see :mod:`ehss._adrc`).
+the electrohydraulic SMC literature (the relative degree 3 from u to y, see
+:mod:`ehss._adrc`).
 
 With e = y − x1d, the measured velocity ẏ and the model acceleration of the measured force
 a = (x3 − B·ẏ)/m, x3 = A1·P1 − A2·P2 (1), (9), the surface has integral action,
