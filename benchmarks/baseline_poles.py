@@ -17,8 +17,8 @@ import dataclasses
 import numpy as np
 
 import ehss
-from ehss import _plant as pl
-from ehss._registry import controller_spec
+from ehss.control._registry import controller_spec
+from ehss.model import _plant as pl
 
 Y0 = 0.125
 

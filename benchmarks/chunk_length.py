@@ -2,8 +2,8 @@
 
     PYTHONPATH=src python benchmarks/chunk_length.py [--duration 100] [--rounds 3]
 
-A run whose whole-run grids exceed the input cache (``ehss._simulate._CACHE_BYTES``) evaluates
-its inputs ``ehss._simulate.CHUNK_SAMPLES`` samples at a time; this times one such run per
+A run whose whole-run grids exceed the input cache (``ehss.sim._simulate._CACHE_BYTES``) evaluates
+its inputs ``ehss.sim._simulate.CHUNK_SAMPLES`` samples at a time; this times one such run per
 chunk length, interleaved, and prints the minimum over the rounds with the load average
 (the choice of ``CHUNK_SAMPLES``).
 """
@@ -13,8 +13,8 @@ import os
 import time
 
 import ehss
-import ehss._simulate as sm
-from ehss._bench import _with_duration
+import ehss.sim._simulate as sm
+from ehss.apps._bench import _with_duration
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--duration", type=float, default=100.0)

@@ -49,14 +49,14 @@ from numba import njit
 from numba.core.registry import CPUDispatcher
 
 import ehss
-from ehss import _controllers as C
-from ehss import _kernel as kn
-from ehss import _observers as ob
-from ehss import _plant as pl
-from ehss import _ppf as ppf
-from ehss import _rig as rg
-from ehss._loops import compiled
-from ehss._simulate import prepare
+from ehss.control import _controllers as C
+from ehss.control import _observers as ob
+from ehss.control import _ppf as ppf
+from ehss.model import _plant as pl
+from ehss.model import _rig as rg
+from ehss.sim import _kernel as kn
+from ehss.sim._loops import compiled
+from ehss.sim._simulate import prepare
 
 QUICK = "--quick" in sys.argv
 REPEATS = 3 if QUICK else 9
@@ -385,12 +385,12 @@ def stages_and_fastmath(sc: Any, inputs: Any, n: int, Ts: float, h: float, x0: A
     graph = [pl, rg, ppf, ob, C]
 
     def loop(fast: Any, inline: Any, errors: str) -> Any:
-        """The closed loop of ehss._kernel with the graph re-compiled with these options."""
+        """The closed loop of ehss.sim._kernel with the graph re-compiled with these options."""
         mods = rejit_copy(graph, fast, inline, errors)
         g = dict(vars(kn))
-        g["pl"], g["rg"] = mods["ehss._plant"], mods["ehss._rig"]
-        g["rk4_step"] = mods["ehss._plant"].rk4_step
-        g["controller_step"] = mods["ehss._controllers"].rise_family_step
+        g["pl"], g["rg"] = mods["ehss.model._plant"], mods["ehss.model._rig"]
+        g["rk4_step"] = mods["ehss.model._plant"].rk4_step
+        g["controller_step"] = mods["ehss.control._controllers"].rise_family_step
         src = kn.closed_loop_source
         return types.SimpleNamespace(closed_loop=njit(nogil=True, fastmath=fast,
                                                       error_model=errors)(
@@ -453,7 +453,7 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
     for tag, fast, errors in (("fastmath", FAST_FLAGS, "numpy"),):
         mods = rejit_copy([pl, ppf, ob, C], fastmath=fast, inline=True, error_model=errors)
         g = dict(globals())
-        g["pl"], g["C"] = mods["ehss._plant"], mods["ehss._controllers"]
+        g["pl"], g["C"] = mods["ehss.model._plant"], mods["ehss.control._controllers"]
         variants[tag] = {name: njit(nogil=True, fastmath=fast, error_model=errors)(
             types.FunctionType(globals()[name].py_func.__code__, g, name)) for name in (
             "plant_chain", "plant_lockstep", "plant_lockstep_shared", "c1_lockstep",
@@ -481,7 +481,7 @@ def lockstep(n: int, Ts: float, h: float, x0: Any, u: Any, cp: Any, cs: Any, pm:
     for tag, fast in (("exact", False), ("fastmath", FAST_FLAGS)):
         mods = rejit_copy([pl], fastmath=fast, inline=True, error_model="numpy")
         g = dict(globals())
-        g["pl"] = mods["ehss._plant"]
+        g["pl"] = mods["ehss.model._plant"]
         soa = njit(nogil=True, fastmath=fast, error_model="numpy")(
             types.FunctionType(plant_soa.__code__, g, "plant_soa"))
         chain = njit(nogil=True, fastmath=fast, error_model="numpy")(

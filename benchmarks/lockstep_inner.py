@@ -10,10 +10,10 @@ hand-written copy, and checked to give every run's metrics bit for bit:
    [k0, k1) from its carried state, so a batch calls it for every run still going, block of
    ``block`` samples after block (block 1: lockstep per sample).
 2. ``lockstep loop``: the loop turned inside out.  The sample body is cut out of
-   ``ehss._kernel.closed_loop_source``'s text, its per-run arrays renamed to run ``q``'s
+   ``ehss.sim._kernel.closed_loop_source``'s text, its per-run arrays renamed to run ``q``'s
    views (``cp[q]``, ``cs[q]``, ``pt[q:q + 1]`` …), wrapped in ``for k: for q:`` with the
    carried state loaded from and stored to the stacked ``st``/``met`` around each sample,
-   and compiled in memory for C1's step as ``ehss._loops`` compiles the shipped loop.
+   and compiled in memory for C1's step as ``ehss.sim._loops`` compiles the shipped loop.
 3. ``views unreferenced``: the same, with the stacked arrays re-made from their raw addresses
    (``numba.carray``), so that the per-run views carry no reference counts (numba does not
    prune them across this loop body).
@@ -36,11 +36,11 @@ from numba import carray, njit, types
 from numba.extending import intrinsic
 
 import ehss
-from ehss import _kernel as kn
-from ehss._bench import _with_duration
-from ehss._controllers import rise_family_step
-from ehss._loops import compiled
-from ehss._registry import controller_spec
+from ehss.apps._bench import _with_duration
+from ehss.control._controllers import rise_family_step
+from ehss.control._registry import controller_spec
+from ehss.sim import _kernel as kn
+from ehss.sim._loops import compiled
 
 PER_RUN = {"cp": "cp_q", "cs": "cs_q", "pt": "pt_q", "pm": "pm_q", "met": "met_q",
            "diag": "diag_q", "log": "log_q", "noise": "noise_q", "funnel_grid": "funnel_q",

@@ -6,7 +6,7 @@ the paper scenario (20 s, Ts = h = 1e-4 s) with
 
 - ``walker``: the tree walker of ``_expressions`` (the reference evaluator; before issue 12);
 - ``lambdify``: ``sympy.lambdify(..., "numpy", cse=True)`` of the same validated trees;
-- ``program``: :class:`ehss._program.Program` on the whole grid;
+- ``program``: :class:`ehss.inputs._program.Program` on the whole grid;
 - ``program_chunked``: the same program chunk by chunk (what ``prepare`` does);
 - ``sin+cos floor``: ``numpy.sin`` and ``numpy.cos`` once on each grid, the transcendental
   work no evaluator of these trees can avoid (numpy's float64 sin/cos are scalar libm calls);
@@ -25,8 +25,8 @@ import numpy as np
 import sympy as sp
 
 import ehss
-from ehss._expressions import T
-from ehss._program import Program
+from ehss.inputs._expressions import T
+from ehss.inputs._program import Program
 
 
 def main(repeats: int = 15) -> None:

@@ -3,7 +3,7 @@
 import argparse
 from pathlib import Path
 
-from ehss._bench import run_bench
+from ehss.apps._bench import run_bench
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("out", type=Path)

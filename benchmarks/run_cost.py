@@ -48,7 +48,7 @@ if hasattr(ehss, "register_controller"):
     from pydantic.dataclasses import dataclass
 
     from ehss._params import CONFIG, NonNegative
-    from ehss._registry import STEP_OK
+    from ehss.control._registry import STEP_OK
 
     @dataclass(frozen=True, config=CONFIG)
     class PIArray:

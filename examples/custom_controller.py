@@ -15,7 +15,7 @@ from pydantic.dataclasses import dataclass
 
 import ehss
 from ehss._params import CONFIG, Positive
-from ehss._registry import STEP_OK
+from ehss.control._registry import STEP_OK
 
 
 @dataclass(frozen=True, config=CONFIG)

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import ehss
-from ehss._controllers import alpha2_law
+from ehss.control._controllers import alpha2_law
 
 M, B = 40.0, 80.0
 

@@ -30,9 +30,9 @@ import pytest
 from scipy.signal import cont2discrete
 
 import ehss
-from ehss import _plant as pl
-from ehss._adrc import adrc_b0
-from ehss._registry import controller_spec
+from ehss.control._adrc import adrc_b0
+from ehss.control._registry import controller_spec
+from ehss.model import _plant as pl
 
 PLANT = dataclasses.replace(ehss.PlantParameters(), A2=ehss.PlantParameters().A1)
 Y0 = 0.125
@@ -218,7 +218,7 @@ def test_stable_on_the_linearised_plant(cfg, dynamic):
 
 def test_pid_ff_feedforward_inverts_the_valve():
     """u_ff moves the plant at ẋ1d in steady flow: Q1 = kt·√(Ps − P1)·u_ff = A1·ẋ1d."""
-    from ehss._pid_ff import velocity_feedforward
+    from ehss.control._pid_ff import velocity_feedforward
 
     p = ehss.PlantParameters()
     for xd1, P1, P2 in ((0.05, 3e6, 4e6), (-0.05, 3e6, 4e6)):
@@ -317,7 +317,7 @@ def test_realtime_controller_reproduces_the_simulated_inputs(tmp_path):
              zip(r.data["t"], r.data["x1"], r.data["P1"], r.data["P2"], r.data["x2"],
                  strict=True)]
         assert np.array_equal(np.array(u), r.data["u"]), name
-    from ehss._run import run_scenario
+    from ehss.apps._run import run_scenario
 
     run_scenario(sc, ["arc"], tmp_path)
     header = (tmp_path / "arc.csv").read_text().splitlines()[0].split(",")

@@ -23,7 +23,7 @@ pd = pytest.importorskip("pandas")
 pytest.importorskip("pyarrow")
 
 import ehss  # noqa: E402
-from ehss._benchmark import controller_set, load_benchmark, run_benchmark  # noqa: E402
+from ehss.apps._benchmark import controller_set, load_benchmark, run_benchmark  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +65,7 @@ def test_two_workers_equal_one(one_and_two):
 
 def test_rows_are_the_simulator_s_metrics(one_and_two, small_spec):
     """A row is what ehss.simulate gives for that scenario and controller (a fresh run)."""
-    from ehss._benchmark import _scenario
+    from ehss.apps._benchmark import _scenario
 
     t = pd.read_parquet(one_and_two[0] / "results.parquet")
     sc = _scenario(small_spec, "spring-force", small_spec.quick_factor)
@@ -186,7 +186,7 @@ def test_cli_errors(tmp_path):
 
 def test_invalid_draws_are_failed_cases(small_spec, tmp_path):
     """A drawn plant outside its domain (B < 0) is a failed case, not a crash."""
-    from ehss._campaign import Uniform
+    from ehss.apps._campaign import Uniform
 
     unc = dataclasses.replace(small_spec.uncertainty, quick_samples=2,
                               uncertain=[Uniform(param="plant.B", dist="uniform", low=-100.0,
@@ -199,7 +199,7 @@ def test_invalid_draws_are_failed_cases(small_spec, tmp_path):
 
 
 def test_tuned_column_is_paper_robust_and_a_bad_reference_is_one_line(tmp_path):
-    from ehss._benchmark import BenchmarkError, _scenario
+    from ehss.apps._benchmark import BenchmarkError, _scenario
 
     spec = load_benchmark()
     sc = _scenario(spec, "paper", 1.0)

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 import tomli_w
 
-from ehss._campaign import CampaignError, load_campaign, run_campaign
+from ehss.apps._campaign import CampaignError, load_campaign, run_campaign
 
 CAMPAIGN = {
     "name": "tiny",

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import ehss
-from ehss import _simulate as sm
-from ehss._rig import noise_draws
+from ehss.model._rig import noise_draws
+from ehss.sim import _simulate as sm
 
 
 def _same(a, b):

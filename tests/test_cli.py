@@ -201,7 +201,7 @@ def test_missing_pyarrow_is_one_line(work, monkeypatch, capsys):
 
 
 def test_a_failure_mid_run_writes_nothing(work, monkeypatch, capsys):
-    import ehss._run as run_mod
+    import ehss.apps._run as run_mod
 
     real = run_mod.simulate
     calls = []
@@ -311,7 +311,7 @@ def test_paper_writes_parquet(work, monkeypatch, capsys):
 
 def test_study_inverse_passes_trials_and_seed(work, monkeypatch, capsys):
     """`ehss study inverse --trials N --seed S` runs the search with that budget and seed."""
-    import ehss._inverse as inv
+    import ehss.apps._inverse as inv
 
     seen = {}
 

@@ -10,7 +10,7 @@ import pytest
 
 import ehss
 from ehss import ExpressionError, parse_expression
-from ehss._expressions import first_discontinuity
+from ehss.inputs._expressions import first_discontinuity
 
 REF = "0.02 + (0.1 - 0.1*sin(0.5*t))*(1 - exp(-0.01*t**3))"
 PAPER = tomllib.loads((resources.files("ehss") / "scenarios" / "paper.toml").read_text())
@@ -225,7 +225,7 @@ def test_disturbance_from_a_file_is_interpolated_linearly(tmp_path):
 
 def test_run_output_replays_as_reference_and_disturbance(tmp_path, paper_results):
     """The CSV ``ehss run`` writes has t, x1d, delta1, delta2: it reads back as inputs."""
-    from ehss._io import write_csv as write_run
+    from ehss.files._io import write_csv as write_run
 
     path = write_run(paper_results["C1"], tmp_path / "C1.csv")
     sc = ehss.scenario_from_dict(scenario({"file": str(path)}, 20.0,
@@ -312,7 +312,7 @@ def test_file_paths_are_relative_to_the_scenario_and_replay_from_anywhere(tmp_pa
     assert sc.reference.file == str(d / "traj.csv")
     assert set(sc.input_files()) == {str(d / "traj.csv"), str(d / "dist.csv")}
     # to_dict, as campaigns write it into replayable worst cases, holds absolute paths
-    from ehss._campaign_report import _strip_none
+    from ehss.apps._campaign_report import _strip_none
 
     data = _strip_none(sc.to_dict())
     other = tmp_path / "elsewhere"
@@ -343,7 +343,7 @@ def test_campaign_resume_key_follows_the_file_contents(tmp_path):
     """An edited trajectory file must not be mixed with the results of the old one."""
     import tomli_w
 
-    from ehss._campaign import _fingerprint, load_campaign
+    from ehss.apps._campaign import _fingerprint, load_campaign
 
     _sampled(tmp_path, 0.01, duration=2.0)
     (tmp_path / "s.toml").write_bytes(tomli_w.dumps(scenario({"file": "traj.csv"})).encode())

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from ehss._inverse import TARGET, UNKNOWNS, run_inverse
+from ehss.apps._inverse import TARGET, UNKNOWNS, run_inverse
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "study" / "inverse"
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ehss._io import SeriesWriter, series_writer
+from ehss.files._io import SeriesWriter, series_writer
 
 UNITS = {"t": "s", "e1": "m", "x2_hat": "m/s"}
 
@@ -101,8 +101,8 @@ def _short(duration: float = 0.2):
 def test_run_streams_the_series_that_memory_would_write(tmp_path, fmt, monkeypatch):
     """ehss run streams each run's series chunk by chunk (simulate's log_sink): the files are
     those written from the in-memory results, byte for byte (CSV) or table for table."""
-    import ehss._simulate as sim
-    from ehss._run import run_scenario
+    import ehss.sim._simulate as sim
+    from ehss.apps._run import run_scenario
 
     monkeypatch.setattr(sim, "CHUNK_SAMPLES", 701)  # several chunks in a short run
     sc = _short()
@@ -115,7 +115,7 @@ def test_run_streams_the_series_that_memory_would_write(tmp_path, fmt, monkeypat
             kw["log_sink"] = lambda c: (chunks.append(len(c["t"])), sink(c))
         return real(*a, **kw)
 
-    monkeypatch.setattr("ehss._run.simulate", counting)
+    monkeypatch.setattr("ehss.apps._run.simulate", counting)
     doc_s, res_s = run_scenario(sc, ["C1", "C3"], tmp_path / "s", series=fmt)
     doc_m, res_m = run_scenario(sc, ["C1", "C3"], tmp_path / "m", series=fmt, log=True)
     assert len(chunks) >= 2 * 3 and sum(chunks) == 2 * 2001
@@ -135,20 +135,20 @@ def test_run_streams_the_series_that_memory_would_write(tmp_path, fmt, monkeypat
 def test_a_run_that_fails_midway_writes_nothing(tmp_path, monkeypatch):
     """A run interrupted after its first controller leaves no output directory, no staged
     file, no temporary file."""
-    from ehss._run import run_scenario
+    from ehss.apps._run import run_scenario
 
     sc = _short()
     calls = []
 
     def sink_then_interrupt(*a, **kw):
-        import ehss._simulate as sim
+        import ehss.sim._simulate as sim
 
         calls.append(a[1])
         if len(calls) == 2:
             raise KeyboardInterrupt
         return sim.simulate(*a, **kw)
 
-    monkeypatch.setattr("ehss._run.simulate", sink_then_interrupt)
+    monkeypatch.setattr("ehss.apps._run.simulate", sink_then_interrupt)
     with pytest.raises(KeyboardInterrupt):
         run_scenario(sc, ["C1", "C2"], tmp_path / "deep" / "out", series="csv")
     assert calls == ["C1", "C2"]

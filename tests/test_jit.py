@@ -5,8 +5,8 @@ import shutil
 from numba import njit
 
 from ehss import _jit
-from ehss._controllers import rise_family_step
-from ehss._loops import compiled
+from ehss.control._controllers import rise_family_step
+from ehss.sim._loops import compiled
 
 
 def test_kernels_use_the_digest_keyed_cache():
@@ -46,8 +46,8 @@ def test_a_generated_loop_is_loaded_from_the_cache_by_the_next_process():
     import ehss
 
     code = ("import dataclasses, ehss\n"
-            "from ehss._loops import compiled\n"
-            "from ehss._pi import pi_step\n"
+            "from ehss.sim._loops import compiled\n"
+            "from ehss.control._pi import pi_step\n"
             "sc = ehss.load_scenario('paper')\n"
             "sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, "
             "duration=0.01))\n"

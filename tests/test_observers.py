@@ -5,8 +5,8 @@ import pytest
 from scipy.linalg import solve_continuous_lyapunov
 
 import ehss
-from ehss import _controllers as C
-from ehss._observers import eso1_gains, eso1_rhs, eso2_rhs
+from ehss.control import _controllers as C
+from ehss.control._observers import eso1_gains, eso1_rhs, eso2_rhs
 
 OBS = [C.XH1, C.XH2, C.XHE1, C.XH3, C.XHE2]
 

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import ehss
-from ehss._plant import plant_rhs
+from ehss.model._plant import plant_rhs
 
 P = ehss.PlantParameters()
 

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ehss._plots import (
+from ehss.apps._plots import (
     _error_figure,
     _inputs_figure,
     _tracking_figure,

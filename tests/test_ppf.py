@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ehss import PrescribedPerformance
-from ehss._ppf import mu_derivatives, psi, transform
+from ehss.control._ppf import mu_derivatives, psi, transform
 
 TU, TL = 0.2, 0.3  # asymmetric on purpose
 MU0, MUINF, K = 0.8, 0.05, 5.0

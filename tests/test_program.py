@@ -8,10 +8,10 @@ import pytest
 import sympy as sp
 
 import ehss
-from ehss._expressions import _SPECIAL, _evaluate, parse_expression
-from ehss._program import Program
-from ehss._simulate import _INPUT_CACHE, prepare
-from ehss._trajectory import load_signals
+from ehss.inputs._expressions import _SPECIAL, _evaluate, parse_expression
+from ehss.inputs._program import Program
+from ehss.inputs._trajectory import load_signals
+from ehss.sim._simulate import _INPUT_CACHE, prepare
 
 T = np.linspace(0.0, 6.0, 60001)
 
@@ -84,7 +84,7 @@ def test_sampled_signals_and_their_derivatives(tmp_path):
                header="t,x1d,delta1", comments="")
     ref = load_signals(path, ("x1d",), 5)["x1d"]
     dist = load_signals(path, ("delta1",), 1)["delta1"]
-    from ehss._expressions import T as TS
+    from ehss.inputs._expressions import T as TS
 
     x1d = sp.Function("x1d")(TS)
     e = parse_expression("0.5*xd_dot + 3*xd*sin(t)", {"xd": x1d, "xd_dot": x1d.diff(TS)},

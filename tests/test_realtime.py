@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import ehss
-from ehss._faults import FAULT_NONE, measurement_fault, measurement_limits
-from ehss._plant import rk4_step
+from ehss.model._plant import rk4_step
+from ehss.sim._faults import FAULT_NONE, measurement_fault, measurement_limits
 
 K_FAULT = 150  # the sample at which a fault is injected
 N = 300
@@ -55,7 +55,7 @@ def test_c2_without_a_velocity_is_refused_at_construction(paper):
 
 
 def test_velocity_requirement_follows_the_config(paper):
-    from ehss._realtime import reads_measured_velocity
+    from ehss.sim._realtime import reads_measured_velocity
 
     assert reads_measured_velocity(paper.controllers["C2"])
     assert not reads_measured_velocity(paper.controllers["C1"])

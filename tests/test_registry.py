@@ -18,8 +18,8 @@ from pydantic.dataclasses import dataclass
 
 import ehss
 from ehss._params import CONFIG, NonNegative, Positive
-from ehss._registry import STEP_OK, unregister_controller
-from ehss._scenario import ScenarioError
+from ehss.control._registry import STEP_OK, unregister_controller
+from ehss.files._scenario import ScenarioError
 
 PD_DTYPE = np.dtype([("kp", np.float64), ("kd", np.float64), ("tau", np.float64)], align=True)
 
@@ -109,7 +109,7 @@ def test_a_registered_controller_runs_from_a_file_through_every_path(registered,
             zip(r.data["t"], r.data["x1"], r.data["P1"], r.data["P2"], strict=True)]
     assert np.array_equal(np.array(u_rt), r.data["u"])
     # the output files: its signal is a CSV column
-    from ehss._run import run_scenario
+    from ehss.apps._run import run_scenario
 
     doc, _ = run_scenario(sc, ["PD"], tmp_path / "out")
     header = (tmp_path / "out" / "PD.csv").read_text().splitlines()[0].split(",")
@@ -164,7 +164,7 @@ def test_registration_checks_the_contract(registered):
 
 
 def test_a_step_that_cannot_be_imported_by_name_is_compiled_in_memory(tmp_path):
-    from ehss._loops import compiled
+    from ehss.sim._loops import compiled
 
     @njit
     def local_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
@@ -196,7 +196,7 @@ def test_a_step_that_cannot_be_imported_by_name_is_compiled_in_memory(tmp_path):
 def test_installed_plugins_are_loaded_through_entry_points(monkeypatch):
     import importlib.metadata as md
 
-    from ehss import _registry
+    from ehss.control import _registry
 
     class EP:
         def __init__(self, name, value, load):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import ehss
-from ehss._io import write_json
-from ehss._simulate import VOCABULARY
+from ehss.files._io import write_json
+from ehss.sim._simulate import VOCABULARY
 
 
 def test_time_series_are_documented_properties(paper_results):

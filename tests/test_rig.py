@@ -11,8 +11,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import ehss
-from ehss._rig import P_CAVITATION, lugre_sigmas
-from ehss._scenario import ScenarioError, scenario_from_dict
+from ehss.files._scenario import ScenarioError, scenario_from_dict
+from ehss.model._rig import P_CAVITATION, lugre_sigmas
 
 PLANT = ehss.PlantParameters()
 
@@ -237,7 +237,7 @@ def test_cavitation_bound_acts_and_is_counted():
 # --- friction's static map ----------------------------------------------------------------
 
 def test_lugre_steady_state_is_the_stribeck_curve():
-    from ehss._rig import RIG_DTYPE, lugre
+    from ehss.model._rig import RIG_DTYPE, lugre
 
     fr = {"coulomb": 120.0, "static": 260.0, "stribeck_velocity": 0.004}
     r = np.zeros(1, dtype=RIG_DTYPE)
@@ -259,9 +259,9 @@ def test_lugre_steady_state_is_the_stribeck_curve():
 
 def _run_kernel_open_loop(sc, u_samples):
     """The compiled loop of ``sc``'s open-loop controller with the input samples given."""
-    from ehss import _kernel as kn
-    from ehss._loops import compiled
-    from ehss._open_loop import open_loop_step
+    from ehss.control._open_loop import open_loop_step
+    from ehss.sim import _kernel as kn
+    from ehss.sim._loops import compiled
 
     inputs = ehss.prepare(sc)
     s = sc.simulation
@@ -368,7 +368,7 @@ def test_bad_rig_sections_are_one_line_errors(section, bad, needle):
 
 
 def test_rig_scenario_writes_the_new_columns_and_settings(tmp_path):
-    from ehss._run import run_scenario
+    from ehss.apps._run import run_scenario
 
     sc = ehss.load_scenario("rig")
     data = sc.to_dict()
@@ -391,7 +391,7 @@ def test_rig_scenario_writes_the_new_columns_and_settings(tmp_path):
 
 
 def test_noise_streams_are_spawned_without_mutating_the_seed_sequence():
-    from ehss._rig import Sensors
+    from ehss.model._rig import Sensors
 
     sens = Sensors(seed=5, position_noise=1.0, pressure_noise=1.0, velocity_noise=1.0)
     ss = np.random.SeedSequence(5, spawn_key=(17,))
@@ -404,7 +404,7 @@ def test_noise_streams_are_spawned_without_mutating_the_seed_sequence():
 
 
 def test_the_rig_scenario_without_its_sections_is_the_paper_scenario():
-    from ehss._rig_study import _ideal
+    from ehss.apps._rig_study import _ideal
 
     rig = ehss.load_scenario("rig")
     paper = ehss.load_scenario("paper")
@@ -444,7 +444,7 @@ def test_campaign_cases_get_their_own_reproducible_noise(tmp_path):
     import pandas as pd
     import tomli_w
 
-    from ehss._campaign import run_campaign
+    from ehss.apps._campaign import run_campaign
 
     sc = tomllib.loads((resources.files("ehss") / "scenarios" / "rig.toml").read_text())
     sc["simulation"]["duration"] = 0.3
@@ -480,7 +480,7 @@ def test_ehss_run_rig_writes_the_rig_columns(tmp_path):
 
 
 def test_a_sensor_reading_out_of_range_stops_the_run_before_it_reaches_the_law():
-    """The measured-signal path applies RealTimeController's fault check (ehss._faults): the
+    """The measured-signal path applies RealTimeController's fault check (ehss.sim._faults): the
     first sample whose P1 reads below Pr − 10 % (Ps − Pr) ends the run, named, never fed in."""
     d1 = "20000*(1-exp(-200*t))"  # pulls chamber 1 far below 0 Pa on the ideal model
     free = ehss.simulate(_scenario(u="0", duration=0.3, delta1=d1), "OL")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import ehss
-from ehss._plant import rk4_step
+from ehss.model._plant import rk4_step
 
 SHORT = """
 import json, dataclasses, ehss

@@ -20,9 +20,9 @@ import tomli_w
 from typer.testing import CliRunner
 
 import ehss
-from ehss._campaign import run_campaign, run_cases
 from ehss._cli import app
-from ehss._tune import TuneError, TuneObjective, prepare_tune, robust_objective, run_tune
+from ehss.apps._campaign import run_campaign, run_cases
+from ehss.apps._tune import TuneError, TuneObjective, prepare_tune, robust_objective, run_tune
 
 UNCERTAIN = [{"param": "plant.m", "dist": "uniform", "pct": 20},
              {"param": "plant.kt", "dist": "uniform", "pct": 20}]
@@ -243,7 +243,7 @@ def test_best_toml_reproduces_the_objective(tuned, tmp_path):
 def test_start_trial_equals_an_independent_run(tuned):
     """Trial 0 (the starting gains) scored from plain ehss.simulate runs of the drawn plants."""
     s, out, summary, _ = tuned
-    from ehss._campaign import case_scenario, case_values
+    from ehss.apps._campaign import case_scenario, case_values
 
     rows = []
     for case in range(s.campaign.n_cases):
@@ -271,7 +271,7 @@ def test_resume_after_sigint_in_process(files, tmp_path):
         run_tune(s, out, trials=6, workers=0, progress=stop)
     import optuna
 
-    from ehss._tune import STUDY_NAME
+    from ehss.apps._tune import STUDY_NAME
     st = optuna.load_study(study_name=STUDY_NAME, storage=optuna.storages.JournalStorage(
         optuna.storages.journal.JournalFileBackend(str(out / "study.journal"))))
     before = {t.number: (t.params, t.value) for t in st.trials if t.state.name == "COMPLETE"}
@@ -293,7 +293,7 @@ def test_resume_after_sigkill_of_the_cli(tmp_path):
     that was running is re-run once with its gains; no finished trial is lost or repeated."""
     import optuna
 
-    from ehss._tune import STUDY_NAME
+    from ehss.apps._tune import STUDY_NAME
 
     sc = _scenario(tmp_path, duration=20.0)
     camp = _campaign(tmp_path, samples=12)
@@ -467,7 +467,7 @@ def test_every_default_space_is_complete():
     range pass the class's own validation."""
     from dataclasses import replace
 
-    from ehss._tune import DEFAULT_BOUNDS, DELIBERATELY_FIXED, _numeric_fields
+    from ehss.apps._tune import DEFAULT_BOUNDS, DELIBERATELY_FIXED, _numeric_fields
 
     assert set(DEFAULT_BOUNDS) == set(DELIBERATELY_FIXED)
     assert set(BASELINES.values()) <= {cls().type for cls in DEFAULT_BOUNDS}

@@ -8,8 +8,8 @@ import pytest
 from scipy.signal import lfilter
 
 import ehss
-from ehss import _controllers as C
-from ehss._plant import force_term_f1
+from ehss.control import _controllers as C
+from ehss.model._plant import force_term_f1
 
 
 def _short(paper, duration=2.0):

@@ -7,18 +7,18 @@ from . import _jit
 
 _jit.install()  # before any kernel module is imported: caches keyed by the kernels' source
 
-from ._batch import Variant, simulate_batch
-from ._controllers import ALPHA2_DOT_METHODS, PpfDesoRiseController, RiseController
-from ._expressions import Expression, ExpressionError, parse_expression
-from ._observers import eso_error_matrices
-from ._open_loop import OpenLoopInput
-from ._pi import PIController
-from ._plant import PlantParameters
-from ._ppf import PrescribedPerformance
-from ._realtime import RealTimeController
-from ._registry import ControllerSpec, register_controller, registered_controllers
-from ._rig import Computation, EndStops, Friction, Sensors, Valve
-from ._scenario import (
+from .sim._batch import Variant, simulate_batch
+from .control._controllers import ALPHA2_DOT_METHODS, PpfDesoRiseController, RiseController
+from .inputs._expressions import Expression, ExpressionError, parse_expression
+from .control._observers import eso_error_matrices
+from .control._open_loop import OpenLoopInput
+from .control._pi import PIController
+from .model._plant import PlantParameters
+from .control._ppf import PrescribedPerformance
+from .sim._realtime import RealTimeController
+from .control._registry import ControllerSpec, register_controller, registered_controllers
+from .model._rig import Computation, EndStops, Friction, Sensors, Valve
+from .files._scenario import (
     InitialState,
     Scenario,
     ScenarioError,
@@ -27,15 +27,15 @@ from ._scenario import (
     load_scenario,
     scenario_from_dict,
 )
-from ._simulate import SimulationInputs, SimulationResult, metric_names, prepare, simulate
+from .sim._simulate import SimulationInputs, SimulationResult, metric_names, prepare, simulate
 
 # the baselines (docs/controllers.md), registered after the paper's controllers
-from ._adrc import AdrcController
-from ._arc import AdaptiveRobustController
-from ._backstepping_eso import BacksteppingEsoController
-from ._pid_ff import PidFeedforwardController
-from ._smc import SlidingModeController
-from ._tune import TuneObjective, robust_objective
+from .control._adrc import AdrcController
+from .control._arc import AdaptiveRobustController
+from .control._backstepping_eso import BacksteppingEsoController
+from .control._pid_ff import PidFeedforwardController
+from .control._smc import SlidingModeController
+from .apps._tune import TuneObjective, robust_objective
 from ._version import __version__
 
 __all__ = [

@@ -66,7 +66,7 @@ def _series(csv: bool, fmt: SeriesFormat | None) -> str | None:
                     f"{fmt.value}")
     series = None if not csv else (fmt or SeriesFormat.csv).value
     if series == "parquet":
-        from ._io import _pyarrow
+        from .files._io import _pyarrow
 
         try:
             _pyarrow()
@@ -76,7 +76,7 @@ def _series(csv: bool, fmt: SeriesFormat | None) -> str | None:
 
 
 def _load(scenario: str, need: tuple[str, ...] = (), what: str = "") -> Any:
-    from ._scenario import ScenarioError, load_scenario
+    from .files._scenario import ScenarioError, load_scenario
 
     try:
         sc = load_scenario(scenario)
@@ -123,7 +123,7 @@ def run(
     """Simulate a scenario: OUT/metrics.json and OUT/NAME.csv (or .parquet) per controller."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
-    from ._run import check_controllers, run_scenario
+    from .apps._run import check_controllers, run_scenario
 
     out_path = _out_dir(out)
     series = _series(csv, fmt)
@@ -152,7 +152,7 @@ def run(
     files = "" if series is None else f" and {len(names)} {series.upper()} file(s)"
     out_console.print(f"wrote {out_path}/metrics.json{files}", markup=False)
     if plot:
-        from ._plots import run_figures
+        from .apps._plots import run_figures
 
         figs = [p for name, r in results.items() for p in run_figures(
             r.data, name, r.status, sc.simulated_plant.u_max, out_path / "figures")]
@@ -169,7 +169,7 @@ def plot(
 ) -> None:
     """Figures of a run directory, PNG and SVG per controller: tracking with a zoom, e1 with
     the funnel, u with ±u_max and, where the controller has observers, estimates vs truth."""
-    from ._plots import RunDirectoryError, plot_run_directory
+    from .apps._plots import RunDirectoryError, plot_run_directory
 
     out_path = None if out is None else _out_dir(out)
     try:
@@ -226,7 +226,7 @@ def paper(
     """Reproduce Section 5 of the paper: metrics, Table 2, report, figures, time series."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ._paper import run_paper
+    from .apps._paper import run_paper
 
     out_path = _out_dir(out)
     series = _series(csv, fmt)
@@ -266,11 +266,11 @@ def study(
     """The studies of docs/reproduction.md: NAME.json, NAME.md and figures in OUT."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from ._scenario import ScenarioError
-    from ._study import STUDIES, run_study
+    from .apps._study import STUDIES, run_study
+    from .files._scenario import ScenarioError
 
     if name != "all" and name not in STUDIES:
-        from ._scenario import did_you_mean
+        from .files._scenario import did_you_mean
 
         hint = did_you_mean(name, [*STUDIES, "all"])
         raise _fail(f"study {name!r}: unknown (one of {', '.join(STUDIES)}, all){hint}")
@@ -308,7 +308,7 @@ def plant(
     Volumes, valve flow margins, plant step and sampling against ωh (docs/parameters.md)."""
     import json
 
-    from ._io import clean_json
+    from .files._io import clean_json
 
     sc = _load(scenario)
     verdicts = sc.plant_verdicts()
@@ -335,7 +335,7 @@ def bench(
     """Benchmarks against scipy solve_ivp and python-control: OUT/bench.json, OUT/bench.md."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from ._bench import run_bench
+    from .apps._bench import run_bench
 
     out_path = _out_dir(out)
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
@@ -368,7 +368,7 @@ def campaign(
         TimeRemainingColumn,
     )
 
-    from ._campaign import CampaignError, check_campaign, run_campaign
+    from .apps._campaign import CampaignError, check_campaign, run_campaign
 
     if workers is not None and workers < 0:
         raise _fail(f"--workers {workers}: must be ≥ 0 (0 computes in this process)")
@@ -426,7 +426,7 @@ def benchmark(
 ) -> None:
     """Every registered controller on every benchmark scenario: OUT/results.parquet,
     leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
-    from ._benchmark import BenchmarkError, run_benchmark
+    from .apps._benchmark import BenchmarkError, run_benchmark
 
     out_path = _out_dir(out)
     if workers < 1:
@@ -501,7 +501,7 @@ def tune(
     Interrupted, the same command resumes: finished trials are kept."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ._tune import TuneError, check_budget, prepare_tune, run_tune
+    from .apps._tune import TuneError, check_budget, prepare_tune, run_tune
 
     out_path = _out_dir(out)
     try:
@@ -563,7 +563,7 @@ def scenarios(
     """List the bundled scenarios, or print one of them (--show NAME)."""
     from importlib import resources
 
-    from ._scenario import bundled_scenarios, load_scenario
+    from .files._scenario import bundled_scenarios, load_scenario
 
     names = bundled_scenarios()
     if show is None:
@@ -572,7 +572,7 @@ def scenarios(
             out_console.print(f"{name:14s} {sc.description}", markup=False)
         return
     if show not in names:
-        from ._scenario import did_you_mean
+        from .files._scenario import did_you_mean
 
         raise _fail(f"--show {show}: no bundled scenario of that name (bundled: "
                     f"{', '.join(names)}){did_you_mean(show, names)}")

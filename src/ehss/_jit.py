@@ -26,13 +26,13 @@ _PKG = Path(__file__).resolve().parent
 #: package), grouped lowest layer first
 _KERNEL_MODULES = (
     "_jit.py",  # the compile options
-    "_plant.py", "_rig.py",
-    "_registry.py", "_ppf.py", "_observers.py",
-    "_controllers.py", "_pi.py", "_open_loop.py",
-    "_adrc.py", "_backstepping_eso.py", "_smc.py",
-    "_pid_ff.py", "_arc.py",
-    "_faults.py", "_kernel.py", "_loops.py",
-    "_bench.py",
+    "model/_plant.py", "model/_rig.py",
+    "control/_registry.py", "control/_ppf.py", "control/_observers.py",
+    "control/_controllers.py", "control/_pi.py", "control/_open_loop.py",
+    "control/_adrc.py", "control/_backstepping_eso.py", "control/_smc.py",
+    "control/_pid_ff.py", "control/_arc.py",
+    "sim/_faults.py", "sim/_kernel.py", "sim/_loops.py",
+    "apps/_bench.py",
 )
 
 

@@ -1,0 +1,348 @@
+"""The open EHSS benchmark: every registered controller on every bundled benchmark scenario.
+
+The benchmark is a file (``ehss/benchmark/benchmark.toml``, docs/benchmark.md): a controller
+set, scenarios made from bundled ones with sections replaced, and an uncertainty set whose true
+plants are drawn by the campaign engine (:func:`ehss.apps._campaign.case_values`, one
+``SeedSequence(seed, spawn_key=(case,))`` per case).  One *task* is one scenario × controller ×
+case; a task depends on nothing but its own inputs, so any number of worker processes computes
+the same rows, which are sorted before they are written.
+
+Outputs of :func:`run_benchmark` in ``DIR``: ``results.parquet`` (one row per task),
+``leaderboard.md``, a self-contained ``leaderboard.html`` (:mod:`ehss.apps._leaderboard`) and
+``figures/`` (PNG and SVG).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import math
+import multiprocessing
+import time
+import tomllib
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import Field, Strict, TypeAdapter, ValidationError
+from pydantic.dataclasses import dataclass
+
+from .._params import CONFIG, Positive
+from ..control._registry import registered_controllers
+from ..files._scenario import Scenario, ScenarioError, _format_error, scenario_from_dict
+from ._campaign import Campaign, Distribution, case_scenario, case_values
+
+__all__ = ["BenchmarkError", "BenchmarkSpec", "load_benchmark", "run_benchmark"]
+
+Text = Annotated[str, Strict()]
+
+#: the metric columns of results.parquet, in order (names of metrics.json where they exist)
+METRICS = ("std_e1", "std_e1_after_transient", "max_abs_e1_after_transient", "mean_abs_e1",
+           "rms_u", "tv_u", "funnel_exits", "funnel_exit_time", "saturation_time", "t_end")
+
+
+class BenchmarkError(ValueError):
+    """Invalid benchmark file or output directory: one line naming the key and the problem."""
+
+
+@dataclass(frozen=True, config=CONFIG)
+class BenchmarkScenario:
+    """A bundled scenario with some of its sections' keys replaced (``set``)."""
+
+    base: Text
+    description: Text
+    set: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+
+@dataclass(frozen=True, config=CONFIG)
+class UncertaintySet:
+    """A seeded set of true plants around a bundled scenario (campaign distributions)."""
+
+    name: Text
+    base: Text
+    description: Text
+    seed: Annotated[int, Strict(), Field(ge=0)]
+    samples: Annotated[int, Strict(), Field(ge=1)]
+    quick_samples: Annotated[int, Strict(), Field(ge=1)]
+    uncertain: Annotated[list[Distribution], Field(min_length=1)]
+
+
+@dataclass(frozen=True, config=CONFIG)
+class BenchmarkSpec:
+    """The validated benchmark file (docs/benchmark.md)."""
+
+    transient: Positive
+    quick_factor: Annotated[float, Strict(), Field(gt=0, le=1)]
+    controllers: dict[str, dict[str, Any]]
+    scenarios: dict[str, BenchmarkScenario]
+    uncertainty: UncertaintySet | None = None
+
+
+_ADAPTER = TypeAdapter(BenchmarkSpec)
+
+
+def load_benchmark(path: str | Path | None = None) -> BenchmarkSpec:
+    """Read and validate a benchmark file (default: the bundled one)."""
+    if path is None:
+        text = (resources.files("ehss") / "benchmark" / "benchmark.toml").read_text("utf-8")
+        source = "benchmark.toml (bundled)"
+    else:
+        try:
+            text = Path(path).read_text("utf-8")
+        except OSError as exc:
+            raise BenchmarkError(f"{path}: cannot read ({exc.strerror})") from None
+        source = str(path)
+    try:
+        spec = _ADAPTER.validate_python(tomllib.loads(text))
+    except tomllib.TOMLDecodeError as exc:
+        raise BenchmarkError(f"{source}: TOML syntax error: {exc}") from None
+    except ValidationError as exc:
+        raise BenchmarkError(f"{source}: {_format_error(exc)}") from None
+    for name in spec.scenarios:  # every scenario must build
+        try:
+            _scenario(spec, name, 1.0)
+        except ScenarioError as exc:
+            raise BenchmarkError(f"{source}: scenarios.{name}: {exc}") from None
+    return spec
+
+
+def controller_set(spec: BenchmarkSpec) -> dict[str, dict[str, Any]]:
+    """The file's controllers plus every registered feedback controller type it lacks.
+
+    A controller given as ``from = "SCENARIO:NAME"`` is controller NAME of that bundled
+    scenario (e.g. the tuned gains of ``paper-robust``), its other keys replacing that one's.
+    A type with a prescribed input (the open-loop valve test) is not a controller to rank.
+    """
+    ctrls = {}
+    for name, c in spec.controllers.items():
+        entry = dict(c)
+        ref = entry.pop("from", None)
+        ctrls[name] = {**_bundled_controller(ref, name), **entry} if ref is not None else entry
+    have = {c.get("type") for c in ctrls.values()}
+    for tag, reg in registered_controllers().items():
+        if tag not in have and not hasattr(reg.config, "prescribed_input"):
+            ctrls[tag] = {"type": tag}
+    return ctrls
+
+
+def _bundled_controller(ref: Any, name: str) -> dict[str, Any]:
+    """Controller ``NAME`` of bundled scenario ``SCENARIO`` for ``from = "SCENARIO:NAME"``."""
+    from ..files._scenario import bundled_scenarios
+
+    key = f"controllers.{name}.from"
+    if not isinstance(ref, str) or ref.count(":") != 1:
+        raise BenchmarkError(f"{key}: expected \"SCENARIO:CONTROLLER\" (got {ref!r})")
+    scen, ctrl = ref.split(":")
+    if scen not in bundled_scenarios():
+        raise BenchmarkError(f"{key}: no bundled scenario {scen!r} "
+                             f"(bundled: {', '.join(bundled_scenarios())})")
+    ctrls = _base_data(scen).get("controllers", {})
+    if ctrl not in ctrls:
+        raise BenchmarkError(f"{key}: scenario {scen!r} has no controller {ctrl!r} "
+                             f"(it has: {', '.join(ctrls)})")
+    return dict(ctrls[ctrl])
+
+
+def _base_data(name: str) -> dict[str, Any]:
+    text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
+    return tomllib.loads(text)
+
+
+def _scenario(spec: BenchmarkSpec, name: str, factor: float) -> Scenario:
+    """The scenario ``name`` of the benchmark with every controller of the set."""
+    if name == "uncertainty" and spec.uncertainty is not None:
+        data = _base_data(spec.uncertainty.base)
+        desc = spec.uncertainty.description
+    else:
+        bs = spec.scenarios[name]
+        data = _base_data(bs.base)
+        for section, keys in bs.set.items():
+            if not isinstance(data.get(section), dict):
+                data[section] = {}
+            data[section].update(keys)
+        desc = bs.description
+    data["name"], data["description"] = name, desc
+    data["controllers"] = controller_set(spec)
+    data["simulation"]["duration"] = data["simulation"]["duration"] * factor
+    return scenario_from_dict(data, f"benchmark scenario {name}")
+
+
+def _campaign(spec: BenchmarkSpec, samples: int) -> Campaign:
+    u = spec.uncertainty
+    assert u is not None
+    return Campaign(name=u.name, scenario=u.base, controllers=list(controller_set(spec)),
+                    seed=u.seed, samples=samples, uncertain=list(u.uncertain))
+
+
+# ---------------------------------------------------------------- one task
+
+_CACHE: dict[tuple[str, float], tuple[Scenario, Any]] = {}
+
+
+def _prepared(spec: BenchmarkSpec, name: str, factor: float) -> tuple[Scenario, Any]:
+    from ..sim._simulate import _cached_inputs
+
+    key = (name, factor)
+    if key not in _CACHE:
+        sc = _scenario(spec, name, factor)
+        _CACHE.clear()
+        _CACHE[key] = (sc, _cached_inputs(sc))  # None beyond the cache: chunks per run
+    return _CACHE[key]
+
+
+def _row(metrics: dict[str, Any], transient: float, duration: float) -> dict[str, Any]:
+    from ..sim._simulate import window_suffix
+
+    key = f"max_abs_e1{window_suffix(transient)}"
+    if key not in metrics:
+        raise BenchmarkError(f"transient = {transient:g} s is not a metrics window "
+                             f"(windows: 0.5, 1, 2, 5 s)")
+    inside = metrics["ppf_inside"]
+
+    def num(x: Any) -> float:
+        return math.nan if x is None else float(x)
+
+    return {
+        "status": metrics["status"],
+        "message": metrics["message"],
+        "std_e1": num(metrics["std_e1"]),
+        "std_e1_after_transient": num(metrics[f"std_e1{window_suffix(transient)}"]),
+        "max_abs_e1_after_transient": num(metrics[key]),
+        "mean_abs_e1": num(metrics["mean_abs_e1"]),
+        "rms_u": num(metrics["rms_u"]),
+        "tv_u": num(metrics["tv_u"]),
+        "funnel_exits": (math.nan if inside is None else float(not inside)),
+        "funnel_exit_time": num(metrics["funnel_exit_time"]),
+        "saturation_time": float(metrics["saturated_fraction"]) * float(metrics["t_end"]),
+        "t_end": float(metrics["t_end"]),
+        "completed": bool(metrics["status"] == "ok"
+                          and abs(float(metrics["t_end"]) - duration) < 1e-9),
+    }
+
+
+def run_task(spec: BenchmarkSpec, task: tuple[str, str, int], factor: float,
+             samples: int, n_plot: int) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """Compute one scenario × controller × case; the figure data when ``case`` is −1."""
+    from ..sim._simulate import simulate
+
+    scen, ctrl, case = task
+    sc, inputs = _prepared(spec, scen, factor)
+    base: dict[str, Any] = {"scenario": scen, "controller": ctrl,
+                            "type": sc.controllers[ctrl].type, "case": case}
+    if case < 0:
+        r = simulate(sc, ctrl, inputs=inputs, log=True)
+        row = {**base, **_row(r.metrics, spec.transient, sc.simulation.duration)}
+        d = r.data
+        step = max(1, len(d["t"]) // n_plot)
+        plot = {k: np.asarray(d[k][::step]) for k in ("t", "e1", "u")}
+        return row, plot
+    camp = _campaign(spec, samples)
+    values = case_values(camp, sc, case)
+    params = {f"param.{k}": float(v) for k, v in values.items()}
+    try:  # a draw outside a parameter's domain is a failed case, as in campaigns
+        csc = case_scenario(sc, values)
+    except (ValueError, ValidationError) as exc:
+        nan = dict.fromkeys(METRICS, math.nan)
+        return {**base, "status": "invalid_parameters",
+                "message": " ".join(str(exc).split())[:300], **nan, "completed": False,
+                **params}, None
+    noise = (np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))
+             if csc.sensors is not None else None)
+    m = simulate(csc, ctrl, inputs=inputs, log=False, sensor_seed=noise).metrics
+    return {**base, **_row(m, spec.transient, sc.simulation.duration), **params}, None
+
+
+def _run_chunk(spec: BenchmarkSpec, tasks: list[tuple[str, str, int]], factor: float,
+               samples: int, n_plot: int) -> list[tuple[dict[str, Any], dict[str, Any] | None]]:
+    return [run_task(spec, t, factor, samples, n_plot) for t in tasks]
+
+
+# ---------------------------------------------------------------- the whole benchmark
+
+
+def tasks_of(spec: BenchmarkSpec, samples: int) -> list[tuple[str, str, int]]:
+    ctrls = list(controller_set(spec))
+    tasks = [(s, c, -1) for s in spec.scenarios for c in ctrls]
+    if spec.uncertainty is not None:
+        tasks += [("uncertainty", c, i) for i in range(samples) for c in ctrls]
+    return tasks
+
+
+def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
+                  spec: BenchmarkSpec | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Run the benchmark and write its outputs into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Output directory (created; existing outputs of a benchmark are replaced).
+    quick : bool
+        Every duration times ``quick_factor`` and ``quick_samples`` uncertain plants.
+    workers : int
+        Worker processes (1: in this process).  The results do not depend on it.
+    spec : BenchmarkSpec, optional
+        Default: the bundled benchmark file.
+
+    Returns
+    -------
+    dict
+        ``{"rows": list of dict, "seconds": float, "tasks": int}``.
+    """
+    import pandas as pd
+
+    from ._leaderboard import write_outputs
+
+    spec = spec or load_benchmark()
+    if workers < 1:
+        raise BenchmarkError(f"--workers must be >= 1 (got {workers})")
+    factor = spec.quick_factor if quick else 1.0
+    samples = (spec.uncertainty.quick_samples if quick else spec.uncertainty.samples) \
+        if spec.uncertainty is not None else 0
+    tasks = tasks_of(spec, samples)
+    n_plot = 1200
+    t0 = time.perf_counter()
+    results: list[tuple[dict[str, Any], dict[str, Any] | None]] = []
+    # chunks: one scenario × controller (deterministic) or a few cases of one controller
+    chunks: list[list[tuple[str, str, int]]] = []
+    for t in tasks:
+        if chunks and chunks[-1][0][0] == t[0] and t[2] >= 0 and len(chunks[-1]) < 8:
+            chunks[-1].append(t)
+        else:
+            chunks.append([t])
+    done = 0
+    if workers == 1:
+        for ch in chunks:
+            results += _run_chunk(spec, ch, factor, samples, n_plot)
+            done += len(ch)
+            if progress:
+                progress(done, len(tasks))
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futs = [pool.submit(_run_chunk, spec, ch, factor, samples, n_plot) for ch in chunks]
+            for fut in cf.as_completed(futs):
+                res = fut.result()
+                results += res
+                done += len(res)
+                if progress:
+                    progress(done, len(tasks))
+    seconds = time.perf_counter() - t0
+    rows = sorted((r for r, _ in results),
+                  key=lambda r: (r["scenario"], r["controller"], r["case"]))
+    plots = {(r["scenario"], r["controller"]): p for r, p in results if p is not None}
+    table = pd.DataFrame(rows)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "command": "ehss benchmark" + (" --quick" if quick else ""),
+        "quick": quick, "duration_factor": factor, "samples": samples,
+        "controllers": controller_set(spec),
+        "scenarios": {n: dataclasses.asdict(s) for n, s in spec.scenarios.items()},
+        "uncertainty": (dataclasses.asdict(spec.uncertainty)
+                        if spec.uncertainty is not None else None),
+        "transient": spec.transient,
+    }
+    write_outputs(out, table, plots, meta)
+    return {"rows": rows, "seconds": seconds, "tasks": len(tasks)}

@@ -1,0 +1,228 @@
+"""Adaptive robust control (ARC) in Bin Yao's style: one module, one registration.
+
+Reference: B. Yao, F. Bu, J. Reedy and G. T.-C. Chiu, "Adaptive robust motion control of
+single-rod hydraulic actuators: theory and experiments", IEEE/ASME Trans. Mechatronics 5(1),
+79–91, 2000.  Structure kept from the paper: backstepping through the load force, on-line
+estimation of the parameters θ by the discontinuous projection (bounded estimates whatever the
+disturbance), and smooth robust feedback whose gain is sized by the parameter ranges.
+Simplified, and documented in docs/controllers.md: the parameters adapted are
+
+    θ = (m, B, d1, d2):  m·ẍ = x3 − B·ẋ + d1 + Δ̃1,   ẋ3 = f1·u − f2 − f3 + d2 + Δ̃2,
+
+(mass, viscous coefficient, the constant parts of Δ1 and Δ2); the valve and chamber model
+(f1, f2, f3 of (11)) is the nominal one; the velocity is measured (Yao et al. differentiate
+the encoder; ehss's sensors section can add noise to it).
+
+Step 1.  z1 = e1 = y − x1d, z2 = ż1 + k1·z1 = ẋ − x2eq, x2eq = ẋ1d − k1·z1.
+Step 2.  m·ż2 = x3 + φ2ᵀθ + Δ̃1, φ2 = (−ẋ2eq, −ẋ, 1); the desired force
+
+    α2 = m̂·ẋ2eq + B̂·ẋ − d̂1 − (k2 + h2²/(4ε2))·z2,   h2 = ‖θM ∘ φ2‖ + δ1,
+
+θM the widths of the projection intervals, δ1 a bound of Δ̃1: the robust term makes
+z2·(α2s − θ̃ᵀφ2 + Δ̃1) ≤ ε2 (Yao's condition).
+Step 3.  z3 = x3 − α2 (N), ẋ3 = f1·u − f2 − f3 + d2 + Δ̃2;
+
+    u = (f2 + f3 − d̂2 + α̇2c − (k3 + h3²/(4ε3))·z3)/f1,   h3 = θM4 + δ2,
+
+α̇2c the calculable part of α̇2: the model acceleration (x3 − B̂·ẋ + d̂1)/m̂ and the
+adaptation rates θ̂̇ in the exact derivative of α2 (the derivative of the robust gain and of
+the unknown Δ̃1 are left to the robust term).
+Adaptation.  θ̂̇ = Proj_θ̂(Γ·τ), τ = (φ2·z2, z3): the discontinuous projection sets a rate to 0
+when its estimate is at a bound and the rate points outside (Yao & Tomizuka 1996); the
+Euler-updated estimate is clipped to the interval.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import model_validator
+from pydantic.dataclasses import dataclass
+
+from .._jit import kernel
+from .._params import CONFIG, Finite, NonNegative, Positive, record
+from ..model._plant import force_term_f1, force_terms_f2_f3
+from ._registry import STEP_OK, register_controller
+
+__all__ = ["AdaptiveRobustController"]
+
+ARC_DTYPE = np.dtype([
+    ("k1", np.float64), ("k2", np.float64), ("k3", np.float64),
+    ("eps2", np.float64), ("eps3", np.float64), ("delta1", np.float64), ("delta2", np.float64),
+    ("g_m", np.float64), ("g_B", np.float64), ("g_d1", np.float64), ("g_d2", np.float64),
+    ("m_lo", np.float64), ("m_hi", np.float64), ("B_lo", np.float64), ("B_hi", np.float64),
+    ("d1_lo", np.float64), ("d1_hi", np.float64), ("d2_lo", np.float64), ("d2_hi", np.float64),
+    ("rest", np.float64),
+])
+
+# controller state: the estimates and a first-sample flag
+INIT, TH_M, TH_B, TH_D1, TH_D2 = range(5)
+N_STATE = 5
+
+
+@dataclass(frozen=True, config=CONFIG)
+class AdaptiveRobustController:
+    """ARC of a single-rod hydraulic actuator (Yao et al. 2000), projection-based adaptation.
+
+    Measures y, ẏ, P1, P2.  Default gains: k1 = 60 1/s and k3 = 10 1/s are C1's paper gains;
+    k2 = 8000 N·s/m is C1's k2 = 200 1/s times the default 40 kg.  ε2 = 400 W with δ1 = 100 N
+    (twice the paper's constant Δ1) gives the robust term a gain h2²/(4ε2) ≈ 1.05e4 N·s/m at
+    rest (h2 = 4000 N, the width of the d1 interval, + δ1); ε3 = 2.5e8 N²/s with δ2 = 1e4 N/s (twice
+    the paper's |Δ2|) adds h3²/(4ε3) ≈ 12 1/s to k3.  Projection bounds: m in
+    [0.5, 3]·m_nominal, B in [0, 5]·B_nominal (B_nominal = 100 N·s/m when the nominal is 0),
+    d1 in ±2000 N, d2 in ±5e4 N/s.  Adaptation rates Γ = (2e4, 2e5, 2e5, 2e3) (SI units of
+    each rate: kg/(m²/s³·s), N·s/m per (m²/s²·s), N per (m/s·s), N/s per (N·s)), sized so that
+    each estimate can move by its expected error within about a second at the errors of the
+    paper run (z2 ≈ 1e-3 m/s, z3 ≈ 10 N).
+
+    Parameters
+    ----------
+    k1 : float
+        Gain of z2 = ż1 + k1·z1, 1/s.
+    k2 : float
+        Linear feedback of z2 in the desired force, N·s/m.
+    k3 : float
+        Linear feedback of z3 in the force loop, 1/s.
+    eps2, eps3 : float
+        Robust-term levels ε2 (W) and ε3 (N²/s): smaller = stronger robust feedback.
+    delta1, delta2 : float
+        Bounds of the non-constant disturbance parts, N and N/s.
+    gamma_m, gamma_B, gamma_d1, gamma_d2 : float
+        Adaptation rates, SI (kg·s/m², N·s²/m³·…, chosen per parameter; 0 freezes one).
+    mass_range, damping_range : (float, float)
+        Projection interval of m and B relative to the nominal model's.
+    d1_range, d2_range : (float, float)
+        Projection interval of d1 (N) and d2 (N/s).
+    initial : {"rest", "zero"}
+        ``"rest"``: d̂1(0) = −x3(0), the constant force that holds the plant at rest (the
+        knowledge C1 gets from ``observer_init = "rest"``); ``"zero"``: d̂1(0) = 0.
+        m̂, B̂ start at the nominal values, d̂2 at 0.
+    """
+
+    type: Literal["arc"] = "arc"
+    k1: Positive = 60.0
+    k2: Positive = 8000.0
+    k3: Positive = 10.0
+    eps2: Positive = 400.0
+    eps3: Positive = 2.5e8
+    delta1: NonNegative = 100.0
+    delta2: NonNegative = 1.0e4
+    gamma_m: NonNegative = 2.0e4
+    gamma_B: NonNegative = 2.0e5
+    gamma_d1: NonNegative = 2.0e5
+    gamma_d2: NonNegative = 2.0e3
+    mass_range: tuple[Positive, Positive] = (0.5, 3.0)
+    damping_range: tuple[NonNegative, NonNegative] = (0.0, 5.0)
+    d1_range: tuple[Finite, Finite] = (-2000.0, 2000.0)
+    d2_range: tuple[Finite, Finite] = (-5.0e4, 5.0e4)
+    initial: Literal["rest", "zero"] = "rest"
+
+    @model_validator(mode="after")
+    def _check_ranges(self) -> AdaptiveRobustController:
+        for name in ("mass_range", "damping_range", "d1_range", "d2_range"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ValueError(f"{name}: the lower bound {lo:g} must be below the upper "
+                                 f"{hi:g}")
+        if not self.mass_range[0] <= 1.0 <= self.mass_range[1]:
+            raise ValueError("mass_range must contain 1 (the nominal mass)")
+        if not self.damping_range[0] <= 1.0 <= self.damping_range[1]:
+            raise ValueError("damping_range must contain 1 (the nominal B)")
+        if not self.d1_range[0] <= 0.0 <= self.d1_range[1]:
+            raise ValueError("d1_range must contain 0")
+        if not self.d2_range[0] <= 0.0 <= self.d2_range[1]:
+            raise ValueError("d2_range must contain 0 (d2 starts at 0)")
+        return self
+
+    def pack(self) -> npt.NDArray[Any]:
+        return record(
+            ARC_DTYPE, self.k1, self.k2, self.k3, self.eps2, self.eps3, self.delta1, self.delta2,
+            self.gamma_m, self.gamma_B, self.gamma_d1, self.gamma_d2,
+            self.mass_range[0], self.mass_range[1], self.damping_range[0],
+            self.damping_range[1], self.d1_range[0], self.d1_range[1], self.d2_range[0],
+            self.d2_range[1], float(self.initial == "rest"))
+
+
+@kernel
+def projected(theta: float, rate: float, lo: float, hi: float, Ts: float) -> float:
+    """One Euler step of the discontinuous projection: no rate out of [lo, hi], then clip."""
+    if (theta >= hi and rate > 0.0) or (theta <= lo and rate < 0.0):
+        rate = 0.0
+    return min(max(theta + Ts * rate, lo), hi)
+
+
+@kernel
+def arc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
+    """One sample of ARC: the law with the current estimates, then the projected adaptation."""
+    p = cp[0]
+    m_n, B_n = pm[0].m, pm[0].B
+    B_ref = B_n if B_n > 0.0 else 100.0
+    m_lo, m_hi = p.m_lo * m_n, p.m_hi * m_n
+    B_lo, B_hi = p.B_lo * B_ref, p.B_hi * B_ref
+    x3 = pm[0].A1 * P1 - pm[0].A2 * P2  # (9)
+    if cs[INIT] == 0.0:
+        cs[TH_M] = m_n
+        cs[TH_B] = B_n
+        cs[TH_D1] = min(max(-x3, p.d1_lo), p.d1_hi) if p.rest > 0.5 else 0.0
+        cs[TH_D2] = 0.0
+        cs[INIT] = 1.0
+    mh, Bh, d1h, d2h = cs[TH_M], cs[TH_B], cs[TH_D1], cs[TH_D2]
+    k1, k2, k3 = p.k1, p.k2, p.k3
+    # step 1
+    z1 = y - xd
+    z1d = v - xd1
+    z2 = z1d + k1 * z1
+    x2eq_d = xd2 - k1 * z1d  # ẋ2eq
+    # step 2: desired force, regressor φ2 = (−ẋ2eq, −ẋ, 1)
+    h2 = math.sqrt(((m_hi - m_lo) * x2eq_d) ** 2 + ((B_hi - B_lo) * v) ** 2
+                   + (p.d1_hi - p.d1_lo) ** 2) + p.delta1
+    k2s = k2 + h2 * h2 / (4.0 * p.eps2)
+    alpha2 = mh * x2eq_d + Bh * v - d1h - k2s * z2
+    z3 = x3 - alpha2
+    # adaptation rates Γτ, τ = (φ2·z2, z3), projected
+    r_m = -p.g_m * x2eq_d * z2
+    r_B = -p.g_B * v * z2
+    r_d1 = p.g_d1 * z2
+    r_d2 = p.g_d2 * z3
+    mh_new = projected(mh, r_m, m_lo, m_hi, Ts)
+    Bh_new = projected(Bh, r_B, B_lo, B_hi, Ts)
+    d1h_new = projected(d1h, r_d1, p.d1_lo, p.d1_hi, Ts)
+    d2h_new = projected(d2h, r_d2, p.d2_lo, p.d2_hi, Ts)
+    # the calculable α̇2: model acceleration and the rates actually applied this period
+    acc = (x3 - Bh * v + d1h) / mh
+    x2eq_dd = xd3 - k1 * (acc - xd2)
+    z2d = acc - x2eq_d
+    alpha2_dot = (mh * x2eq_dd + Bh * acc - k2s * z2d
+                  + (mh_new - mh) / Ts * x2eq_d + (Bh_new - Bh) / Ts * v
+                  - (d1h_new - d1h) / Ts)
+    # step 3
+    h3 = (p.d2_hi - p.d2_lo) + p.delta2
+    k3s = k3 + h3 * h3 / (4.0 * p.eps3)
+    f2, f3 = force_terms_f2_f3(y, v, P1, P2, pm)  # (11)
+    num = f2 + f3 - d2h + alpha2_dot - k3s * z3
+    f1 = force_term_f1(y, P1, P2, num >= 0.0, pm)  # (11)
+    um = pm[0].u_max
+    u = num / f1 if f1 > 0.0 else math.copysign(um, num)
+    u = min(max(u, -um), um)
+    cs[TH_M], cs[TH_B], cs[TH_D1], cs[TH_D2] = mh_new, Bh_new, d1h_new, d2h_new
+    diag[0] = d1h
+    diag[1] = d2h
+    diag[2] = z2
+    diag[3] = z3
+    diag[4] = alpha2
+    diag[5] = alpha2_dot
+    diag[6] = mh
+    diag[7] = Bh
+    return u, STEP_OK
+
+
+#: logged: d̂1 (N, delta1_hat), d̂2 (N/s, delta2_hat), z2 (m/s), z3 (N), α2 (N), α̇2 (N/s),
+#: m̂ (kg), B̂ (N·s/m)
+ARC_SIGNALS = ("delta1_hat", "delta2_hat", "z2", "z3", "alpha2", "alpha2_dot", "m_hat",
+               "B_hat")
+
+register_controller(AdaptiveRobustController, arc_step, n_state=N_STATE, signals=ARC_SIGNALS,
+                    units=("N", "N/s", "m/s", "N", "N", "N/s", "kg", "N*s/m"))

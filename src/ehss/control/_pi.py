@@ -1,0 +1,58 @@
+"""C3, the PI baseline: one module, one registration (the contract of
+:mod:`ehss.control._registry`).
+
+Its parameters reach the step by name: :meth:`PIController.pack` returns a one-element numpy
+structured array, read in the compiled step as ``cp[0].kp``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic.dataclasses import dataclass
+
+from .._jit import kernel
+from .._params import CONFIG, NonNegative, record
+from ._registry import STEP_OK, register_controller
+
+__all__ = ["PIController"]
+
+#: the packed parameters, read by name in the step
+PI_DTYPE = np.dtype([("kp", np.float64), ("ki", np.float64)], align=True)
+
+
+@dataclass(frozen=True, config=CONFIG)
+class PIController:
+    """C3, u = −(kp e1 + ki ∫ e1 dt), saturated at ±u_max; no derivative action.
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain, V/m.
+    ki : float
+        Integral gain, V/(m·s).
+    """
+
+    type: Literal["pi"] = "pi"
+    kp: NonNegative = 10.0
+    ki: NonNegative = 2.0
+
+    def pack(self) -> npt.NDArray[Any]:
+        return record(PI_DTYPE, self.kp, self.ki)
+
+
+@kernel
+def pi_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
+    """C3: u = −(kp e1 + ki ∫e1), forward-Euler integral ``cs[0]``; no logged signals."""
+    p = cp[0]
+    e1 = y - xd
+    u = -(p.kp * e1 + p.ki * cs[0])
+    um = pm[0].u_max
+    u = min(max(u, -um), um)
+    cs[0] += Ts * e1
+    return u, STEP_OK
+
+
+register_controller(PIController, pi_step, n_state=1)

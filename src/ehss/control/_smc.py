@@ -1,0 +1,105 @@
+"""Sliding-mode control with a boundary layer, model-based on the nominal plant.
+
+One module, one registration.  Reference: J.-J. E. Slotine and W. Li, *Applied Nonlinear
+Control*, Prentice Hall 1991, ch. 7 (sliding surfaces of order n − 1 on the tracking error,
+integral action, the boundary layer sat(s/φ)); applied to the valve-controlled cylinder as in
+the electrohydraulic SMC literature (the relative degree 3 from u to y, see
+:mod:`ehss.control._adrc`).
+
+With e = y − x1d, the measured velocity ẏ and the model acceleration of the measured force
+a = (x3 − B·ẏ)/m, x3 = A1·P1 − A2·P2 (1), (9), the surface has integral action,
+
+    s = ë + 3λ·ė + 3λ²·e + λ³·∫e dt,    ë = a − ẍ1d,   ė = ẏ − ẋ1d,
+
+so that s = 0 is (d/dt + λ)³ ∫e = 0: a constant force the model misses (Δ1) leaves no
+steady error.  With the nominal e⃛ = (f1·u − f2 − f3 − B·a)/m − x⃛1d (11), the law
+
+    f1·u = f2 + f3 + B·a + m·(x⃛1d − 3λ·ë − 3λ²·ė − λ³·e − K·sat(s/φ))
+
+gives ṡ = −K·sat(s/φ) + d, d = (Δ2 + Δ̇1 − B·Δ1/m)/m + model error: the reaching condition
+holds for K > |d|; inside the boundary layer |s| < φ the loop is linear with ṡ = −(K/φ)·s.
+Closed-loop poles on the nominal plant: −λ (triple), −K/φ, and the cylinder's stable zero
+dynamics.  The integral ∫e is frozen while the valve saturates and integrating would push u
+further into the limit (conditional integration).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic.dataclasses import dataclass
+
+from .._jit import kernel
+from .._params import CONFIG, Positive, record
+from ..model._plant import force_term_f1, force_terms_f2_f3
+from ._registry import STEP_OK, register_controller
+
+__all__ = ["SlidingModeController"]
+
+SMC_DTYPE = np.dtype([("lam", np.float64), ("K", np.float64), ("phi", np.float64)])
+INTEGRAL = 0
+N_STATE = 1
+
+
+@dataclass(frozen=True, config=CONFIG)
+class SlidingModeController:
+    """Model-based SMC, integral sliding surface of order 3, boundary layer.
+
+    Measures y, ẏ, P1, P2.  Default gains: λ = 40 rad/s, the tracking bandwidth of the ADRC
+    baseline (a tenth of ωh); K = 400 m/s³, above the paper's |Δ2|/m = 125 m/s³ with a margin
+    for the Δ1 terms and the model error; φ = 2 m/s², so that K/φ = 200 rad/s (the linear
+    pole inside the layer, below ωh ≈ 370 rad/s and far above λ).
+
+    Parameters
+    ----------
+    lam : float
+        Surface bandwidth λ, rad/s: the error poles on the surface, −λ (triple).
+    K : float
+        Switching gain, m/s³ (a bound of the unknown part of e⃛).
+    phi : float
+        Boundary-layer thickness φ, m/s² (the unit of s).
+    """
+
+    type: Literal["smc"] = "smc"
+    lam: Positive = 40.0
+    K: Positive = 400.0
+    phi: Positive = 2.0
+
+    def pack(self) -> npt.NDArray[Any]:
+        return record(SMC_DTYPE, self.lam, self.K, self.phi)
+
+
+@kernel
+def smc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
+    """One sample of the boundary-layer SMC; ∫e by forward Euler, conditional integration."""
+    p = cp[0]
+    lam, m, B = p.lam, pm[0].m, pm[0].B
+    x3 = pm[0].A1 * P1 - pm[0].A2 * P2  # (9)
+    acc = (x3 - B * v) / m  # (1) without Δ1
+    e = y - xd
+    ed = v - xd1
+    edd = acc - xd2
+    s = edd + 3.0 * lam * ed + 3.0 * lam * lam * e + lam * lam * lam * cs[INTEGRAL]
+    sat = min(max(s / p.phi, -1.0), 1.0)
+    f2, f3 = force_terms_f2_f3(y, v, P1, P2, pm)  # (11)
+    num = f2 + f3 + B * acc + m * (xd3 - 3.0 * lam * edd - 3.0 * lam * lam * ed
+                                   - lam * lam * lam * e - p.K * sat)
+    f1 = force_term_f1(y, P1, P2, num >= 0.0, pm)  # (11), f1 > 0 for either sign of u
+    um = pm[0].u_max
+    u = num / f1 if f1 > 0.0 else math.copysign(um, num)
+    u = min(max(u, -um), um)
+    # ∂u/∂∫e < 0: integrating e pushes u further into the limit when e·u < 0
+    if not (abs(u) >= um and e * u < 0.0):
+        cs[INTEGRAL] += Ts * e
+    diag[0] = s
+    return u, STEP_OK
+
+
+#: logged: the sliding variable s (m/s²)
+SMC_SIGNALS = ("s",)
+
+register_controller(SlidingModeController, smc_step, n_state=N_STATE, signals=SMC_SIGNALS,
+                    units=("m/s^2",))

@@ -1,0 +1,423 @@
+"""The rig: effects of a real servo axis added to the paper's ideal plant, and its sensors.
+
+A scenario's optional sections ``[valve]``, ``[friction]``, ``[end_stops]``, ``[sensors]`` and
+``[computation]`` (docs/rig.md, docs/architecture.md) are validated here into frozen objects;
+absent, each is the paper's ideal (no spool dynamics, no friction beyond the viscous ``B``, no
+stops, exact measurements, no delay).  They describe the *true plant* and the measurement chain
+only: the controllers keep the nominal ``[plant]`` model.
+
+The compiled functions of this module are the one implementation of each effect:
+
+* spool dynamics, first order ``τ ẋv = ui − xv`` or second order
+  ``ẍv = ω² (ui − xv) − 2 ζ ω ẋv``, where ``ui`` is ``u + bias`` through a symmetric dead band
+  and the ±u_max amplifier limit, and the flows (7) use ``xv`` limited to ±u_max (spool stroke);
+* friction, the LuGre model (Canudas de Wit, Olsson, Åström, Lischinsky, IEEE TAC 40(3), 1995)
+  with the Stribeck curve ``g(v) = Fc + (Fs − Fc) exp(−(v/vs)²)``:
+  ``ż = v − σ0 |v| z / g(v)``, ``F = σ0 z + σ1 exp(−(v/vs)²) ż``, σ0 and σ1 from
+  :func:`lugre_sigmas`; the viscous part is ``[plant].B``.  It has
+  a true stick phase (below the breakaway force the bristle deflection z settles and v → 0: no
+  creep) and is smooth enough for the fixed-step RK4;
+* end stops, a one-sided spring–damper contact ``F = max(k·p − c·ṗ, 0)`` on the penetration p
+  (it never pulls the piston back into the stop);
+* cavitation: with any plant effect enabled, a chamber pressure below ``P_CAVITATION`` (0 Pa
+  absolute, with ``Pr``/``Ps`` read as gauge pressures) is set back to it after each plant step,
+  and the steps where that acted are counted in the metrics (``cavitation_steps``);
+* sensors, white Gaussian noise then mid-tread quantization ``q·floor(x/q + 1/2)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import Field, Strict, model_validator
+from pydantic.dataclasses import dataclass
+
+from .._jit import kernel
+from .._params import CONFIG, Finite, NonNegative, Positive
+from ._plant import hydraulics_rhs
+
+__all__ = [
+    "P_CAVITATION",
+    "Computation",
+    "EndStops",
+    "Friction",
+    "Sensors",
+    "Valve",
+]
+
+#: the cavitation bound of the chamber pressures, Pa (gauge): 0 Pa absolute, one standard
+#: atmosphere below the gauge zero.  The vapour pressure of mineral oil (a few hundred Pa
+#: absolute) is neglected.
+P_CAVITATION = -101325.0
+
+#: the LuGre presliding displacement at breakaway Fs/σ0, m: σ0 = Fs / LUGRE_PRESLIDING.  The
+#: elastic deflection of elastomer seals before gross sliding is of the order of tens of µm
+#: (reasoning, not a measured value of a given seal).  Fixing it, rather than σ0, keeps the
+#: bristle relaxation rate σ0|v|/g(v) ≤ (Fs/Fc)|v|/LUGRE_PRESLIDING independent of the
+#: friction's magnitude (Scenario checks it against the plant step at the valve's no-load
+#: speed).
+LUGRE_PRESLIDING = 5.0e-5
+
+
+def lugre_sigmas(static: float, stribeck_velocity: float) -> tuple[float, float]:
+    """σ0 (N/m) and σ1 (N·s/m) of the LuGre model for the breakaway force ``static`` (N) and
+    the Stribeck velocity (m/s): σ0 = Fs/LUGRE_PRESLIDING and σ1 = Fs/vs, the bristle damping
+    whose force at the Stribeck velocity equals the breakaway force (a damping tied to the mass
+    instead, 2√(σ0 m), gives σ1·ż forces far above Fs for a light friction on a heavy load)."""
+    return static / LUGRE_PRESLIDING, static / stribeck_velocity
+
+NonNegInt = Annotated[int, Strict(), Field(ge=0)]
+
+VALVE_MODELS = ("ideal", "first_order", "second_order")
+
+
+@dataclass(frozen=True, config=CONFIG)
+class Valve:
+    """Servo-valve spool: command u (V) → equivalent spool input xv (V) that sets the flows.
+
+    Parameters
+    ----------
+    model : {"ideal", "first_order", "second_order"}
+        ``"ideal"``: xv = ui (the paper's valve); ``"first_order"``: τ ẋv = ui − xv;
+        ``"second_order"``: ẍv = ω² (ui − xv) − 2 ζ ω ẋv.
+    omega : float
+        Natural frequency of the second-order spool, rad/s.
+    zeta : float
+        Damping ratio of the second-order spool.
+    tau : float
+        Time constant of the first-order spool, s.
+    dead_band : float
+        Half-width of the symmetric dead band on u, V: |u + bias| ≤ dead_band gives ui = 0,
+        beyond it ui = u + bias ∓ dead_band (continuous).
+    bias : float
+        Null bias added to u, V.
+    """
+
+    model: Literal["ideal", "first_order", "second_order"] = "second_order"
+    omega: Positive = 600.0
+    zeta: Positive = 0.7
+    tau: Positive = 0.002
+    dead_band: NonNegative = 0.0
+    bias: Finite = 0.0
+
+
+@dataclass(frozen=True, config=CONFIG)
+class Friction:
+    """Coulomb–Stribeck friction on the load (LuGre), added to the viscous ``B`` of [plant].
+
+    Parameters
+    ----------
+    coulomb : float
+        Coulomb (sliding) friction Fc, N.
+    static : float
+        Breakaway (static) friction Fs ≥ Fc, N.
+    stribeck_velocity : float
+        Stribeck velocity vs, m/s.
+    """
+
+    coulomb: NonNegative = 0.0
+    static: NonNegative = 0.0
+    stribeck_velocity: Positive = 0.01
+
+    @model_validator(mode="after")
+    def _check(self) -> Friction:
+        if self.static < self.coulomb:
+            raise ValueError(f"[static] static = {self.static:g} N must be >= coulomb = "
+                             f"{self.coulomb:g} N")
+        if self.static > 0.0 and self.coulomb == 0.0:
+            raise ValueError("[coulomb] coulomb must be > 0 when static > 0 (the LuGre "
+                             "model's g(v) would vanish at speed)")
+        return self
+
+    @property
+    def active(self) -> bool:
+        return self.static > 0.0
+
+
+@dataclass(frozen=True, config=CONFIG)
+class EndStops:
+    """Hard stops of the piston as stiff one-sided spring–damper contacts.
+
+    Parameters
+    ----------
+    lower, upper : float
+        Stop positions, m (y measured from the retracted end).
+    stiffness : float
+        Contact stiffness, N/m.
+    damping : float
+        Contact damping, N·s/m.
+    """
+
+    lower: Finite = 0.0
+    upper: Finite = 0.25
+    stiffness: Positive = 1.0e8
+    damping: NonNegative = 1.0e4
+
+    @model_validator(mode="after")
+    def _check(self) -> EndStops:
+        if not self.lower < self.upper:
+            raise ValueError(f"[upper] upper = {self.upper:g} m must exceed lower = "
+                             f"{self.lower:g} m")
+        return self
+
+
+@dataclass(frozen=True, config=CONFIG)
+class Sensors:
+    """What the controller receives; the metrics always use the true e1.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the noise (one independent stream per channel, spawned from it).
+    position_noise : float
+        Standard deviation of the white Gaussian noise on y per sample, m.
+    position_resolution : float
+        Quantization step of y (encoder), m; 0 = none.
+    pressure_noise : float
+        Standard deviation of the noise on P1 and P2 per sample, Pa.
+    pressure_resolution : float
+        Quantization step of P1 and P2, Pa; 0 = none.
+    velocity_noise : float
+        Standard deviation of the noise on the velocity, m/s (for controllers that read one).
+    """
+
+    seed: NonNegInt = 1
+    position_noise: NonNegative = 0.0
+    position_resolution: NonNegative = 0.0
+    pressure_noise: NonNegative = 0.0
+    pressure_resolution: NonNegative = 0.0
+    velocity_noise: NonNegative = 0.0
+
+    def noise(self, n: int, seed: int | np.random.SeedSequence | None = None
+              ) -> npt.NDArray[np.float64]:
+        """Unit normal draws for the channels (y, P1, P2, v), shape (4, n), or (4, 0) if none.
+
+        Each channel has its own stream, child ``i`` of ``SeedSequence(seed).spawn(4)``, so
+        turning one channel's noise on or off never changes another's.  ``seed`` overrides
+        the section's (campaigns pass one spawned per case).
+        """
+        streams = self.noise_streams(seed)
+        return noise_draws(streams, n) if streams is not None else np.zeros((4, 0))
+
+    def noise_streams(self, seed: int | np.random.SeedSequence | None = None
+                      ) -> list[np.random.Generator | None] | None:
+        """The generators of :meth:`noise`'s channels (y, P1, P2, v), None for a channel
+        without noise; None if no channel has any.
+
+        Consecutive draws of a stream concatenate to one long draw (numpy's Generator keeps
+        no cached normal between calls), so a run drawing its noise chunk by chunk
+        (:func:`noise_draws`) gets :meth:`noise`'s values bit for bit.
+        """
+        sigmas = (self.position_noise, self.pressure_noise, self.pressure_noise,
+                  self.velocity_noise)
+        if not any(sigmas):
+            return None
+        ss = seed if isinstance(seed, np.random.SeedSequence) else \
+            np.random.SeedSequence(self.seed if seed is None else seed)
+        # the i-th child of ss.spawn(4), built without mutating ss (reusable per case)
+        return [np.random.default_rng(np.random.SeedSequence(ss.entropy,
+                                                             spawn_key=(*ss.spawn_key, i)))
+                if s > 0.0 else None for i, s in enumerate(sigmas)]
+
+
+def noise_draws(streams: list[np.random.Generator | None], n: int) -> npt.NDArray[np.float64]:
+    """The next ``n`` unit normal draws of each stream of :meth:`Sensors.noise_streams`,
+    shape (4, n); zeros for a channel without noise."""
+    out = np.zeros((4, n))
+    for i, g in enumerate(streams):
+        if g is not None:
+            out[i] = g.standard_normal(n)
+    return out
+
+
+@dataclass(frozen=True, config=CONFIG)
+class Computation:
+    """Timing of the controller's computation.
+
+    Parameters
+    ----------
+    delay : int
+        Whole samples between the measurement and the u that acts on the valve; u is 0 V for
+        the first ``delay`` samples (every controller, open loop included).
+    """
+
+    delay: NonNegInt = 0
+
+
+#: the packed rig, read by name in the kernels (``r.omega``): one numpy structured record
+RIG_DTYPE = np.dtype([
+    ("plant_effects", np.int64), ("valve_model", np.int64), ("omega", np.float64),
+    ("zeta", np.float64), ("tau", np.float64), ("dead_band", np.float64), ("bias", np.float64),
+    ("friction", np.int64), ("Fc", np.float64), ("Fs", np.float64), ("vs", np.float64),
+    ("sigma0", np.float64), ("sigma1", np.float64),
+    ("end_stops", np.int64), ("lower", np.float64), ("upper", np.float64),
+    ("k_stop", np.float64), ("c_stop", np.float64), ("p_cav", np.float64),
+    ("sensors", np.int64), ("sy", np.float64), ("qy", np.float64), ("sp", np.float64),
+    ("qp", np.float64), ("sv", np.float64), ("meas_limits", np.float64, (4,)),
+    ("delay", np.int64),
+], align=True)
+
+
+def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops | None,
+             sensors: Sensors | None, computation: Computation | None,
+             measurement_limits: npt.NDArray[np.float64] | None = None) -> npt.NDArray[Any]:
+    """The rig as a one-element record array of :data:`RIG_DTYPE`.
+
+    ``measurement_limits`` (:func:`ehss.sim._faults.measurement_limits` of the nominal plant) are
+    the ranges the closed loop accepts from the sensors; required when ``sensors`` is given.
+    """
+    r = np.zeros(1, dtype=RIG_DTYPE)
+    r["p_cav"] = P_CAVITATION
+    if valve is not None:
+        r["valve_model"] = VALVE_MODELS.index(valve.model)
+        r["omega"], r["zeta"], r["tau"] = valve.omega, valve.zeta, valve.tau
+        r["dead_band"], r["bias"] = valve.dead_band, valve.bias
+    if friction is not None and friction.active:
+        r["friction"] = 1
+        r["Fc"], r["Fs"], r["vs"] = friction.coulomb, friction.static, friction.stribeck_velocity
+        r["sigma0"], r["sigma1"] = lugre_sigmas(friction.static, friction.stribeck_velocity)
+    if end_stops is not None:
+        r["end_stops"] = 1
+        r["lower"], r["upper"] = end_stops.lower, end_stops.upper
+        r["k_stop"], r["c_stop"] = end_stops.stiffness, end_stops.damping
+    r["plant_effects"] = int(valve is not None or bool(r["friction"][0]) or end_stops is not None)
+    if sensors is not None:
+        r["sensors"] = 1
+        r["sy"], r["qy"] = sensors.position_noise, sensors.position_resolution
+        r["sp"], r["qp"] = sensors.pressure_noise, sensors.pressure_resolution
+        r["sv"] = sensors.velocity_noise
+        if measurement_limits is None:
+            raise ValueError("pack_rig: sensors need measurement_limits")
+        r["meas_limits"][0] = measurement_limits
+    if computation is not None:
+        r["delay"] = computation.delay
+    # a record array: ``rig[0].omega`` compiled, and in plain Python under NUMBA_DISABLE_JIT=1
+    return r.view(np.recarray)
+
+
+@kernel
+def valve_input(u, r, u_max):
+    """ui: ``u + bias`` through the symmetric dead band, limited to ±u_max (V)."""
+    ub = u + r.bias
+    db = r.dead_band
+    if ub > db:
+        ui = ub - db
+    elif ub < -db:
+        ui = ub + db
+    else:
+        ui = 0.0
+    return min(max(ui, -u_max), u_max)
+
+
+@kernel
+def stribeck(v, r):
+    """g(v) = Fc + (Fs − Fc) exp(−(v/vs)²), N: the steady sliding friction at speed |v|."""
+    w = v / r.vs
+    return r.Fc + (r.Fs - r.Fc) * math.exp(-w * w)
+
+
+@kernel
+def lugre(v, z, r):
+    """LuGre: ``(ż, F)`` for the velocity v (m/s) and bristle deflection z (m); F in N, acting
+    against the motion.  The bristle damping σ1 fades with speed, σ1 exp(−(v/vs)²), so that it
+    damps the presliding mode without adding σ1·ż forces far above g(v) while z catches up
+    in a fast transient (Åström & Canudas de Wit, "Revisiting the LuGre friction model", IEEE
+    Control Systems Magazine 28(6), 2008)."""
+    w = v / r.vs
+    dz = v - r.sigma0 * abs(v) * z / stribeck(v, r)
+    return dz, r.sigma0 * z + r.sigma1 * math.exp(-w * w) * dz
+
+
+@kernel
+def end_stop_force(y, v, r):
+    """The contact force of the end stops on the load, N (positive pushes towards +y)."""
+    if y < r.lower:
+        return max(r.k_stop * (r.lower - y) - r.c_stop * v, 0.0)
+    if y > r.upper:
+        return min(-r.k_stop * (y - r.upper) - r.c_stop * v, 0.0)
+    return 0.0
+
+
+@kernel
+def spool_flow_input(xv, ui, r, u_max):
+    """The xv that sets the flows (7): ui for the ideal valve, else the spool state limited to
+    ±u_max."""
+    if r.valve_model == 0:
+        return ui
+    return min(max(xv, -u_max), u_max)
+
+
+@kernel
+def rig_rhs(y, v, P1, P2, xv, xvd, z, ui, d1, d2, p, r):
+    """Derivatives of the true plant's state ``(y, v, P1, P2, xv, ẋv, z)`` for the spool input
+    ``ui`` (V, from :func:`valve_input`)."""
+    um = p[0].u_max
+    model = r.valve_model
+    if model == 1:
+        dxv = (ui - xv) / r.tau
+        dxvd = 0.0
+    elif model == 2:
+        w = r.omega
+        dxv = xvd
+        dxvd = w * w * (ui - xv) - 2.0 * r.zeta * w * xvd
+    else:
+        dxv = 0.0
+        dxvd = 0.0
+    force = d1  # Δ1 and the rig's forces on the load
+    dz = 0.0
+    if r.friction != 0:
+        dz, ff = lugre(v, z, r)
+        force -= ff
+    if r.end_stops != 0:
+        force += end_stop_force(y, v, r)
+    dy, dv, dP1, dP2 = hydraulics_rhs(y, v, P1, P2, spool_flow_input(xv, ui, r, um), force,
+                                      d2, p)
+    return dy, dv, dP1, dP2, dxv, dxvd, dz
+
+
+@kernel
+def rig_rk4_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m, d2m, d1b, d2b, p, r):
+    """One classical RK4 step of ``h`` s of the true plant with ``ui`` held (ZOH)."""
+    hh = 0.5 * h
+    k1 = rig_rhs(y, v, P1, P2, xv, xvd, z, ui, d1a, d2a, p, r)
+    k2 = rig_rhs(y + hh * k1[0], v + hh * k1[1], P1 + hh * k1[2], P2 + hh * k1[3],
+                 xv + hh * k1[4], xvd + hh * k1[5], z + hh * k1[6], ui, d1m, d2m, p, r)
+    k3 = rig_rhs(y + hh * k2[0], v + hh * k2[1], P1 + hh * k2[2], P2 + hh * k2[3],
+                 xv + hh * k2[4], xvd + hh * k2[5], z + hh * k2[6], ui, d1m, d2m, p, r)
+    k4 = rig_rhs(y + h * k3[0], v + h * k3[1], P1 + h * k3[2], P2 + h * k3[3],
+                 xv + h * k3[4], xvd + h * k3[5], z + h * k3[6], ui, d1b, d2b, p, r)
+    w = h / 6.0
+    return (
+        y + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        v + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        P1 + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        P2 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+        xv + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+        xvd + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+        z + w * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+    )
+
+
+@kernel
+def quantize(x, q):
+    """Mid-tread quantization to the step q (q = 0: none)."""
+    if q > 0.0:
+        return q * math.floor(x / q + 0.5)
+    return x
+
+
+@kernel
+def measure(y, v, P1, P2, k, noise, r):
+    """The measurements at sample ``k``: noise (``noise``: unit draws, (4, n) or (4, 0)) then
+    quantization; the true values when the scenario has no [sensors]."""
+    if r.sensors == 0:
+        return y, v, P1, P2
+    if noise.shape[1] > 0:
+        y = y + r.sy * noise[0, k]
+        P1 = P1 + r.sp * noise[1, k]
+        P2 = P2 + r.sp * noise[2, k]
+        v = v + r.sv * noise[3, k]
+    return quantize(y, r.qy), v, quantize(P1, r.qp), quantize(P2, r.qp)
