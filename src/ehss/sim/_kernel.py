@@ -108,7 +108,7 @@ def new_run(x0: npt.ArrayLike) -> tuple[npt.NDArray[np.void], npt.NDArray[np.flo
 
 def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, h, n_ctrl,
                        n_sub, k0, k1, i0, funnel_grid, t_after, log_every, log, log_off, diag,
-                       met, rig, noise, ubuf, done):  # pragma: no cover - compiled by ehss.sim._loops
+                       met, rig, noise, ubuf, done):  # pragma: no cover - ehss.sim._loops
     """Advance a run over the samples k0 ≤ k < k1 of 0 … n_ctrl (t = k·Ts), resumably.
 
     Everything a run carries over is read from ``st``, ``met``, ``cs`` and ``ubuf`` at the
