@@ -5,8 +5,8 @@ import shutil
 from numba import njit
 
 from ehss import _jit
-from ehss._controllers import rise_family_step
-from ehss._loops import compiled
+from ehss.control._controllers import rise_family_step
+from ehss.sim._loops import compiled
 
 
 def test_kernels_use_the_digest_keyed_cache():
@@ -26,11 +26,13 @@ def test_other_numba_code_keeps_numbas_locators():
 
 
 def test_digest_changes_with_any_kernel_module(tmp_path, monkeypatch):
-    for name in _jit._KERNEL_MODULES:
+    for name in _jit._KERNEL_MODULES:  # paths relative to the package, in its layers
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(_jit._PKG / name, tmp_path / name)
     monkeypatch.setattr(_jit, "_PKG", tmp_path)
     before = _jit._digest()
-    path = tmp_path / "_controllers.py"  # a module the closed loop inlines
+    # a module the closed loop inlines
+    path = tmp_path / next(n for n in _jit._KERNEL_MODULES if n.endswith("_controllers.py"))
     path.write_text(path.read_text() + "\n# edited\n")
     assert _jit._digest() != before
 
@@ -44,8 +46,8 @@ def test_a_generated_loop_is_loaded_from_the_cache_by_the_next_process():
     import ehss
 
     code = ("import dataclasses, ehss\n"
-            "from ehss._loops import compiled\n"
-            "from ehss._pi import pi_step\n"
+            "from ehss.sim._loops import compiled\n"
+            "from ehss.control._pi import pi_step\n"
             "sc = ehss.load_scenario('paper')\n"
             "sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, "
             "duration=0.01))\n"

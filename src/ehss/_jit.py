@@ -22,10 +22,18 @@ from typing import Any
 __all__ = ["cache_dir", "install", "kernel"]
 
 _PKG = Path(__file__).resolve().parent
-_KERNEL_MODULES = ("_plant.py", "_ppf.py", "_observers.py", "_controllers.py", "_faults.py",
-                   "_kernel.py", "_bench.py", "_rig.py", "_registry.py", "_loops.py", "_pi.py",
-                   "_open_loop.py", "_adrc.py", "_backstepping_eso.py", "_smc.py", "_pid_ff.py",
-                   "_arc.py", "_jit.py")  # _jit.py: the compile options
+#: the modules whose compiled functions the closed loop inlines or runs (paths relative to the
+#: package), grouped lowest layer first
+_KERNEL_MODULES = (
+    "_jit.py",  # the compile options
+    "model/_plant.py", "model/_rig.py",
+    "control/_registry.py", "control/_ppf.py", "control/_observers.py",
+    "control/_controllers.py", "control/_pi.py", "control/_open_loop.py",
+    "control/_adrc.py", "control/_backstepping_eso.py", "control/_smc.py",
+    "control/_pid_ff.py", "control/_arc.py",
+    "sim/_faults.py", "sim/_kernel.py", "sim/_loops.py",
+    "apps/_bench.py",
+)
 
 
 #: the options of every compiled function of the kernel modules: cached on disk; the GIL
@@ -90,7 +98,7 @@ def install() -> None:
 
         @classmethod
         def from_function(cls, py_func, py_file):  # type: ignore[no-untyped-def]
-            if Path(py_file).resolve().parent != _PKG:
+            if not Path(py_file).resolve().is_relative_to(_PKG):  # ehss and its layers
                 return None
             return super(base_cls, cls).from_function(py_func, py_file)
 
