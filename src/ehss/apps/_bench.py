@@ -458,6 +458,12 @@ def run_bench(out: Path, quick: bool = False,
     big = sizes[-1]
     res["batch_runs_per_s_1core"] = res[f"batch_{big}_runs_per_s_1core"]
     res["batch_runs_per_s_2cores"] = res[f"batch_{big}_runs_per_s_2core"]
+    # issue 12's lockstep batch (R runs advanced together on one core) is not part of ehss:
+    # every form built from the one loop measured 0.55-1.07x of runs one after another
+    # (benchmarks/lockstep_inner.py, docs/performance.md), so there is no speedup to report
+    res["batch_simd_speedup"] = None
+    res["batch_simd_note"] = ("no lockstep batch engine: its prototypes measured no gain "
+                              "(python benchmarks/lockstep_inner.py; docs/performance.md)")
     # real-time step
     rt = RealTimeController(sc, "C1")
     n_step = 20000
@@ -567,6 +573,7 @@ def bench_markdown(r: dict[str, Any]) -> str:
               f"process), {g('campaign_cases_per_s_2_workers', '{:.1f}')} cases/s on two Dask "
               f"workers ({g('campaign_scaling_2_workers', '{:.2f}')}×)",
               "", "## Batch (threads on the GIL-free kernel), metrics only", "",
+              f"Lockstep batch (`batch_simd_speedup`): {r.get('batch_simd_note', '—')}.", "",
               "| variants | runs/s, 1 core | runs/s, 2 cores | scaling |", "|---|---|---|---|"]
     for n in (32, 64, 512):
         if f"batch_{n}_scaling" in r:
