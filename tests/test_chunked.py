@@ -182,3 +182,13 @@ def test_a_prefetch_error_reaches_the_caller_and_caches_nothing(monkeypatch):
     with pytest.raises(ValueError, match="disturbance: not finite"):
         ehss.simulate(sc, "C1")
     assert sm._cache_get(sc) is None
+
+
+def test_chunks_evaluated_ahead_equal_chunks_evaluated_in_turn(chunked, monkeypatch):
+    """A chunked run evaluates chunk i + 1 in a helper thread while the loop runs chunk i
+    (PREFETCH): the run equals the one that evaluates every chunk in turn, noise included."""
+    sc = _rig_with_noise()
+    monkeypatch.setattr(sm, "PREFETCH", False)
+    in_turn = ehss.simulate(sc, "C2")
+    monkeypatch.setattr(sm, "PREFETCH", True)
+    _same(ehss.simulate(sc, "C2"), in_turn)

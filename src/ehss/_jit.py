@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cache_dir", "install", "kernel"]
+__all__ = ["cache_dir", "install", "kernel", "plain"]
 
 _PKG = Path(__file__).resolve().parent
 #: the modules whose compiled functions the closed loop inlines or runs (paths relative to the
@@ -52,6 +52,24 @@ def kernel(fn: Any) -> Any:
     from numba import njit
 
     return njit(**KERNEL_OPTIONS)(fn)
+
+
+def plain(a: Any) -> Any:
+    """``a`` as the argument a compiled kernel is called with: a ``numpy.recarray`` (what the
+    ``pack()`` methods return, so that plain Python under NUMBA_DISABLE_JIT=1 reads its fields
+    by name) as a plain ndarray view of the same memory; anything else unchanged.
+
+    numba's dispatcher types a plain record array on its fast C path but a recarray through
+    its generic Python path: measured 87 µs per ``numba.typeof`` of the RISE record against
+    ~0.1 µs, which made ``RealTimeController.step`` cost 4.9 µs instead of 1.6 µs and every
+    call of the closed loop (once per chunk) ~0.4 ms.  Compiled code reads ``cp[0].k1`` from
+    either."""
+    import numpy as np
+    from numba import config
+
+    if isinstance(a, np.recarray) and not getattr(config, "DISABLE_JIT", False):
+        return a.view(np.ndarray)
+    return a
 
 
 def _digest() -> str:

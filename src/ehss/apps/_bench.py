@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import kernel, plain
 from ..control._controllers import rise_family_step
 from ..files._io import write_json
 from ..files._scenario import Scenario, load_scenario
@@ -90,8 +90,8 @@ def continuous_closed_loop(sc: Scenario, controller: str = "C1"):  # type: ignor
 
     cfg = sc.controllers[controller]
     cfg = dataclasses.replace(cfg, alpha2_dot="analytic")  # type: ignore[type-var,arg-type]
-    cp = cfg.pack()
-    pm = sc.plant.pack()
+    cp = plain(cfg.pack())  # plain views: dispatched fast per call (ehss._jit.plain)
+    pm = plain(sc.plant.pack())
     fr, fd1, fd2 = _scalar_functions(sc)
     idx = [C.XH1, C.XH2, C.XHE1, C.XH3, C.XHE2, C.I1, C.I2]
     scratch = np.zeros(C.N_STATE)
@@ -158,8 +158,8 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
 
     sc = _with_duration(load_scenario(scenario), duration)
     Ts = sc.simulation.control_period
-    cp = sc.controllers["C1"].pack()
-    pm = sc.plant.pack()
+    cp = plain(sc.controllers["C1"].pack())  # plain views: dispatched fast per call
+    pm = plain(sc.plant.pack())
     fr, fd1, fd2 = _scalar_functions(sc)
     cs = np.zeros(C.N_STATE)
     diag = np.zeros(C.N_DIAG)
@@ -270,11 +270,12 @@ def _child(mode: str, scenario: str, duration: float, repeats: int) -> dict[str,
     return json.loads(p.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
 
-def _duration_run(duration: float) -> dict[str, float]:
-    """In a child process: wall time and peak resident memory of a metrics-only paper run (C1)
-    of ``duration`` simulated seconds, inputs prepared in the call; and the process's peak
-    before the run (import, scenario, a 0.1 s run that loads the kernels).  Linux only (peak
-    from /proc/self/status)."""
+def _duration_run(duration: float, repeats: int = 1) -> dict[str, float]:
+    """In a child process: wall time (the minimum of ``repeats`` runs, each on grids of its
+    own: durations ``duration + i·Ts``, so no run reuses another's inputs) and peak resident
+    memory of a metrics-only paper run (C1) of ``duration`` simulated seconds, inputs
+    prepared in the call; and the process's peak before the runs (import, scenario, a 0.1 s
+    run that loads the kernels).  Linux only (peak from /proc/self/status)."""
     # VmHWM (the peak resident set of this process image; ru_maxrss would carry over the
     # parent's peak across exec)
     code = ("import json, time, ehss\n"
@@ -286,12 +287,16 @@ def _duration_run(duration: float) -> dict[str, float]:
             "sc = ehss.load_scenario('paper')\n"
             "ehss.simulate(_with_duration(sc, 0.1), 'C1', log=False)\n"
             "before = hwm()\n"
-            f"s = _with_duration(sc, {duration!r})\n"
-            "t0 = time.perf_counter()\n"
-            "r = ehss.simulate(s, 'C1', log=False)\n"
-            "t = time.perf_counter() - t0\n"
-            "print(json.dumps({'wall_s': t, 'peak_rss_mb': hwm(), 'peak_rss_before_mb': before, "
-            "'status': r.status}))\n")
+            "from ehss.sim import _simulate\n"
+            "walls = []\n"
+            f"for i in range({int(repeats)}):\n"
+            "    _simulate._INPUT_CACHE.clear()  # the peak: one run's grids, not five\n"
+            f"    s = _with_duration(sc, {duration!r} + i * sc.simulation.control_period)\n"
+            "    t0 = time.perf_counter()\n"
+            "    r = ehss.simulate(s, 'C1', log=False)\n"
+            "    walls.append(time.perf_counter() - t0)\n"
+            "print(json.dumps({'wall_s': min(walls), 'peak_rss_mb': hwm(), "
+            "'peak_rss_before_mb': before, 'status': r.status, 'repeats': len(walls)}))\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        check=False)
     if p.returncode != 0:
@@ -487,8 +492,10 @@ def run_bench(out: Path, quick: bool = False,
     say("real-time step")
     # cost and memory against the simulated duration (metrics only, one child process each)
     # (issue 12 target: 3600 s under 400 MB peak RSS, in 180× the 20 s run's time ± 10 %)
-    rows = ([_duration_run(d) for d in ((20.0, 200.0) if quick
-                                        else (20.0, 200.0, 2000.0, 3600.0))]
+    # each the minimum of several cold runs where they are short (a 20 s run's wall time
+    # varies by ±30 % from run to run here), one run from 2000 s on
+    rows = ([_duration_run(d, 5 if d <= 20.0 else 3 if d <= 200.0 else 1)
+             for d in ((20.0, 200.0) if quick else (20.0, 200.0, 2000.0, 3600.0))]
             if Path("/proc/self/status").exists() else [])
     for row in rows:
         row["wall_per_simulated_s"] = row["wall_s"] / row["simulated_s"]

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from .._jit import plain
 from ..control._controllers import PpfDesoRiseController, RiseController
 from ..control._registry import STEP_OK, controller_spec
 from ..files._scenario import Scenario
@@ -132,8 +133,8 @@ class RealTimeController:
         spec = controller_spec(cfg)
         loops = compiled(spec.step)
         self._guarded_step, self._guarded_step_at = loops.guarded_step, loops.guarded_step_at
-        self._cp = cfg.pack()
-        self._pm = scenario.plant.pack()
+        self._cp = plain(cfg.pack())  # plain views: dispatched fast (ehss._jit.plain)
+        self._pm = plain(scenario.plant.pack())
         self._n_state = spec.n_state
         self._cs = np.zeros(spec.n_state)
         self._guard = guard_array(spec.n_state, limits, self._need_v)

@@ -7,12 +7,14 @@ import os
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from .._jit import plain
 from ..control._controllers import PpfDesoRiseController
 from ..control._registry import STANDARD_SIGNALS, controller_spec
 from ..files._scenario import ControllerConfig, Scenario
@@ -466,15 +468,16 @@ def simulate(
     s = scenario.simulation
     n = s.n_control
     spec = controller_spec(cfg)
-    cp = cfg.pack()
+    cp = plain(cfg.pack())  # the packs as plain views: dispatched fast (ehss._jit.plain)
     prescribed = getattr(cfg, "prescribed_input", None)
     cs = np.zeros(spec.n_state)
-    pm = scenario.plant.pack()
+    pm = plain(scenario.plant.pack())
     true_plant = plant or scenario.simulated_plant
-    pt = true_plant.pack()
+    pt = plain(true_plant.pack())
     sections = scenario.rig_sections
-    rig = (pack_rig(scenario.valve, scenario.friction, scenario.end_stops, scenario.sensors,
-                    scenario.computation, measurement_limits(scenario.plant))
+    rig = (plain(pack_rig(scenario.valve, scenario.friction, scenario.end_stops,
+                          scenario.sensors, scenario.computation,
+                          measurement_limits(scenario.plant)))
            if any(sec is not None for sec in sections.values()) else None)
     streams = (scenario.sensors.noise_streams(sensor_seed) if scenario.sensors is not None
                else None)
@@ -482,6 +485,7 @@ def simulate(
     if disturbance_scale is None:
         disturbance_scale = (scenario.disturbance.delta1_scale, scenario.disturbance.delta2_scale)
     st, met = kn.new_run(initial or scenario.initial_state())
+    st = plain(st)
     funnel_cfg = getattr(cfg, "funnel", None) or scenario.funnel_for_metrics(controller)
     n_sig = len(spec.signals)
     n_rows = kn.N_LOG_BASE + n_sig
@@ -503,30 +507,57 @@ def simulate(
         noise = noise_draws(streams, tk.size) if streams is not None else np.zeros((4, 0))
         return u_ol, funnel, noise
 
+    def chunk_inputs(k0: int, k1: int) -> tuple[FloatArray, ...]:
+        """Everything the loop reads for the samples [k0, k1): grids, u_ol, funnel, noise."""
+        ref, dist, tk = _chunk_grids(scenario, whole, k0, k1)
+        return (ref, dist, *per_sample(tk))
+
+    starts = list(range(0, n + 1, chunk))
+    # a chunked run evaluates chunk i + 1 in a helper thread while the loop runs chunk i
+    # (PREFETCH: a second core; one worker, so the noise streams are drawn in order)
+    ahead = PREFETCH and pre is None and whole is None and len(starts) > 1
+
     def run() -> None:
         if pre is not None:  # the whole run's, beside the grids the helper thread fills
             u_ol, funnel, noise = per_sample(pre.tk)
-        for i, k0 in enumerate(range(0, n + 1, chunk)):
-            k1 = min(k0 + chunk, n + 1)
-            if pre is not None:
-                pre.wait(i)
-                ref, dist, i0 = pre.ref, pre.dist, 0
-            else:
-                ref, dist, tk = _chunk_grids(scenario, whole, k0, k1)
-                u_ol, funnel, noise = per_sample(tk)
-                i0 = k0
-            buf, off = logbuf, 0
-            if log_sink is not None:  # the samples k % log_every == 0 of [k0, k1)
-                off = int(st[0]["n_logged"])
-                buf = np.empty((n_rows, (k1 - 1) // s.log_every - (k0 - 1) // s.log_every))
-            status = loop(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2,
-                          s.control_period, s.plant_step, n, s.n_sub, k0, k1, i0, funnel,
-                          t_after, s.log_every, buf, off, diag, met, rig, noise, ubuf, done)
-            if log_sink is not None and int(st[0]["n_logged"]) > off:
-                log_sink(_columns(buf[:, :int(st[0]["n_logged"]) - off], spec.signals,
-                                  sections))
-            if status != kn.STATUS_OK:
-                break
+        pool = ThreadPoolExecutor(1, thread_name_prefix="ehss-chunks") if ahead else None
+        try:
+            nxt = (pool.submit(chunk_inputs, 0, min(chunk, n + 1)) if pool is not None
+                   else None)
+            for i, k0 in enumerate(starts):
+                k1 = min(k0 + chunk, n + 1)
+                if pre is not None:
+                    pre.wait(i)
+                    ref, dist, i0 = pre.ref, pre.dist, 0
+                else:
+                    if pool is not None and nxt is not None:
+                        ref, dist, u_ol, funnel, noise = nxt.result()
+                        if i + 1 < len(starts):
+                            nxt = pool.submit(chunk_inputs, starts[i + 1],
+                                              min(starts[i + 1] + chunk, n + 1))
+                    else:
+                        ref, dist, u_ol, funnel, noise = chunk_inputs(k0, k1)
+                    i0 = k0
+                if not one_chunk(k0, k1, ref, dist, u_ol, funnel, noise, i0):
+                    break
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+
+    def one_chunk(k0: int, k1: int, ref: FloatArray, dist: FloatArray, u_ol: FloatArray,
+                  funnel: FloatArray, noise: FloatArray, i0: int) -> bool:
+        """Run the loop over [k0, k1); False when the run stopped."""
+        buf, off = logbuf, 0
+        if log_sink is not None:  # the samples k % log_every == 0 of [k0, k1)
+            off = int(st[0]["n_logged"])
+            buf = np.empty((n_rows, (k1 - 1) // s.log_every - (k0 - 1) // s.log_every))
+        status = loop(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2,
+                      s.control_period, s.plant_step, n, s.n_sub, k0, k1, i0, funnel,
+                      t_after, s.log_every, buf, off, diag, met, rig, noise, ubuf, done)
+        if log_sink is not None and int(st[0]["n_logged"]) > off:
+            log_sink(_columns(buf[:, :int(st[0]["n_logged"]) - off], spec.signals,
+                              sections))
+        return bool(status == kn.STATUS_OK)
 
     try:
         if progress is None:
