@@ -458,8 +458,6 @@ def run_bench(out: Path, quick: bool = False,
         res[f"batch_{n}_scaling"] = (res[f"batch_{n}_runs_per_s_2core"]
                                      / res[f"batch_{n}_runs_per_s_1core"])
         say(f"batch {n}")
-    res.update(_campaign_rates(6 if quick else 200))
-    say("campaign")
     big = sizes[-1]
     res["batch_runs_per_s_1core"] = res[f"batch_{big}_runs_per_s_1core"]
     res["batch_runs_per_s_2cores"] = res[f"batch_{big}_runs_per_s_2core"]
@@ -504,6 +502,11 @@ def run_bench(out: Path, quick: bool = False,
         row["duration_ratio_to_shortest"] = row["simulated_s"] / rows[0]["simulated_s"]
     res["duration_scaling"] = rows
     say("duration scaling")
+    # the campaign last: after its Dask workers free their memory, page faults in this VM
+    # are slower for a while (measured: a 200 s run 2.1 ms/s before, 4.1-4.3 ms/s after), which
+    # would charge the runs measured after it
+    res.update(_campaign_rates(6 if quick else 200))
+    say("campaign")
     res["load_average_end"] = list(os.getloadavg())
     write_json(res, out / "bench.json")
     (out / "bench.md").write_text(bench_markdown(res), encoding="utf-8")
