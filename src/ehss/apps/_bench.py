@@ -80,6 +80,21 @@ def _scalar_functions(sc: Scenario):  # type: ignore[no-untyped-def]
     return fr, sp.lambdify(T, d1e.expr, "math"), sp.lambdify(T, d2e.expr, "math")
 
 
+def _law_arguments(rec: np.ndarray) -> Any:
+    """A packed record as the law is called with: compiled, a plain view (dispatched fast,
+    ehss._jit.plain); in plain Python (NUMBA_DISABLE_JIT=1), its fields as Python numbers in
+    a namespace, read as ``cp[0].k1`` like the record, as a user's hand-written law would hold
+    them (a numpy record's attribute access costs microseconds in Python: with it the
+    plain-Python anchor measured 5x slower, which flattered ehss).  The same values exactly."""
+    import types
+
+    from numba import config
+
+    if not getattr(config, "DISABLE_JIT", False):
+        return plain(rec)
+    return [types.SimpleNamespace(**{n: rec[n][0].item() for n in rec.dtype.names or ()})]
+
+
 def continuous_closed_loop(sc: Scenario, controller: str = "C1"):  # type: ignore[no-untyped-def]
     """The closed loop as an ODE ``rhs(t, x)`` with ``x0``: plant (y, v, P1, P2), ESO 1, ESO 2,
     the two RISE integrals.  The law is ehss's ``rise_step`` evaluated with a unit step on a
@@ -90,8 +105,7 @@ def continuous_closed_loop(sc: Scenario, controller: str = "C1"):  # type: ignor
 
     cfg = sc.controllers[controller]
     cfg = dataclasses.replace(cfg, alpha2_dot="analytic")  # type: ignore[type-var,arg-type]
-    cp = plain(cfg.pack())  # plain views: dispatched fast per call (ehss._jit.plain)
-    pm = plain(sc.plant.pack())
+    cp, pm = _law_arguments(cfg.pack()), _law_arguments(sc.plant.pack())
     fr, fd1, fd2 = _scalar_functions(sc)
     idx = [C.XH1, C.XH2, C.XHE1, C.XH3, C.XHE2, C.I1, C.I2]
     scratch = np.zeros(C.N_STATE)
@@ -158,8 +172,7 @@ def solve_zoh(scenario: str, duration: float) -> dict[str, Any]:
 
     sc = _with_duration(load_scenario(scenario), duration)
     Ts = sc.simulation.control_period
-    cp = plain(sc.controllers["C1"].pack())  # plain views: dispatched fast per call
-    pm = plain(sc.plant.pack())
+    cp, pm = _law_arguments(sc.controllers["C1"].pack()), _law_arguments(sc.plant.pack())
     fr, fd1, fd2 = _scalar_functions(sc)
     cs = np.zeros(C.N_STATE)
     diag = np.zeros(C.N_DIAG)
