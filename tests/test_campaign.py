@@ -104,8 +104,11 @@ def test_killed_worker_costs_only_time(tmp_path, clean):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
-def test_interrupt_then_resume(tmp_path, clean, sig):
-    f = _write(tmp_path, duration=1.0)
+def test_interrupt_then_resume(tmp_path, sig):
+    # 4 s runs: the 7 cases left when the signal is sent take ~0.5 s, far longer than the
+    # signal's way (with 1 s runs a fast machine finished them first: exit 0)
+    f = _write(tmp_path, duration=4.0)
+    clean = run_campaign(f, tmp_path / "clean", workers=0) and _table(tmp_path / "clean")
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "ehss", "campaign", str(f), "--out", str(out),
                           "--workers", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -179,7 +182,7 @@ def test_bad_campaigns(tmp_path, changes, expected):
 
 def test_ctrl_c_of_a_dask_campaign_is_one_line(tmp_path):
     # Ctrl-C in a terminal signals the whole process group, the Dask workers included
-    f = _write(tmp_path, duration=1.0, samples=50)
+    f = _write(tmp_path, duration=4.0, samples=50)  # long enough to be still running
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "ehss", "campaign", str(f), "--out", str(out),
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -192,3 +192,23 @@ def test_chunks_evaluated_ahead_equal_chunks_evaluated_in_turn(chunked, monkeypa
     in_turn = ehss.simulate(sc, "C2")
     monkeypatch.setattr(sm, "PREFETCH", True)
     _same(ehss.simulate(sc, "C2"), in_turn)
+
+
+def test_inputs_not_finite_after_an_early_stop_are_refused_whatever_the_chunking(monkeypatch):
+    """Δ2 not finite from t = 1.5 s on, a run that leaves the funnel at 0.27 s: the whole-grid
+    run refuses the scenario before it starts; a chunked run, which never reaches that chunk,
+    must refuse it too (it checks the inputs it did not evaluate)."""
+    import tomllib
+    from importlib.resources import files
+
+    d = tomllib.loads(files("ehss").joinpath("scenarios", "paper.toml").read_text())
+    d["controllers"]["C1"]["observer_init"] = "zero"
+    d["disturbance"]["delta2"] = "0.5e4*sin(0.5*t) + 1e-12*sqrt(1.5 - t)"
+    d["simulation"]["duration"] = 2.0
+    sc = ehss.scenario_from_dict(d)
+    with pytest.raises(ValueError, match="disturbance: not finite"):
+        ehss.simulate(sc, "C1", log=False)
+    monkeypatch.setattr(sm, "_CACHE_BYTES", 0)
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 5000)
+    with pytest.raises(ValueError, match="disturbance: not finite"):
+        ehss.simulate(sc, "C1", log=False)

@@ -153,3 +153,35 @@ def test_a_run_that_fails_midway_writes_nothing(tmp_path, monkeypatch):
         run_scenario(sc, ["C1", "C2"], tmp_path / "deep" / "out", series="csv")
     assert calls == ["C1", "C2"]
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("sig", "code", "line"), [
+    ("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted: nothing was written")])
+def test_a_killed_ehss_run_leaves_nothing(tmp_path, sig, code, line):
+    """`kill` (SIGTERM) or Ctrl-C (SIGINT) of a streaming `ehss run`: its exit status, one
+    line, no output directory, no staging directory, no temporary file."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    import tomllib
+    from importlib.resources import files
+
+    import tomli_w
+
+    d = tomllib.loads(files("ehss").joinpath("scenarios", "paper.toml").read_text())
+    d["simulation"]["duration"] = 300.0  # a few seconds of work: still running when killed
+    (tmp_path / "long.toml").write_text(tomli_w.dumps(d))
+    work = tmp_path / "w"
+    work.mkdir()
+    p = subprocess.Popen([sys.executable, "-m", "ehss", "run", str(tmp_path / "long.toml"),
+                          "--out", str(work / "out")], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while time.time() < deadline and not any(q.suffix == ".tmp" for q in work.rglob("*")):
+        time.sleep(0.01)
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == code, err
+    assert err.decode().strip().splitlines() == [line]
+    assert list(work.iterdir()) == []

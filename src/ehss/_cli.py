@@ -148,6 +148,9 @@ def run(
             doc, results = run_scenario(sc, names, out_path, progress, series=series, log=plot)
         except ValueError as exc:  # a reference or disturbance not finite on the grid
             raise _fail(f"{scenario}: {exc}") from None
+        except KeyboardInterrupt:  # run_scenario removed what it had staged
+            print("interrupted: nothing was written", file=sys.stderr)
+            raise typer.Exit(130) from None
     _print_metrics(doc["controllers"])
     files = "" if series is None else f" and {len(names)} {series.upper()} file(s)"
     out_console.print(f"wrote {out_path}/metrics.json{files}", markup=False)
@@ -590,8 +593,21 @@ def _click_exceptions() -> Any:
     return exceptions
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that every ``finally`` runs (staged outputs are
+    removed) before the process exits."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
 def main() -> None:
-    """Entry point: one line and exit 2 for every usage error, 130 for Ctrl-C."""
+    """Entry point: one line and exit 2 for every usage error, 130 for Ctrl-C, 143 for
+    SIGTERM (``kill``); an interrupted command leaves no half-written output."""
+    import signal
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
     ex = _click_exceptions()
     no_args = getattr(ex, "NoArgsIsHelpError", ())
     try:
@@ -606,9 +622,14 @@ def main() -> None:
     except ex.ClickException as exc:
         print(f"error: {' '.join(exc.format_message().split())}", file=sys.stderr)
         sys.exit(exc.exit_code)
-    except (KeyboardInterrupt, ex.Abort, typer.Abort):
+    except (KeyboardInterrupt, getattr(ex, "Abort", typer.Abort), typer.Abort):
+        # (typer >= 0.29's vendored click has no exceptions.Abort: reading it raised
+        # AttributeError, with a traceback, on every Ctrl-C that reached this point)
         print("interrupted", file=sys.stderr)
         sys.exit(130)
+    except _Terminated:
+        print("terminated", file=sys.stderr)
+        sys.exit(143)
     except OSError as exc:  # a file system error while writing the outputs
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)

@@ -83,8 +83,9 @@ def run_scenario(
     needs the memory of one chunk, not of its whole series; the results then hold no series.
     With ``log`` the results keep their series in memory (figures) and the files are written
     from them.  Nothing appears in ``out`` before every run is done: the streamed files grow
-    in a staging directory beside it, are moved into ``out`` at the end and removed if a run
-    fails or is interrupted.  ``progress(name, fraction)`` is called while each controller
+    in a staging directory in ``out``'s parent (its nearest existing ancestor), are moved into
+    ``out`` at the end and removed if a run fails or is interrupted (Ctrl-C; ``kill`` through
+    the CLI's SIGTERM handler).  ``progress(name, fraction)`` is called while each controller
     runs.  Returns the metrics document and the results by controller name.
     """
     names = check_controllers(scenario, controllers)

@@ -82,8 +82,9 @@ class SeriesWriter:
     -----
     CSV: a header ``name [unit]`` per column, 12 significant digits, non-finite cells left
     empty.  Parquet: float64 columns named without the unit, each field's metadata holding its
-    ``unit``, non-finite values as nulls; ``close(status=...)`` adds the run's status to the
-    file's key-value metadata.
+    ``unit``, non-finite values as nulls, one row group per appended chunk (the same table as
+    one write, not the same bytes); ``close(status=...)`` adds the run's status to the file's
+    key-value metadata.
     """
 
     def __init__(self, path: str | Path, fmt: str, columns: Sequence[str],

@@ -224,9 +224,9 @@ def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
 #: a first run of a scenario whose grids the cache keeps evaluates them in a helper thread,
 #: ``CHUNK_SAMPLES`` samples ahead of its loop (it uses a second core: the loop and numpy's
 #: evaluation both release the GIL); False: prepared whole before the loop.  On by default
-#: where the process may use more than one core.  Measured (docs/performance.md): the first
-#: paper run 31-34 ms against 48-52 ms with a free second core, 4 % slower when another
-#: process keeps that core busy.
+#: where the process may use more than one core.  Measured (benchmarks/first_run.py,
+#: docs/performance.md): the first paper run 32.6-33.0 ms against 52.2-53.3 ms with a free
+#: second core; 4 % slower when another process keeps that core busy.
 PREFETCH = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") else (
     (os.cpu_count() or 1) > 1)
 
@@ -513,6 +513,7 @@ def simulate(
         return (ref, dist, *per_sample(tk))
 
     starts = list(range(0, n + 1, chunk))
+    reached = [0]  # the end of the last chunk the loop ran
     # a chunked run evaluates chunk i + 1 in a helper thread while the loop runs chunk i
     # (PREFETCH: a second core; one worker, so the noise streams are drawn in order)
     ahead = PREFETCH and pre is None and whole is None and len(starts) > 1
@@ -538,6 +539,7 @@ def simulate(
                     else:
                         ref, dist, u_ol, funnel, noise = chunk_inputs(k0, k1)
                     i0 = k0
+                reached[0] = k1
                 if not one_chunk(k0, k1, ref, dist, u_ol, funnel, noise, i0):
                     break
         finally:
@@ -570,6 +572,12 @@ def simulate(
         raise
     if pre is not None:
         _cache_put(scenario, pre.result())
+    elif whole is None:
+        # a chunked run that stopped early has not evaluated the rest of its inputs: check
+        # them as a whole-grid run does before it starts, so that a reference or disturbance
+        # that is not finite somewhere is refused whatever the duration and the chunking
+        for k0 in range(reached[0], n + 1, CHUNK_SAMPLES):
+            _evaluate(scenario, k0, min(k0 + CHUNK_SAMPLES, n + 1))
     data = _columns(logbuf[:, :int(st[0]["n_logged"]) if log_sink is None else 0],
                     spec.signals, sections)
     status_name = kn.STATUS_NAMES[int(st[0]["status"])]
