@@ -103,6 +103,13 @@ def test_killed_worker_costs_only_time(tmp_path, clean):
     pd.testing.assert_frame_equal(table, clean)
 
 
+def _sigint_default():
+    """Run in the child before exec: SIGINT back to its default, so that Python installs its
+    KeyboardInterrupt handler even when these tests run under a shell that started them in the
+    background (which leaves SIGINT ignored, inherited by every child)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupt_then_resume(tmp_path, sig):
     # 4 s runs: the 7 cases left when the signal is sent take ~0.5 s, far longer than the
@@ -111,7 +118,8 @@ def test_interrupt_then_resume(tmp_path, sig):
     clean = run_campaign(f, tmp_path / "clean", workers=0) and _table(tmp_path / "clean")
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "ehss", "campaign", str(f), "--out", str(out),
-                          "--workers", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                          "--workers", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         preexec_fn=_sigint_default)
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "parts").glob("part-*.parquet"))) < 3:
         time.sleep(0.01)
@@ -186,7 +194,7 @@ def test_ctrl_c_of_a_dask_campaign_is_one_line(tmp_path):
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "ehss", "campaign", str(f), "--out", str(out),
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         start_new_session=True)
+                         start_new_session=True, preexec_fn=_sigint_default)
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "parts").glob("part-*.parquet"))) < 2:
         time.sleep(0.01)

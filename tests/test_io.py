@@ -3,6 +3,8 @@ half-written ever appears under the final name; non-finite values never reach a 
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
@@ -155,12 +157,18 @@ def test_a_run_that_fails_midway_writes_nothing(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def _sigint_default():
+    """Run in the child before exec: SIGINT back to its default, so that Python installs its
+    KeyboardInterrupt handler even when these tests run under a shell that started them in the
+    background (which leaves SIGINT ignored, inherited by every child)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(("sig", "code", "line"), [
     ("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted: nothing was written")])
 def test_a_killed_ehss_run_leaves_nothing(tmp_path, sig, code, line):
     """`kill` (SIGTERM) or Ctrl-C (SIGINT) of a streaming `ehss run`: its exit status, one
     line, no output directory, no staging directory, no temporary file."""
-    import signal
     import subprocess
     import sys
     import time
@@ -176,7 +184,7 @@ def test_a_killed_ehss_run_leaves_nothing(tmp_path, sig, code, line):
     work.mkdir()
     p = subprocess.Popen([sys.executable, "-m", "ehss", "run", str(tmp_path / "long.toml"),
                           "--out", str(work / "out")], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE)
+                         stderr=subprocess.PIPE, preexec_fn=_sigint_default)
     deadline = time.time() + 120
     while time.time() < deadline and not any(q.suffix == ".tmp" for q in work.rglob("*")):
         time.sleep(0.01)
