@@ -209,6 +209,14 @@ def _cache_put(scenario: Scenario, inputs: SimulationInputs) -> None:
             _INPUT_CACHE.popitem(last=False)
 
 
+def _empty_inputs(scenario: Scenario) -> SimulationInputs:
+    """Uninitialised whole-run grids of ``scenario`` (a first run fills them chunk by chunk)."""
+    sm = scenario.simulation
+    n = sm.n_control
+    return SimulationInputs(ref=np.empty((4, n + 1)), dist=np.empty((2, 2 * n * sm.n_sub + 1)),
+                            t_samples=np.arange(n + 1, dtype=np.float64) * sm.control_period)
+
+
 def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
     """:func:`prepare`'s grids, kept per scenario content for the next :func:`simulate`; None
     when they would exceed ``_CACHE_BYTES`` (the run then evaluates its inputs by chunks)."""
@@ -221,74 +229,15 @@ def _cached_inputs(scenario: Scenario) -> SimulationInputs | None:
     return hit
 
 
-#: a first run of a scenario whose grids the cache keeps evaluates them in a helper thread,
-#: ``CHUNK_SAMPLES`` samples ahead of its loop (it uses a second core: the loop and numpy's
-#: evaluation both release the GIL); False: prepared whole before the loop.  On by default
-#: where the process may use more than one core.  Measured (benchmarks/first_run.py,
+#: a run whose inputs are not ready (a first run of a scenario, whose chunks also fill the
+#: grids the cache then keeps; a run beyond the cache) evaluates them in a helper thread one
+#: chunk of ``CHUNK_SAMPLES`` ahead of its loop (it uses a second core: the loop and numpy's
+#: evaluation both release the GIL); False: prepared whole, or chunk by chunk, in turn.  On
+#: by default where the process may use more than one core.  Measured (benchmarks/first_run.py,
 #: docs/performance.md): the first paper run 32.6-33.0 ms against 52.2-53.3 ms with a free
 #: second core; 4 % slower when another process keeps that core busy.
 PREFETCH = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") else (
     (os.cpu_count() or 1) > 1)
-
-
-class _Prefetch:
-    """:func:`prepare`'s whole-run grids, filled chunk by chunk by a helper thread; chunk ``i``
-    (the samples ``bounds[i]``, and the half steps up to the chunk's end) is there after
-    ``wait(i)``.  The values are :func:`prepare`'s bit for bit (the same grid values, the
-    same programs, evaluated elementwise)."""
-
-    def __init__(self, scenario: Scenario, chunk: int) -> None:
-        s = scenario.simulation
-        n, n_sub = s.n_control, s.n_sub
-        self.tk = np.arange(n + 1, dtype=np.float64) * s.control_period
-        self._th = np.arange(2 * n * n_sub + 1, dtype=np.float64) * (0.5 * s.plant_step)
-        self.ref = np.empty((4, n + 1))
-        self.dist = np.empty((2, self._th.size))
-        self.bounds = [(k0, min(k0 + chunk, n + 1)) for k0 in range(0, n + 1, chunk)]
-        self._n, self._n_sub = n, n_sub
-        self._ready = [threading.Event() for _ in self.bounds]
-        self._error: BaseException | None = None
-        self._cancel = False
-        self._programs = _programs(scenario)
-        self._thread = threading.Thread(target=self._fill, name="ehss-prefetch", daemon=True)
-        self._thread.start()
-
-    def _fill(self) -> None:
-        ref_prog, dist_prog = self._programs
-        try:
-            for i, (k0, k1) in enumerate(self.bounds):
-                if self._cancel:
-                    break
-                j0, j1 = 2 * k0 * self._n_sub, 2 * min(k1, self._n) * self._n_sub + 1
-                ref_prog.evaluate_into(self.tk[k0:k1], self.ref[:, k0:k1])
-                dist_prog.evaluate_into(self._th[j0:j1], self.dist[:, j0:j1])
-                for name, arr in (("reference.expr", self.ref[:, k0:k1]),
-                                  ("disturbance", self.dist[:, j0:j1])):
-                    if not np.all(np.isfinite(arr)):
-                        raise ValueError(f"{name}: not finite everywhere on the simulation grid")
-                self._ready[i].set()
-        except BaseException as exc:  # re-raised in the caller's thread by wait / result
-            self._error = exc
-        finally:
-            for ev in self._ready:
-                ev.set()
-
-    def wait(self, i: int) -> None:
-        """Until chunk ``i`` is evaluated; raises what the evaluation raised."""
-        self._ready[i].wait()
-        if self._error is not None:
-            raise self._error
-
-    def result(self) -> SimulationInputs:
-        """The whole grids, once all are evaluated; raises what the evaluation raised."""
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return SimulationInputs(ref=self.ref, dist=self.dist, t_samples=self.tk)
-
-    def cancel(self) -> None:
-        """Stop evaluating (the run ended with an exception)."""
-        self._cancel = True
 
 
 def _chunk_grids(scenario: Scenario, whole: SimulationInputs | None, k0: int, k1: int
@@ -458,11 +407,13 @@ def simulate(
     if log_sink is not None and not log:
         raise ValueError("simulate: log_sink needs log=True")
     cfg = controller_config or scenario.controllers[controller]
-    whole, pre = inputs, None
+    # the whole-run grids (given, or cached), or None: evaluated chunk by chunk; ``fill``: a
+    # first run of a scenario the cache keeps, whose chunks also fill its whole grids
+    whole, fill = inputs, None
     if whole is None and _grid_bytes(scenario) <= _CACHE_BYTES:
         whole = _cache_get(scenario)
         if whole is None and PREFETCH:
-            pre = _Prefetch(scenario, CHUNK_SAMPLES)
+            fill = _empty_inputs(scenario)
         elif whole is None:
             whole = _cached_inputs(scenario)
     s = scenario.simulation
@@ -507,40 +458,41 @@ def simulate(
         noise = noise_draws(streams, tk.size) if streams is not None else np.zeros((4, 0))
         return u_ol, funnel, noise
 
-    def chunk_inputs(k0: int, k1: int) -> tuple[FloatArray, ...]:
-        """Everything the loop reads for the samples [k0, k1): grids, u_ol, funnel, noise."""
+    def grids(k0: int, k1: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The grids of the samples [k0, k1), written into ``fill`` too when it is there."""
         ref, dist, tk = _chunk_grids(scenario, whole, k0, k1)
+        if fill is not None:
+            j0 = 2 * k0 * s.n_sub
+            fill.ref[:, k0:k1] = ref
+            fill.dist[:, j0:j0 + dist.shape[1]] = dist
+        return ref, dist, tk
+
+    def chunk_inputs(i: int) -> tuple[FloatArray, ...]:
+        """Everything the loop reads for chunk ``i``: grids, u_ol, funnel, noise."""
+        k0 = starts[i]
+        ref, dist, tk = grids(k0, min(k0 + chunk, n + 1))
         return (ref, dist, *per_sample(tk))
 
     starts = list(range(0, n + 1, chunk))
     reached = [0]  # the end of the last chunk the loop ran
-    # a chunked run evaluates chunk i + 1 in a helper thread while the loop runs chunk i
-    # (PREFETCH: a second core; one worker, so the noise streams are drawn in order)
-    ahead = PREFETCH and pre is None and whole is None and len(starts) > 1
+    # a run evaluated by chunks evaluates chunk i + 1 in a helper thread while the loop runs
+    # chunk i (PREFETCH: a second core; one worker, so the noise streams are drawn in order)
+    ahead = PREFETCH and whole is None and len(starts) > 1
 
     def run() -> None:
-        if pre is not None:  # the whole run's, beside the grids the helper thread fills
-            u_ol, funnel, noise = per_sample(pre.tk)
         pool = ThreadPoolExecutor(1, thread_name_prefix="ehss-chunks") if ahead else None
         try:
-            nxt = (pool.submit(chunk_inputs, 0, min(chunk, n + 1)) if pool is not None
-                   else None)
+            nxt = pool.submit(chunk_inputs, 0) if pool is not None else None
             for i, k0 in enumerate(starts):
                 k1 = min(k0 + chunk, n + 1)
-                if pre is not None:
-                    pre.wait(i)
-                    ref, dist, i0 = pre.ref, pre.dist, 0
+                if pool is not None and nxt is not None:
+                    ref, dist, u_ol, funnel, noise = nxt.result()
+                    if i + 1 < len(starts):
+                        nxt = pool.submit(chunk_inputs, i + 1)
                 else:
-                    if pool is not None and nxt is not None:
-                        ref, dist, u_ol, funnel, noise = nxt.result()
-                        if i + 1 < len(starts):
-                            nxt = pool.submit(chunk_inputs, starts[i + 1],
-                                              min(starts[i + 1] + chunk, n + 1))
-                    else:
-                        ref, dist, u_ol, funnel, noise = chunk_inputs(k0, k1)
-                    i0 = k0
+                    ref, dist, u_ol, funnel, noise = chunk_inputs(i)
                 reached[0] = k1
-                if not one_chunk(k0, k1, ref, dist, u_ol, funnel, noise, i0):
+                if not one_chunk(k0, k1, ref, dist, u_ol, funnel, noise, k0):
                     break
         finally:
             if pool is not None:
@@ -561,23 +513,19 @@ def simulate(
                               sections))
         return bool(status == kn.STATUS_OK)
 
-    try:
-        if progress is None:
-            run()
-        else:
-            _run_polled(run, done, n, progress)
-    except BaseException:
-        if pre is not None:
-            pre.cancel()
-        raise
-    if pre is not None:
-        _cache_put(scenario, pre.result())
-    elif whole is None:
-        # a chunked run that stopped early has not evaluated the rest of its inputs: check
-        # them as a whole-grid run does before it starts, so that a reference or disturbance
-        # that is not finite somewhere is refused whatever the duration and the chunking
+    if progress is None:
+        run()
+    else:
+        _run_polled(run, done, n, progress)
+    if whole is None:
+        # a run that stopped early has not evaluated the rest of its inputs: check them (and
+        # complete the grids to be cached) as a whole-grid run does before it starts, so that a
+        # reference or disturbance that is not finite somewhere is refused whatever the
+        # duration and the chunking
         for k0 in range(reached[0], n + 1, CHUNK_SAMPLES):
-            _evaluate(scenario, k0, min(k0 + CHUNK_SAMPLES, n + 1))
+            grids(k0, min(k0 + CHUNK_SAMPLES, n + 1))
+        if fill is not None:
+            _cache_put(scenario, fill)
     data = _columns(logbuf[:, :int(st[0]["n_logged"]) if log_sink is None else 0],
                     spec.signals, sections)
     status_name = kn.STATUS_NAMES[int(st[0]["status"])]
