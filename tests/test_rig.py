@@ -417,24 +417,43 @@ def test_the_rig_scenario_without_its_sections_is_the_paper_scenario():
 
 
 def test_paper_metrics_are_those_committed_in_docs_paper():
-    """The redesign (rig, registry, generated loops) leaves the paper run's numbers as
-    `ehss paper --out docs/paper` committed them (to 1e-12 relative)."""
+    """The paper run's numbers are those `ehss paper --out docs/paper` committed, to within
+    what rounding alone explains: 10x the spread that ±4-ULP changes of the input grids cause
+    (conftest.rounding_spread; docs/performance.md, "Same bits").  The committed numbers were
+    computed on an AVX-512 Xeon, where numpy's sin/cos round differently from an AVX2 EPYC's
+    (C1 moves by up to 6e-11 relative there); status and counts must be equal."""
     import json
     from pathlib import Path
 
+    from conftest import rounding_spread
+
     doc = json.loads((Path(__file__).parents[1] / "docs/paper/metrics.json").read_text())
     sc = ehss.load_scenario("paper")
-    inputs = ehss.prepare(sc)
+    now, spread = rounding_spread(sc, list(doc["controllers"]))
     for name, committed in doc["controllers"].items():
-        now = ehss.simulate(sc, name, inputs=inputs, log=False).metrics
         checked = 0
         for key, value in committed.items():
-            if isinstance(value, float) and key in now:
-                assert now[key] == pytest.approx(value, rel=1e-12, abs=1e-300), (name, key)
+            if isinstance(value, float) and key in now[name]:
+                tol = max(10.0 * spread[name][key], 1e-12 * abs(value))
+                assert abs(now[name][key] - value) <= tol, (name, key, now[name][key], value)
                 checked += 1
-            elif isinstance(value, bool | int | str) and key in now and key != "message":
-                assert now[key] == value, (name, key)
+            elif isinstance(value, bool | int | str) and key in now[name] and key != "message":
+                assert now[name][key] == value, (name, key)
         assert checked >= 10
+
+
+def test_rounding_tolerance_is_tight_enough_to_fail():
+    """The rounding tolerance above is no licence: a gain changed by one part in 1e6 moves
+    C1's metrics by far more than 10x the rounding spread."""
+    from conftest import rounding_spread, with_controller
+
+    sc = ehss.load_scenario("paper")
+    now, spread = rounding_spread(sc, ["C1"], runs=2)
+    changed = with_controller(sc, "C1", k1=sc.controllers["C1"].k1 * (1 + 1e-6))
+    m = ehss.simulate(changed, "C1", log=False).metrics
+    moved = [k for k in ("std_e1", "std_e1_after_1s", "max_abs_e1_after_1s", "final_abs_e1")
+             if abs(m[k] - now["C1"][k]) > 10.0 * spread["C1"][k]]
+    assert len(moved) == 4, moved
 
 
 def test_campaign_cases_get_their_own_reproducible_noise(tmp_path):
