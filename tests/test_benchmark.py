@@ -113,8 +113,11 @@ class _Page(html.parser.HTMLParser):
             self.scripts_with_src += 1
         if tag == "img":
             self.images += 1
-        if tag == "table":
+        if tag == "table" and "sortable" in a.get("class", ""):
             self.tables.append([])
+        if tag == "table" and a.get("class") == "winners":
+            self.winners = []
+            self.tables.append(self.winners)
         if tag == "tr":
             self._cell = -1
         if tag == "td":
@@ -136,8 +139,14 @@ def test_page_structure(one_and_two, small_spec):
     assert page.external == [] and page.scripts_with_src == 0
     assert page.images == 4  # one figure per scenario, the uncertainty set's
     ctrls = sorted(controller_set(small_spec))
-    assert len(page.tables) == 4
-    for rows in page.tables:
+    # first the Winners table (as in leaderboard.md), then one sortable table per section
+    assert len(page.tables) == 5 and page.tables[0] is page.winners
+    md = (one_and_two[0] / "leaderboard.md").read_text()
+    winners_md = md.split("## Winners")[1].split("\n## ")[0]
+    for cell in page.winners:
+        assert cell in winners_md, cell
+    assert len(page.winners) == winners_md.count("\n| ") - 1 > 0
+    for rows in page.tables[1:]:
         assert sorted(rows) == ctrls
 
 
@@ -175,7 +184,7 @@ def test_cli_errors(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
     for args, word in ((["--out", str(f)], "--out"), (["--out", str(tmp_path / "o"),
-                                                        "--workers", "0"], "--workers")):
+                                                        "--workers", "-1"], "--workers")):
         res = subprocess.run([sys.executable, "-m", "ehss", "benchmark", *args],
                              capture_output=True, text=True, timeout=120,
                              env={**os.environ, "PYTHONPATH": str(Path(ehss.__file__).parents[1])})

@@ -326,3 +326,11 @@ def test_study_inverse_passes_trials_and_seed(work, monkeypatch, capsys):
                           "--trials", "12", "--seed", "7")
     assert code == 0, err
     assert seen == {"trials": 12, "seed": 7}
+
+
+@pytest.mark.parametrize("command", [[], ["run"], ["campaign"], ["tune"], ["benchmark"]])
+def test_help_shows_no_type_on_plain_flags(monkeypatch, capsys, command):
+    monkeypatch.setenv("COLUMNS", "120")
+    code, out, err = cli(monkeypatch, capsys, *command, "--help")
+    assert code == 0 and "--help" in out
+    assert "<bool>" not in out, out

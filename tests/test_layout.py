@@ -17,7 +17,7 @@ import ehss
 
 PKG = Path(ehss.__file__).resolve().parent
 LAYERS = ("base", "inputs", "model", "control", "files", "sim", "apps", "top")
-BASE = ("_jit", "_params", "_version")
+BASE = ("_jit", "_params", "_signals", "_version")
 TOP = ("_cli", "__main__", "__init__")
 _MODULE_STRING = re.compile(r"ehss(\.\w+)+")
 

@@ -150,3 +150,39 @@ def test_plot_into_an_unwritable_place_one_line_exit_2(run_dir, tmp_path):
     assert len(lines) == 1 and "is a file, not a directory" in lines[0], p.stderr  # as --out
     p = ehss_cli("plot", str(run_dir), "--out", str(blocker))
     assert p.returncode == 2 and "exists and is not a directory" in p.stderr
+
+
+def test_estimates_figure_labels_what_the_controller_estimates():
+    """ADRC's LESO logs x̂2 only: its figure names the estimate as the controller's (not
+    "ESO 1", C1's observer) and says, per missing quantity, that it is not logged."""
+    import matplotlib.pyplot as plt
+
+    import ehss
+    from ehss.apps._plots import DESO_LABELS, _estimates_figure
+
+    sc = ehss.scenario_from_dict({**PAPER, "simulation": {**PAPER["simulation"],
+                                                           "duration": 0.2},
+                                  "controllers": {"ADRC": {"type": "adrc"}}})
+    r = ehss.simulate(sc, "ADRC")
+    fig = _estimates_figure(r.data, "ADRC")
+    texts = [t.get_text() for a in fig.axes for t in a.texts]
+    labels = [t.get_text() for a in fig.axes if a.get_legend()
+              for t in a.get_legend().get_texts()]
+    plt.close(fig)
+    assert "x̂2 (the controller's estimate)" in labels
+    assert not any("ESO" in x for x in labels + texts)
+    assert "this controller logs no estimate of delta1" in texts
+    assert not any("no observer" in x for x in texts)
+    fig = _estimates_figure(r.data, "C1 labels", DESO_LABELS)
+    labels = [t.get_text() for a in fig.axes if a.get_legend()
+              for t in a.get_legend().get_texts()]
+    plt.close(fig)
+    assert "x̂2 (ESO 1)" in labels
+
+
+def test_plot_reports_progress_per_controller(run_dir, tmp_path):
+    from ehss.apps._plots import plot_run_directory
+
+    calls = []
+    plot_run_directory(run_dir, tmp_path / "f", lambda *a: calls.append(a))
+    assert calls == [("C1", 0, 3), ("C2", 1, 3), ("C3", 2, 3), ("", 3, 3)]

@@ -149,8 +149,7 @@ def run(
         except ValueError as exc:  # a reference or disturbance not finite on the grid
             raise _fail(f"{scenario}: {exc}") from None
         except KeyboardInterrupt:  # run_scenario removed what it had staged
-            print("interrupted: nothing was written", file=sys.stderr)
-            raise typer.Exit(130) from None
+            raise _interrupted("interrupted: nothing was written") from None
     _print_metrics(doc["controllers"])
     files = "" if series is None else f" and {len(names)} {series.upper()} file(s)"
     out_console.print(f"wrote {out_path}/metrics.json{files}", markup=False)
@@ -172,11 +171,23 @@ def plot(
 ) -> None:
     """Figures of a run directory, PNG and SVG per controller: tracking with a zoom, e1 with
     the funnel, u with ±u_max and, where the controller has observers, estimates vs truth."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
     from .apps._plots import RunDirectoryError, plot_run_directory
 
     out_path = None if out is None else _out_dir(out)
+    bar = Progress(TextColumn("[bold]plot[/] {task.description}"), BarColumn(),
+                   MofNCompleteColumn(), TextColumn("controllers"), console=err,
+                   disable=not err.is_terminal, transient=True)
+    task = bar.add_task("", total=None)
+
+    def progress(name: str, done: int, total: int) -> None:
+        bar.start()
+        bar.update(task, completed=done, total=total, description=name)
+
     try:
-        paths, missing = plot_run_directory(directory, out_path)
+        with bar:
+            paths, missing = plot_run_directory(directory, out_path, progress)
     except RunDirectoryError as exc:
         raise _fail(str(exc)) from None
     except OSError as exc:
@@ -409,9 +420,8 @@ def campaign(
             raise _fail(str(exc)) from None
         except KeyboardInterrupt:
             bar.stop()
-            print(f"interrupted: every finished case is kept in {out_path}; run the same "
-                  "command again to resume", file=sys.stderr)
-            raise typer.Exit(130) from None
+            raise _interrupted(f"interrupted: every finished case is kept in {out_path}; run "
+                               "the same command again to resume") from None
     out_console.print(f"{summary['cases_done']} of {summary['cases']} cases done "
                       f"({summary['cases_computed_this_run']} computed now, "
                       f"{summary['cases_reused']} reused); wrote {out_path}/results.parquet, "
@@ -425,15 +435,16 @@ def benchmark(
         "--quick", help="durations x quick_factor and fewer uncertain plants (docs/benchmark.md)")
     ] = False,
     workers: Annotated[int, typer.Option(
-        "--workers", "-w", help="worker processes (the results do not depend on it)")] = 1,
+        "--workers", "-w", help="worker processes (0 or 1: in this process; the results do "
+        "not depend on it)")] = 1,
 ) -> None:
     """Every registered controller on every benchmark scenario: OUT/results.parquet,
     leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
     from .apps._benchmark import BenchmarkError, run_benchmark
 
     out_path = _out_dir(out)
-    if workers < 1:
-        raise _fail(f"--workers must be >= 1 (got {workers})")
+    if workers < 0:
+        raise _fail(f"--workers {workers}: must be ≥ 0 (0 or 1 computes in this process)")
     try:
         import pandas  # noqa: F401
         import pyarrow  # noqa: F401
@@ -523,7 +534,7 @@ def tune(
     # cannot be reached) stays one line
     bar = Progress(TextColumn("[bold]tune[/]"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("trials  best {task.fields[best]}"), TimeElapsedColumn(),
-                   console=err)
+                   console=err, disable=not err.is_terminal, transient=True)
     task = bar.add_task("tune", total=trials, best="—")
 
     def progress(done: int, total: int, best: float | None) -> None:
@@ -539,9 +550,8 @@ def tune(
         raise _fail(str(exc)) from None
     except KeyboardInterrupt:
         bar.stop()
-        err.print(f"interrupted: every finished trial is kept in {out_path}; run the same "
-                  "command again to resume", markup=False)
-        raise typer.Exit(130) from None
+        raise _interrupted(f"interrupted: every finished trial is kept in {out_path}; run the "
+                           "same command again to resume") from None
     bar.stop()
     best = summary.get("best")
     if best is None:
@@ -593,27 +603,44 @@ def _click_exceptions() -> Any:
     return exceptions
 
 
-class _Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that every ``finally`` runs (staged outputs are
-    removed) before the process exits."""
+def _command() -> Any:
+    """The click command of ``app``, its plain flags (``--plot``, ``--help``) shown without a
+    type in ``--help`` (typer 0.29 labels them ``<bool>``, as if they took a value)."""
+    cmd = typer.main.get_command(app)
+    subs = getattr(cmd, "commands", {})
+    for sub in [cmd, *subs.values()]:
+        ctx = typer.Context(sub)
+        for p in [*sub.params, sub.get_help_option(ctx)]:
+            if p is not None and getattr(p, "is_flag", False) and p.metavar is None:
+                p.metavar = ""
+    return cmd
 
 
-def _on_sigterm(signum: int, frame: object) -> None:
-    raise _Terminated
+#: the interrupt messages the commands printed (main() prints a plain one for the others)
+_INTERRUPT_SAID: list[str] = []
+
+
+def _interrupted(message: str) -> typer.Exit:
+    """Print a command's one-line interrupt message; the exit (130) to raise."""
+    print(message, file=sys.stderr)
+    _INTERRUPT_SAID.append(message)
+    return typer.Exit(130)
 
 
 def main() -> None:
     """Entry point: one line and exit 2 for every usage error, 130 for Ctrl-C, 143 for
-    SIGTERM (``kill``); an interrupted command leaves no half-written output."""
-    import signal
+    SIGTERM (``kill``); an interrupted command leaves no half-written output.  The signal
+    handlers (:mod:`ehss._signals`) are those of the process again when it returns."""
+    from . import _signals
 
-    signal.signal(signal.SIGTERM, _on_sigterm)
     ex = _click_exceptions()
     no_args = getattr(ex, "NoArgsIsHelpError", ())
+    _INTERRUPT_SAID.clear()
     try:
-        rv = typer.main.get_command(app).main(prog_name="ehss", standalone_mode=False)
+        with _signals.handled():
+            rv = _command().main(prog_name="ehss", standalone_mode=False)
     except no_args:  # `ehss` alone: the help
-        typer.main.get_command(app).main(args=["--help"], prog_name="ehss")
+        _command().main(args=["--help"], prog_name="ehss")
     except ex.UsageError as exc:
         msg = exc.format_message().replace("Value error, ", "")
         hint = f" (see {exc.ctx.command_path} --help)" if exc.ctx else ""
@@ -627,13 +654,15 @@ def main() -> None:
         # AttributeError, with a traceback, on every Ctrl-C that reached this point)
         print("interrupted", file=sys.stderr)
         sys.exit(130)
-    except _Terminated:
+    except _signals.Terminated:
         print("terminated", file=sys.stderr)
         sys.exit(143)
     except OSError as exc:  # a file system error while writing the outputs
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
         sys.exit(2)
+    if rv == 130 and not _INTERRUPT_SAID:  # typer turns a KeyboardInterrupt into Exit(130)
+        print("interrupted", file=sys.stderr)
     sys.exit(rv if isinstance(rv, int) else 0)
 
 

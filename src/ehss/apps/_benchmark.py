@@ -29,6 +29,7 @@ import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError
 from pydantic.dataclasses import dataclass
 
+from .. import _signals
 from .._params import CONFIG, Positive
 from ..control._registry import registered_controllers
 from ..files._scenario import Scenario, ScenarioError, _format_error, scenario_from_dict
@@ -296,8 +297,9 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
     from ._leaderboard import write_outputs
 
     spec = spec or load_benchmark()
-    if workers < 1:
-        raise BenchmarkError(f"--workers must be >= 1 (got {workers})")
+    if workers < 0:
+        raise BenchmarkError(f"--workers {workers}: must be ≥ 0 (0 or 1 computes in this "
+                             "process)")
     factor = spec.quick_factor if quick else 1.0
     samples = (spec.uncertainty.quick_samples if quick else spec.uncertainty.samples) \
         if spec.uncertainty is not None else 0
@@ -313,22 +315,36 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
         else:
             chunks.append([t])
     done = 0
-    if workers == 1:
+    if workers <= 1:
         for ch in chunks:
+            _signals.check()
             results += _run_chunk(spec, ch, factor, samples, n_plot)
             done += len(ch)
             if progress:
                 progress(done, len(tasks))
     else:
+        from multiprocessing import resource_tracker
+
         ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futs = [pool.submit(_run_chunk, spec, ch, factor, samples, n_plot) for ch in chunks]
+        resource_tracker.ensure_running()  # see ehss.apps._cluster: it would unblock SIGINT
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        try:
+            # the workers start with the submissions: inside the section that holds SIGINT,
+            # so that a terminal's Ctrl-C reaches this process only (ehss._signals)
+            with _signals.deferred():
+                futs = [pool.submit(_run_chunk, spec, ch, factor, samples, n_plot)
+                        for ch in chunks]
             for fut in cf.as_completed(futs):
+                _signals.check()
                 res = fut.result()
                 results += res
                 done += len(res)
                 if progress:
                     progress(done, len(tasks))
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)  # no queued chunk runs after it
+            raise
+        pool.shutdown()
     seconds = time.perf_counter() - t0
     rows = sorted((r for r, _ in results),
                   key=lambda r: (r["scenario"], r["controller"], r["case"]))

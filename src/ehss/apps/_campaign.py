@@ -16,16 +16,13 @@ written once.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
-import logging
 import math
 import os
 import time
 import tomllib
-import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -34,8 +31,10 @@ import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError, model_validator
 from pydantic.dataclasses import dataclass
 
+from .. import _signals
 from .._params import CONFIG, Finite, Positive
 from ..files._scenario import Scenario, ScenarioError, _format_error, load_scenario
+from ._cluster import close, local_cluster, quiet_dask
 
 __all__ = ["Campaign", "CampaignError", "check_campaign", "load_campaign", "run_campaign"]
 
@@ -226,6 +225,13 @@ def load_campaign(path: str | Path, samples: int | None = None) -> tuple[Campaig
         raise CampaignError(f"{p}: cannot read ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{p}: TOML syntax error: {exc}") from None
+    if "scenario" not in data and {"plant", "reference", "simulation"} & set(data):
+        raise CampaignError(
+            f"{p}: this is a scenario file; ehss campaign expects a campaign file, which names "
+            "its scenario and what varies, at least: name = \"c\", scenario = \"paper\" (a "
+            "bundled name or a .toml beside it), controllers = [\"C1\"], samples = 20, and "
+            "[[uncertain]] param = \"plant.m\", dist = \"uniform\", pct = 20 "
+            "(docs/campaigns.md)")
     if samples is not None:
         data["samples"] = samples
     try:
@@ -505,6 +511,7 @@ def run_campaign(
         if scheduler is None and workers == 0:
             t_start = time.perf_counter()
             for b in batches:
+                _signals.check()
                 rows = run_cases(spec, b)
                 store.write(rows)
                 computed += len(b)
@@ -545,41 +552,6 @@ def _engine_name(scheduler: str | None, workers: int | None) -> str:
     return f"dask LocalCluster, {workers or os.cpu_count()} worker processes"
 
 
-def _local_cluster(n_workers: int) -> Any:
-    """A LocalCluster whose worker processes ignore SIGINT.
-
-    Ctrl-C in a terminal goes to the whole process group: workers that took it would die
-    printing their tracebacks while this process shuts the cluster down.  A process started
-    while SIGINT is ignored keeps ignoring it (Python installs its handler only over the
-    default), so the workers are started with SIGINT ignored; this process alone handles it.
-    Dask's own loggers are silenced below ERROR, and during shutdown below CRITICAL.
-    """
-    import signal
-    import threading
-
-    from dask.distributed import LocalCluster
-
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    try:
-        with warnings.catch_warnings():
-            # the scheduler's HTTP server falls back to a free port when another Dask cluster
-            # holds 8787 (no dashboard is served here): not the user's concern
-            warnings.filterwarnings("ignore", message="Port .* is already in use")
-            return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                dashboard_address=None, silence_logs=logging.ERROR)
-    finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)
-
-
-def _quiet_dask() -> None:
-    """Silence distributed's loggers (used while shutting down after an interrupt)."""
-    for name in list(logging.root.manager.loggerDict):
-        if name.startswith(("distributed", "tornado", "asyncio")):
-            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
-
-
 def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
               scheduler: str | None, workers: int | None, n_done: int, n_all: int,
               report: Callable[[int, int], None]) -> tuple[int, int, float]:
@@ -587,10 +559,9 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
     being ready to the last result)."""
     from dask.distributed import Client, as_completed
 
-    cluster = None
+    cluster = client = None
     if scheduler is None:
-        cluster = _local_cluster(workers or os.cpu_count() or 1)
-        client = Client(cluster)
+        cluster, client = local_cluster(workers or os.cpu_count() or 1)
     else:
         try:
             client = Client(scheduler, timeout="15s")
@@ -599,12 +570,10 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
     computed = 0
     t_ready = t_done = time.perf_counter()
     try:
-        if scheduler is None:
-            client.wait_for_workers(workers or os.cpu_count() or 1)
-            t_ready = time.perf_counter()
         spec_f = client.scatter([spec], broadcast=True)[0]  # one future (a dict: one per key)
         futures = [client.submit(run_cases, spec_f, b, pure=False, retries=3) for b in batches]
         for fut in as_completed(futures):
+            _signals.check()
             rows = fut.result()
             store.write(rows)
             k = len({r["case"] for r in rows})
@@ -613,16 +582,10 @@ def _run_dask(spec: dict[str, Any], batches: list[list[int]], store: Store,
             report(n_done, n_all)
         t_done = time.perf_counter()
     except BaseException:
-        _quiet_dask()  # interrupted or failed: no shutdown noise over the one-line message
+        quiet_dask()  # interrupted or failed: no shutdown noise over the one-line message
         raise
     finally:
-        if cluster is not None:
-            # the local workers may log heartbeat errors while the cluster shuts down
-            with contextlib.suppress(Exception):
-                client.run(_quiet_dask)
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        close(client, cluster)
     return computed, n_done, t_done - t_ready
 
 

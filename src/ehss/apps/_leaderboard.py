@@ -162,6 +162,26 @@ def _status(r: Any) -> str:
     return str(r["status"])
 
 
+WINNER_HEADERS = ("scenario", "best σ(e1) after transient", "best max |e1| after transient")
+
+
+def winners(table: Any, scenarios: list[str]) -> list[tuple[str, str, str]]:
+    """Per scenario: the completed run with the lowest σ(e1) and the one with the lowest
+    max|e1| after the transient, as table cells (the Winners table of the md and html)."""
+    rows = []
+    for scen in scenarios:
+        t = ranked(table, scen)
+        ok = t[t["completed"]]
+        if not len(ok):
+            rows.append((scen, "—", "—"))
+            continue
+        b1 = ok.iloc[0]
+        b2 = ok.sort_values("max_abs_e1_after_transient").iloc[0]
+        rows.append((scen, f"{b1['controller']} ({b1['std_e1_after_transient'] * 1e6:.4g} µm)",
+                     f"{b2['controller']} ({b2['max_abs_e1_after_transient'] * 1e6:.4g} µm)"))
+    return rows
+
+
 def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
     lines = ["# ehss benchmark leaderboard", "",
              f"Command: `{meta['command']} --out DIR`"
@@ -178,19 +198,9 @@ def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
              "The funnel is C1's prescribed funnel, the same for every controller.  Scenarios: "
              "docs/benchmark.md.", ""]
     lines += ["## Winners", "",
-              "| scenario | best σ(e1) after transient | best max \\|e1\\| after transient |",
-              "|---|---|---|"]
-    for scen in scenarios:
-        t = ranked(table, scen)
-        ok = t[t["completed"]]
-        if not len(ok):
-            lines.append(f"| {scen} | — | — |")
-            continue
-        b1 = ok.iloc[0]
-        b2 = ok.sort_values("max_abs_e1_after_transient").iloc[0]
-        lines.append(f"| {scen} | {b1['controller']} "
-                     f"({b1['std_e1_after_transient'] * 1e6:.4g} µm) | "
-                     f"{b2['controller']} ({b2['max_abs_e1_after_transient'] * 1e6:.4g} µm) |")
+              "| " + " | ".join(h.replace("|", "\\|") for h in WINNER_HEADERS) + " |",
+              "|---" * len(WINNER_HEADERS) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in winners(table, scenarios)]
     lines.append("")
     for scen in scenarios:
         desc = meta["scenarios"].get(scen, {}).get("description", "")
@@ -298,7 +308,12 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
              "docs/tuning.md); ranked by σ(e1) after the transient among the runs that "
              "completed (click "
              f"a header to sort by it).  After transient: t ≥ {meta['transient']:g} s.  "
-             "The funnel is C1's, the same for every controller.</p>"]
+             "The funnel is C1's, the same for every controller.</p>",
+             "<h2 id=\"winners\">Winners</h2><table class=\"winners\"><thead><tr>"
+             + "".join(f"<th>{e(h)}</th>" for h in WINNER_HEADERS) + "</tr></thead><tbody>"]
+    parts += ["<tr>" + "".join(f"<td class=\"t\">{e(c)}</td>" for c in row) + "</tr>"
+              for row in winners(table, scenarios)]
+    parts.append("</tbody></table>")
     for scen in scenarios:
         desc = meta["scenarios"].get(scen, {}).get("description", "")
         parts.append(f"<h2 id=\"{e(scen)}\">{e(scen)}</h2><p>{e(desc)}</p>")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -154,14 +154,23 @@ def _error_figure(d: Series, name: str, label: str, status: str) -> plt.Figure:
     return fig
 
 
-def _estimates_figure(d: Series, title: str) -> plt.Figure:
-    """x̂2 vs x2 (ESO 1), m·x̂e1 vs Δ1 (ESO 1) and x̂e2 vs Δ2 (ESO 2), with the estimation
-    error of each on a twin axis."""
+#: the estimate labels of C1's DESOs (the paper's Fig. 6); other controllers' estimates are
+#: labelled by what they are, since their observers differ (ADRC's LESO, ARC's adaptation)
+DESO_LABELS = ("x̂2 (ESO 1)", "m·x̂e1 (ESO 1)", "x̂e2 (ESO 2)")
+GENERIC_LABELS = ("x̂2 (the controller's estimate)", "Δ̂1 (the controller's estimate)",
+                  "Δ̂2 (the controller's estimate)")
+
+
+def _estimates_figure(d: Series, title: str,
+                      labels: tuple[str, str, str] = GENERIC_LABELS) -> plt.Figure:
+    """The logged estimates x̂2, Δ̂1, Δ̂2 against x2, Δ1, Δ2 (``labels`` name the estimates:
+    :data:`DESO_LABELS` for C1's observers), with the estimation error of each on a twin
+    axis; a quantity the controller does not estimate says so."""
     fig, axes = plt.subplots(3, 1, figsize=(9, 8.2), sharex=True)
     t = d["t"]
-    rows = (("x2", "x2_hat", MM, "velocity [mm/s]", "x2 (true)", "x̂2 (ESO 1)", "tab:purple"),
-            ("delta1", "delta1_hat", 1.0, "Δ1 [N]", "Δ1 (true)", "m·x̂e1 (ESO 1)", "tab:blue"),
-            ("delta2", "delta2_hat", 1e-3, "Δ2 [kN/s]", "Δ2 (true)", "x̂e2 (ESO 2)", "tab:red"))
+    rows = (("x2", "x2_hat", MM, "velocity [mm/s]", "x2 (true)", labels[0], "tab:purple"),
+            ("delta1", "delta1_hat", 1.0, "Δ1 [N]", "Δ1 (true)", labels[1], "tab:blue"),
+            ("delta2", "delta2_hat", 1e-3, "Δ2 [kN/s]", "Δ2 (true)", labels[2], "tab:red"))
     for a, (true, est, f, ylabel, lt, le, color) in zip(axes, rows, strict=True):
         a.plot(t, d[true] * f, "k", lw=1.4, label=lt)
         if _finite(d[est]):
@@ -172,7 +181,7 @@ def _estimates_figure(d: Series, title: str) -> plt.Figure:
                          fontsize=8)
             b.tick_params(axis="y", labelcolor="0.45", labelsize=7)
         else:
-            a.text(0.99, 0.05, "no estimate (this controller has no observer)", ha="right",
+            a.text(0.99, 0.05, f"this controller logs no estimate of {true}", ha="right",
                    transform=a.transAxes, fontsize=8)
         a.set_ylabel(ylabel)
         a.ticklabel_format(axis="y", useOffset=False)
@@ -226,7 +235,7 @@ def run_figures(d: Series, name: str, status: str, u_max: float, directory: Path
     fig.tight_layout()
     paths = save(fig, directory, name)
     if _has_estimates(d):
-        paths += save(_estimates_figure(d, f"{name}: observer estimates against the truth"),
+        paths += save(_estimates_figure(d, f"{name}: its estimates against the truth"),
                       directory, f"{name}_estimates")
     return paths
 
@@ -306,8 +315,11 @@ def read_run_directory(directory: Path) -> tuple[dict[str, Any], dict[str, dict[
     return doc, series, missing
 
 
-def plot_run_directory(directory: Path, out: Path | None = None) -> tuple[list[Path], list[str]]:
-    """Figures of every controller of a run directory into ``out`` (default DIR/figures).
+def plot_run_directory(directory: Path, out: Path | None = None,
+                       progress: Callable[[str, int, int], None] | None = None,
+                       ) -> tuple[list[Path], list[str]]:
+    """Figures of every controller of a run directory into ``out`` (default DIR/figures);
+    ``progress(name, done, total)`` is called before each controller's figures and at the end.
 
     Returns the paths written and the controllers skipped for want of a time series.
     """
@@ -317,9 +329,12 @@ def plot_run_directory(directory: Path, out: Path | None = None) -> tuple[list[P
     u_max = float(plant.get("u_max", math.nan))
     target = out if out is not None else Path(directory) / "figures"
     paths: list[Path] = []
-    for name, d in series.items():
+    report = progress or (lambda _n, _d, _t: None)
+    for i, (name, d) in enumerate(series.items()):
+        report(name, i, len(series))
         status = str((doc["controllers"].get(name) or {}).get("status", "ok"))
         paths += run_figures(d, name, status, u_max, target)
+    report("", len(series), len(series))
     return paths, missing
 
 
@@ -341,7 +356,7 @@ def paper_figures(results: Mapping[str, SimulationResult], directory: Path) -> l
     # Fig. 6: the DESOs' estimates (and x̂2) against the truth
     if "C1" in results:
         fig = _estimates_figure(results["C1"].data, "Fig. 6 counterpart: estimates of the "
-                                "DESOs (C1) against the truth")
+                                "DESOs (C1) against the truth", DESO_LABELS)
         paths += save(fig, directory, "fig6_deso_estimates")
     paths += save(_inputs_figure(results), directory, "fig7_inputs")
     paths += save(_tracking_figure(results), directory, "tracking")

@@ -30,6 +30,7 @@ import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError
 from pydantic.dataclasses import dataclass
 
+from .. import _signals
 from .._params import CONFIG, Finite
 from ..control._adrc import AdrcController
 from ..control._arc import AdaptiveRobustController
@@ -51,6 +52,7 @@ from ._campaign import (
     load_campaign,
     run_cases,
 )
+from ._cluster import close, local_cluster, quiet_dask
 
 __all__ = ["DEFAULT_BOUNDS", "DELIBERATELY_FIXED", "GainBound", "TuneError", "TuneObjective",
            "TuneSettings", "prepare_tune", "robust_objective", "run_tune"]
@@ -596,14 +598,11 @@ class _Engine:
             self.slots = 1
             self.name = "in-process"
             return
-        from dask.distributed import Client, LocalCluster
+        from dask.distributed import Client
 
         if scheduler is None:
             n = workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=40)
-            self.client = Client(self.cluster)
-            self.client.wait_for_workers(n)
+            self.cluster, self.client = local_cluster(n)
             self.name = f"dask LocalCluster, {n} worker processes"
         else:
             try:
@@ -633,7 +632,9 @@ class _Engine:
         return len(self._inflight) + len(self._done)
 
     def wait_any(self) -> list[tuple[Any, list[dict[str, Any]]]]:
-        """The submissions that are complete (waits for at least one)."""
+        """The submissions that are complete (waits for at least one); raises an interrupt
+        that did not land where it was sent (:func:`ehss._signals.check`)."""
+        _signals.check()
         if self.client is not None and not self._done and self._inflight:
             from dask.distributed import wait
 
@@ -656,11 +657,10 @@ class _Engine:
             out.update(dict(self.wait_any()))
         return out
 
-    def close(self) -> None:
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+    def close(self, interrupted: bool = False) -> None:
+        if interrupted:
+            quiet_dask()  # no shutdown noise over the one-line message
+        close(self.client, self.cluster)
 
 
 def _spec(camp: Campaign, sc: Scenario) -> dict[str, Any]:
@@ -797,6 +797,7 @@ def run_tune(
                         "--out")
     engine = _Engine(workers, scheduler)
     t0 = time.perf_counter()
+    finished = False
     try:
         out.mkdir(parents=True, exist_ok=True)
         _write_settings(s, out, fp, command)
@@ -840,8 +841,9 @@ def run_tune(
         from ._tune_report import write_outputs
 
         summary = write_outputs(s, out, study, engine, command, trials)
+        finished = True
     finally:
-        engine.close()
+        engine.close(interrupted=not finished)
     summary.update({"trials_asked_for": trials, "trials_complete": n_complete(),
                     "trials_computed_this_run": computed, "trials_reused": done0,
                     "seconds_tuning_this_run": elapsed,
