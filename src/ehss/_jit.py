@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cache_dir", "install", "kernel", "plain"]
+__all__ = ["cache_dir", "entry", "install", "kernel", "plain"]
 
 _PKG = Path(__file__).resolve().parent
 #: the modules whose compiled functions the closed loop inlines or runs (paths relative to the
@@ -70,6 +70,23 @@ def plain(a: Any) -> Any:
     if isinstance(a, np.recarray) and not getattr(config, "DISABLE_JIT", False):
         return a.view(np.ndarray)
     return a
+
+
+def entry(fn: Any, *args: Any) -> Any:
+    """The compiled entry point of the numba dispatcher ``fn`` for the types of ``args``
+    (compiled, or loaded from the cache, now): a callable that skips numba's per-call type
+    dispatch.  For a caller that passes arguments of exactly these types at every call, such
+    as :class:`ehss.RealTimeController` with its own preallocated arrays: the dispatcher
+    types every argument of every call (for a step's 14 arguments, 2.2 µs of its 3.3 µs
+    measured on this project's AMD EPYC; benchmarks/realtime_step.py).  Under
+    NUMBA_DISABLE_JIT=1, ``fn`` itself."""
+    from numba import config, typeof
+
+    if getattr(config, "DISABLE_JIT", False) or not hasattr(fn, "overloads"):
+        return fn
+    sig = tuple(typeof(a) for a in args)
+    fn.compile(sig)
+    return fn.overloads[sig].entry_point
 
 
 def _digest() -> str:

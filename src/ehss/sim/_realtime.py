@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .._jit import plain
+from .._jit import entry, plain
 from ..control._controllers import PpfDesoRiseController, RiseController
 from ..control._registry import STEP_OK, controller_spec
 from ..files._scenario import Scenario
@@ -148,6 +148,14 @@ class RealTimeController:
         self._u_ol = (np.ascontiguousarray(prescribed(tk), dtype=np.float64)
                       if prescribed is not None else np.zeros(n))
         self._n = n
+        # the compiled entry points for these arrays' types: no per-call type dispatch
+        # (ehss._jit.entry; every call below passes the same types)
+        self._guarded_step_at = entry(
+            self._guarded_step_at, self._cp, self._cs, self._guard, self._pm, self._ref,
+            self._u_ol, 0, 0.0, 0.0, 0.0, 0.0, 0.0, self.Ts, self._diag)
+        self._guarded_step = entry(
+            self._guarded_step, self._cp, self._cs, self._guard, self._pm, 0.0, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self.Ts, self._diag)
         self.status = "ok"
         self.message = ""
 
@@ -177,10 +185,15 @@ class RealTimeController:
         if self.status == "fault":
             return self.safe_output
         Ts = self.Ts
-        k = round(t / Ts) if math.isfinite(t) else -1
+        try:
+            k = round(t / Ts)
+        except (OverflowError, ValueError):  # t infinite or NaN
+            k = -1
         if not 0 <= k < self._n or abs(t - k * Ts) > 1e-9 * max(1.0, abs(t)):
             raise ValueError(f"t = {t!r} s is not a sample time k·Ts (Ts = {Ts:g} s) within "
-                             f"the reference table (0 … {(self._n - 1) * Ts:g} s)")
+                             f"the reference table (0 … {(self._n - 1) * Ts:g} s); a loop "
+                             "longer than the scenario's duration needs "
+                             "RealTimeController(..., horizon=SECONDS)")
         u, st, fault = self._guarded_step_at(self._cp, self._cs, self._guard, self._pm,
                                              self._ref, self._u_ol, k, t, y, v, P1, P2, Ts,
                                              self._diag)
