@@ -175,6 +175,16 @@ BAD = [
 ]
 
 
+def test_a_scenario_file_is_not_a_campaign(tmp_path):
+    f = _write(tmp_path)
+    with pytest.raises(CampaignError) as info:
+        load_campaign(tmp_path / "tiny-scenario.toml")
+    msg = str(info.value)
+    assert "this is a scenario file; ehss campaign expects a campaign file" in msg
+    assert "[[uncertain]]" in msg and "\n" not in msg
+    load_campaign(f)  # the campaign beside it loads
+
+
 @pytest.mark.parametrize(("changes", "expected"), BAD)
 def test_bad_campaigns(tmp_path, changes, expected):
     f = _write(tmp_path, **changes)

@@ -21,10 +21,10 @@ def test_reference_derivatives_against_finite_differences():
 
 def test_values():
     e = parse_expression(REF)
-    assert e(0.0)[0] == pytest.approx(0.02)
-    assert e(2.0)[0] == pytest.approx(0.02 + (0.1 - 0.1 * np.sin(1.0)) * (1 - np.exp(-0.08)))
+    assert e(0.0) == pytest.approx(0.02)
+    assert e(2.0) == pytest.approx(0.02 + (0.1 - 0.1 * np.sin(1.0)) * (1 - np.exp(-0.08)))
     assert parse_expression(3.5)(np.array([1.0, 2.0])).tolist() == [3.5, 3.5]
-    assert parse_expression("pi + e - abs(-1) + sqrt(4)")(0.0)[0] == pytest.approx(
+    assert parse_expression("pi + e - abs(-1) + sqrt(4)")(0.0) == pytest.approx(
         np.pi + np.e - 1 + 2)
 
 
@@ -54,4 +54,14 @@ def test_rejected_without_effect(bad, tmp_path):
 def test_names_substitution():
     xd = parse_expression("2*t")
     e = parse_expression("0.5*xd_dot + xd", {"xd": xd.expr, "xd_dot": xd.derivative_expr(1)})
-    assert e(3.0)[0] == pytest.approx(1.0 + 6.0)
+    assert e(3.0) == pytest.approx(1.0 + 6.0)
+
+
+def test_scalar_in_scalar_out_array_in_array_out():
+    """As a numpy ufunc: a float for a scalar t, an array of t's shape for an array."""
+    e = parse_expression("0.1 + 0.05*t")
+    assert type(e(1.0)) is float and e(1.0) == pytest.approx(0.15)
+    assert type(e(1.0, 1)) is float and e(1.0, 1) == pytest.approx(0.05)
+    assert e(np.array([0.0, 1.0])).shape == (2,)
+    assert e(np.zeros((2, 3))).shape == (2, 3)
+    assert parse_expression("2")(3.0) == 2.0

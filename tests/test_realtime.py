@@ -184,7 +184,7 @@ def test_step_with_reference_faults_on_a_non_finite_reference(short):
     rt = ehss.RealTimeController(short, "C1")
     y, _, P1, P2 = short.initial_state()
     ref = short.reference_expression
-    args = [float(ref(0.0, k)[0]) for k in range(4)]
+    args = [ref(0.0, k) for k in range(4)]
     u0 = rt.step_with_reference(0.0, y, P1, P2, *args)
     assert math.isfinite(u0) and rt.status == "ok"
     before = rt.state
@@ -197,7 +197,7 @@ def test_step_with_reference_faults_on_a_non_finite_reference(short):
 def test_funnel_exit_returns_the_safe_output(short):
     rt = ehss.RealTimeController(short, "C1", safe_output=0.5)
     y, _, P1, P2 = short.initial_state()
-    xd0 = float(short.reference_expression(0.0)[0])
+    xd0 = short.reference_expression(0.0)
     before = rt.state
     # e1(0) beyond the funnel's upper bound ϑ̄ μ0 (0.2 · 0.8 m), y still within the stroke
     assert rt.step(0.0, xd0 + 0.17, P1, P2) == 0.5

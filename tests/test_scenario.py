@@ -55,7 +55,8 @@ BAD = [
      "disturbance.delta2: unknown function"),
     (("simulation", "plant_step"), 3e-5, "simulation.plant_step: plant_step 3e-05 s does not "
                                         "divide control_period"),
-    (("simulation", "duration"), 1.00005, "simulation.duration"),
+    (("simulation", "duration"), 1.00005, "simulation.duration: duration 1.00005 s is not a "
+     "whole number of control periods (0.0001 s; 10000.500000 periods: use 1 s)"),
     (("controllers", "C1", "type"), "lqr", "controllers.C1.type"),
     (("controllers", "C1", "k1"), "sixty", "controllers.C1.k1: Input should be a valid number"),
     (("controllers", "C1", "alpha2_dot"), "magic", "controllers.C1.alpha2_dot"),

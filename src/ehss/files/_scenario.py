@@ -101,15 +101,18 @@ class SimulationSettings:
 
     @model_validator(mode="after")
     def _check(self) -> SimulationSettings:
+        # shortest round-trip digits (repr): 10.00005 s, not "10 s"
         _whole(self.control_period / self.plant_step, "plant_step",
-               f"plant_step {self.plant_step:g} s does not divide control_period "
-               f"{self.control_period:g} s")
-        _whole(self.duration / self.control_period, "duration",
-               f"duration {self.duration:g} s is not a whole number of control periods "
-               f"({self.control_period:g} s)")
+               f"plant_step {self.plant_step!r} s does not divide control_period "
+               f"{self.control_period!r} s")
+        n = self.duration / self.control_period
+        _whole(n, "duration",
+               f"duration {self.duration!r} s is not a whole number of control periods "
+               f"({self.control_period!r} s; {n:.6f} periods: use "
+               f"{round(n) * self.control_period:.12g} s)")
         _whole(self.output_period / self.control_period, "output_period",
-               f"output_period {self.output_period:g} s is not a multiple of control_period "
-               f"{self.control_period:g} s")
+               f"output_period {self.output_period!r} s is not a multiple of control_period "
+               f"{self.control_period!r} s")
         if self.duration / self.plant_step > 5e8:
             raise ValueError("duration/plant_step exceeds 5e8 steps")
         return self
@@ -409,7 +412,7 @@ class Scenario:
 
     def initial_state(self) -> tuple[float, float, float, float]:
         """``(y, v, P1, P2)`` at t = 0 in SI units (static balance of the simulated plant)."""
-        d1 = float(self.disturbance_expressions[0](0.0)[0]) * self.disturbance.delta1_scale
+        d1 = self.disturbance_expressions[0](0.0) * self.disturbance.delta1_scale
         P1s, P2s = self.simulated_plant.static_pressures(d1)
         P1 = self.initial.P1 if self.initial.P1 is not None else P1s
         P2 = self.initial.P2 if self.initial.P2 is not None else P2s

@@ -19,6 +19,7 @@ from __future__ import annotations
 import ast
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -289,11 +290,14 @@ class Expression:
             self._derivs[order] = sp.diff(self.derivative_expr(order - 1), T)
         return self._derivs[order]
 
-    def __call__(self, t: npt.ArrayLike, order: int = 0) -> FloatArray:
-        """Evaluate the ``order``-th derivative at times ``t`` (s)."""
-        tt = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    def __call__(self, t: npt.ArrayLike, order: int = 0) -> Any:
+        """Evaluate the ``order``-th derivative at times ``t`` (s): a float for a scalar
+        ``t``, else an array of ``t``'s shape (as a numpy ufunc)."""
+        ta = np.asarray(t, dtype=np.float64)
+        tt = np.atleast_1d(ta)
         with np.errstate(all="ignore"):
-            return _evaluate(self.derivative_expr(order), tt, self.signals)
+            out = _evaluate(self.derivative_expr(order), tt.ravel(), self.signals)
+        return float(out[0]) if ta.ndim == 0 else out.reshape(ta.shape)
 
     def is_constant(self) -> bool:
         return not self.expr.has(T)
