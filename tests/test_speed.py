@@ -107,4 +107,9 @@ def test_bench_quick_writes_its_files(tmp_path):
                 "max_abs_de1_solve_ivp_rk45", "max_abs_de1_python_control",
                 "batch_runs_per_s_1core", "batch_runs_per_s_2cores", "step_us"):
         assert isinstance(doc[key], float) and math.isfinite(doc[key]) and doc[key] > 0, key
-    assert "ehss benchmark" in (tmp_path / "bench.md").read_text()
+    md = (tmp_path / "bench.md").read_text()
+    assert "ehss benchmark" in md
+    # the machine beside the numbers, and the comparison with the documented run
+    assert doc["instruction_set"] in ("AVX-512", "AVX2", "AVX", "SSE4.2") and doc["cpu_model"]
+    assert doc["documented_run"]["cpu_model"] and "## Against the documented run" in md
+    assert "Against the documented run" in p.stdout  # ehss bench prints bench.md

@@ -267,7 +267,60 @@ def _cpu() -> dict[str, Any]:
         elif key.strip() == "flags":
             flags = sorted(f for f in val.split() if f.startswith(("avx", "fma", "sse4")))
             break
-    return {"cpu_model": model, "cpu_flags": flags}
+    return {"cpu_model": model, "cpu_flags": flags, "instruction_set": _instruction_set(flags),
+            **_dispatch()}
+
+
+def _instruction_set(flags: list[str]) -> str:
+    """The widest x86 vector extension of the CPU (what LLVM and numpy may use)."""
+    for flag, name in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX"),
+                       ("sse4_2", "SSE4.2")):
+        if flag in flags:
+            return name
+    return platform.machine()
+
+
+def _dispatch() -> dict[str, Any]:
+    """What the compilers chose on this CPU: LLVM's target for numba's kernels, and numpy's
+    SIMD paths (its float64 sin/cos/exp/log run Intel's SVML only with AVX512_SKX: their last
+    bits differ between machines, tests/conftest.py ROUNDING_ULP)."""
+    out: dict[str, Any] = {}
+    try:
+        import llvmlite.binding as llvm
+
+        out["llvm_cpu"] = llvm.get_host_cpu_name()
+    except Exception:  # noqa: BLE001 - informative only
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as feats
+
+        out["numpy_simd"] = [k for k in ("AVX512_SKX", "AVX512F", "AVX2", "FMA3")
+                             if feats.get(k)]
+    except ImportError:
+        pass
+    return out
+
+
+#: the numbers compared with the documented run (docs/bench/bench.json): key, what, unit,
+#: whether larger is better
+COMPARED = (
+    ("paper_run_s", "paper run (C1, 20 s simulated)", "s", False),
+    ("ns_per_sample", "per control sample", "ns", False),
+    ("step_us", "RealTimeController.step()", "µs", False),
+    ("campaign_cases_per_s_per_core", "campaign, per core", "cases/s", True),
+    ("speedup_vs_solve_ivp_rk45", "ehss / solve_ivp RK45 (same run)", "×", True),
+    ("speedup_vs_python_control", "ehss / python-control (same run)", "×", True),
+    ("speedup_vs_solve_ivp_zoh", "ehss / solve_ivp per sample (same run)", "×", True),
+)
+
+
+def documented_run() -> dict[str, Any] | None:
+    """The committed benchmark run of this checkout (docs/bench/bench.json), if present."""
+    path = Path(__file__).resolve().parents[3] / "docs" / "bench" / "bench.json"
+    try:
+        return json.loads(path.read_text("utf-8"))  # type: ignore[no-any-return]
+    except (OSError, ValueError):
+        return None
 
 
 def _child(mode: str, scenario: str, duration: float, repeats: int) -> dict[str, Any]:
@@ -366,6 +419,7 @@ def run_bench(out: Path, quick: bool = False,
     from ..sim._simulate import prepare, simulate
 
     say = tick or (lambda _s: None)
+    doc = documented_run()  # read before --out docs/bench replaces it
     out.mkdir(parents=True, exist_ok=True)
     repeats = 3 if quick else 7
     sc = load_scenario("paper")
@@ -521,6 +575,11 @@ def run_bench(out: Path, quick: bool = False,
     res.update(_campaign_rates(6 if quick else 200))
     say("campaign")
     res["load_average_end"] = list(os.getloadavg())
+    if doc is not None:
+        res["documented_run"] = {
+            "cpu_model": doc.get("cpu_model"), "instruction_set": doc.get("instruction_set")
+            or _instruction_set(doc.get("cpu_flags", [])),
+            **{k: doc.get(k) for k, *_ in COMPARED}}
     write_json(res, out / "bench.json")
     (out / "bench.md").write_text(bench_markdown(res), encoding="utf-8")
     return res
@@ -536,7 +595,9 @@ def bench_markdown(r: dict[str, Any]) -> str:
     lines = [
         "# ehss benchmark", "",
         f"`ehss bench{' --quick' if r['quick'] else ''}` on {r['cpus']} CPU(s) "
-        f"({r.get('cpu_model', '?')}; {' '.join(r.get('cpu_flags', []))}), Python "
+        f"({r.get('cpu_model', '?')}, {r.get('instruction_set', '?')}: "
+        f"{' '.join(r.get('cpu_flags', []))}; LLVM target {r.get('llvm_cpu', '?')}, numpy SIMD "
+        f"{' '.join(r.get('numpy_simd', [])) or '?'}), Python "
         f"{r['python']}; medians of repeats; load average at the start "
         f"{g('load_average_start', '{}')}, at the end {g('load_average_end', '{}')}.", "",
         "## Paper scenario, C1, 20 s simulated, default settings (Ts = plant step = 1e-4 s)", "",
@@ -617,7 +678,27 @@ def bench_markdown(r: dict[str, Any]) -> str:
               f"- `RealTimeController.step()` from Python: {g('step_us', '{:.2f}')} µs per call",
               f"- the same law inside a compiled loop: {g('step_kernel_ns', '{:.0f}')} ns per call",
               ""]
+    lines += _comparison(r)
     return "\n".join(lines)
+
+
+def _comparison(r: dict[str, Any]) -> list[str]:
+    """This run against the documented one: absolute numbers carry their machine; the
+    ratios measured within one run (ehss against scipy, python-control) travel better."""
+    d = r.get("documented_run")
+    if not d:
+        return []
+    lines = ["## Against the documented run", "",
+             f"This machine: {r.get('cpu_model', '?')} ({r.get('instruction_set', '?')}); the "
+             f"documented run (docs/bench/bench.json): {d.get('cpu_model', '?')} "
+             f"({d.get('instruction_set', '?')}).", "",
+             "| quantity | this run | documented | this / documented |", "|---|---|---|---|"]
+    for key, what, unit, _higher in COMPARED:
+        a, b = r.get(key), d.get(key)
+        if not isinstance(a, int | float) or not isinstance(b, int | float) or not b:
+            continue
+        lines.append(f"| {what} | {a:.4g} {unit} | {b:.4g} {unit} | {a / b:.2f} |")
+    return [*lines, ""]
 
 
 if __name__ == "__main__":  # pragma: no cover
