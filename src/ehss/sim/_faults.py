@@ -38,12 +38,14 @@ __all__ = [
 # fault codes
 (FAULT_NONE, FAULT_Y_NONFINITE, FAULT_Y_RANGE, FAULT_V_NONFINITE, FAULT_P1_NONFINITE,
  FAULT_P1_RANGE, FAULT_P2_NONFINITE, FAULT_P2_RANGE, FAULT_U_NONFINITE,
- FAULT_REFERENCE_NONFINITE, FAULT_STATE_NONFINITE) = range(11)
+ FAULT_REFERENCE_NONFINITE, FAULT_STATE_NONFINITE, FAULT_TIME) = range(12)
 #: the input (or output) a fault code is about
-FAULT_INPUTS = ("", "y", "y", "v", "P1", "P1", "P2", "P2", "u", "reference", "state")
-#: what is wrong with it
+FAULT_INPUTS = ("", "y", "y", "v", "P1", "P1", "P2", "P2", "u", "reference", "state", "t")
+#: what is wrong with it (FAULT_TIME is a caller's error, not a fault of the axis: the
+#: real-time controller raises ValueError for it and changes nothing)
 FAULT_REASONS = ("", "not finite", "out of range", "not finite", "not finite", "out of range",
-                 "not finite", "out of range", "not finite", "not finite", "not finite")
+                 "not finite", "out of range", "not finite", "not finite", "not finite",
+                 "not a sample time of the reference table")
 
 # layout of the limits array
 LIM_Y_LO, LIM_Y_HI, LIM_P_LO, LIM_P_HI = range(4)
@@ -153,9 +155,16 @@ def guarded_step_source(cp, cs, guard, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u
     return math.nan, st, fault
 
 
-def guarded_step_at_source(cp, cs, guard, pm, ref, u_ol, k, t, y, v, P1, P2, Ts,
+def guarded_step_at_source(cp, cs, guard, pm, ref, u_ol, t, y, v, P1, P2, Ts,
                            diag):  # pragma: no cover - compiled per controller by ehss.sim._loops
-    """The guarded step at sample ``k`` of a tabulated reference ``ref`` (4 × n) and
-    prescribed input ``u_ol``: one call from Python per sample."""
+    """The guarded step at the sample time ``t`` = k·Ts of a tabulated reference ``ref``
+    (4 × n) and prescribed input ``u_ol``: one call from Python per sample.  A ``t`` that is
+    not a sample time within the table (|t − k·Ts| > 1e-9·max(1, |t|), or k outside 0 … n−1)
+    returns :data:`FAULT_TIME` and changes nothing."""
+    if not math.isfinite(t):
+        return math.nan, STEP_OK, FAULT_TIME
+    k = int(round(t / Ts))
+    if k < 0 or k >= ref.shape[1] or abs(t - k * Ts) > 1e-9 * max(1.0, abs(t)):
+        return math.nan, STEP_OK, FAULT_TIME
     return guarded_step(cp, cs, guard, pm, t, y, v, P1, P2, ref[0, k], ref[1, k],  # noqa: F821
                         ref[2, k], ref[3, k], u_ol[k], Ts, diag)

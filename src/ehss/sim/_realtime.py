@@ -22,6 +22,7 @@ from ._faults import (
     FAULT_NONE,
     FAULT_REASONS,
     FAULT_STATE_NONFINITE,
+    FAULT_TIME,
     FAULT_U_NONFINITE,
     guard_array,
     measurement_limits,
@@ -152,7 +153,7 @@ class RealTimeController:
         # (ehss._jit.entry; every call below passes the same types)
         self._guarded_step_at = entry(
             self._guarded_step_at, self._cp, self._cs, self._guard, self._pm, self._ref,
-            self._u_ol, 0, 0.0, 0.0, 0.0, 0.0, 0.0, self.Ts, self._diag)
+            self._u_ol, 0.0, 0.0, 0.0, 0.0, 0.0, self.Ts, self._diag)
         self._guarded_step = entry(
             self._guarded_step, self._cp, self._cs, self._guard, self._pm, 0.0, 0.0, 0.0,
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self.Ts, self._diag)
@@ -184,23 +185,19 @@ class RealTimeController:
         """
         if self.status == "fault":
             return self.safe_output
-        Ts = self.Ts
-        try:
-            k = round(t / Ts)
-        except (OverflowError, ValueError):  # t infinite or NaN
-            k = -1
-        if not 0 <= k < self._n or abs(t - k * Ts) > 1e-9 * max(1.0, abs(t)):
-            raise ValueError(f"t = {t!r} s is not a sample time k·Ts (Ts = {Ts:g} s) within "
-                             f"the reference table (0 … {(self._n - 1) * Ts:g} s); a loop "
-                             "longer than the scenario's duration needs "
-                             "RealTimeController(..., horizon=SECONDS)")
         u, st, fault = self._guarded_step_at(self._cp, self._cs, self._guard, self._pm,
-                                             self._ref, self._u_ol, k, t, y, v, P1, P2, Ts,
+                                             self._ref, self._u_ol, t, y, v, P1, P2, self.Ts,
                                              self._diag)
-        if fault != FAULT_NONE:
+        if fault:  # FAULT_NONE is 0: one test on the path of a good sample
+            if fault == FAULT_TIME:
+                Ts = self.Ts
+                raise ValueError(
+                    f"t = {t!r} s is not a sample time k·Ts (Ts = {Ts:g} s) within the "
+                    f"reference table (0 … {(self._n - 1) * Ts:g} s); a loop longer than the "
+                    "scenario's duration needs RealTimeController(..., horizon=SECONDS)")
             return self._fault(fault, t, {"y": y, "v": v, "P1": P1, "P2": P2})
         if st != STEP_OK:
-            return self._funnel_exit(t, y - float(self._ref[0, k]))
+            return self._funnel_exit(t, y - float(self._ref[0, round(t / self.Ts)]))
         return u  # type: ignore[no-any-return]
 
     def step_with_reference(self, t: float, y: float, P1: float, P2: float, xd: float,
