@@ -180,6 +180,20 @@ def test_page_in_headless_chromium(one_and_two, small_spec):
     assert len(names) == len(controller_set(small_spec))
 
 
+def test_the_documented_run_counts_are_the_benchmark_s():
+    """docs/benchmark.md states how many runs the full benchmark and --quick make."""
+    import re
+
+    from ehss.apps._benchmark import tasks_of
+
+    text = (Path(__file__).parents[1] / "docs" / "benchmark.md").read_text("utf-8")
+    m = re.search(r"full benchmark is (\d+) runs, `--quick` (\d+) runs", text)
+    assert m, "docs/benchmark.md no longer states the run counts"
+    spec = load_benchmark()
+    assert int(m.group(1)) == len(tasks_of(spec, spec.uncertainty.samples))
+    assert int(m.group(2)) == len(tasks_of(spec, spec.uncertainty.quick_samples))
+
+
 def test_cli_errors(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
