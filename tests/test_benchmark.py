@@ -174,7 +174,7 @@ def test_page_in_headless_chromium(one_and_two, small_spec):
     assert 'data-tables="4"' in body
     # sorted by the controller column (1) on load: the first table's rows in name order
     dom = _dump_dom(exe, url + "#sort=1")
-    first = dom.split("<tbody>")[1].split("</tbody>")[0]
+    first = dom.split('<table class="sortable"')[1].split("<tbody>")[1].split("</tbody>")[0]
     names = re.findall(r"<tr[^>]*><td[^>]*>[^<]*</td><td data-v=\"([^\"]*)\"", first)
     assert names == sorted(names, key=str.lower) or names == sorted(names)
     assert len(names) == len(controller_set(small_spec))
