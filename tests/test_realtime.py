@@ -127,7 +127,7 @@ def test_non_finite_measurement_faults_and_keeps_the_state(short, name, inp, bad
 
 
 @pytest.mark.parametrize(("inp", "value"), [("y", 0.6), ("y", -0.2), ("P1", -1.0e6),
-                                            ("P2", 8.0e6), ("P1", 7.8e6)])
+                                            ("P2", 1.5e7), ("P1", 1.5e7)])
 def test_out_of_range_measurement_faults(short, inp, value):
     rt, _, _ = _fault_case(short, "C1", SLOT[inp], value, safe=-1.5)
     assert rt.message.startswith(f"{inp} = {value!r} {UNIT[inp]} is out of range")
@@ -148,11 +148,13 @@ def test_documented_margins(paper):
     p = paper.plant
     lim = measurement_limits(p)
     dy, dp = 0.05 * (hi - lo), 0.10 * (p.Ps - p.Pr)
-    assert lim == pytest.approx([lo - dy, hi + dy, p.Pr - dp, p.Ps + dp])
+    # the top of the pressure range is chamber 2 intensified: A1·Ps = A2·P2 (13.7 MPa here)
+    top = p.Ps * p.A1 / p.A2
+    assert lim == pytest.approx([lo - dy, hi + dy, p.Pr - dp, top + dp])
     rt = ehss.RealTimeController(paper, "C1", position_margin=0.0, pressure_margin=1.0e5)
-    assert rt.limits == pytest.approx([lo, hi, p.Pr - 1e5, p.Ps + 1e5])
+    assert rt.limits == pytest.approx([lo, hi, p.Pr - 1e5, top + 1e5])
     # on the edge is accepted, beyond it is not
-    assert measurement_fault(hi, 0.0, p.Ps + 1e5, 0.0, False, rt.limits) == FAULT_NONE
+    assert measurement_fault(hi, 0.0, top + 1e5, 0.0, False, rt.limits) == FAULT_NONE
     assert measurement_fault(hi * (1 + 1e-12), 0.0, 1e6, 1e6, False, rt.limits) != FAULT_NONE
     with pytest.raises(ValueError, match="pressure_margin"):
         ehss.RealTimeController(paper, "C1", pressure_margin=-1.0)

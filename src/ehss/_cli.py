@@ -133,6 +133,7 @@ def run(
     except KeyError as exc:
         raise _fail(str(exc.args[0])) from None
     _warn_gains(sc, names)
+    _warn_plant(sc)
     T = sc.simulation.duration
     with Progress(TextColumn("[bold]ehss run[/] {task.description}"), BarColumn(),
                   TaskProgressColumn(), TimeElapsedColumn(),
@@ -161,6 +162,11 @@ def run(
             r.data, name, r.status, sc.simulated_plant.u_max, out_path / "figures")]
         out_console.print(f"wrote {len(figs) // 2} figure(s) to {out_path}/figures (PNG and "
                           "SVG)", markup=False)
+    if all(r.status != "ok" for r in results.values()):
+        stops = ", ".join(f"{n}: {r.status}" for n, r in results.items())
+        print(f"note: every controller's run stopped before the end ({stops}); the outputs are "
+              f"written; exit status {EXIT_ALL_STOPPED}", file=sys.stderr)
+        raise typer.Exit(EXIT_ALL_STOPPED)
 
 
 @app.command()
@@ -188,6 +194,19 @@ def plot(
     target = out_path if out_path is not None else directory / "figures"
     out_console.print(f"wrote {len(paths) // 2} figure(s) to {target} (PNG and SVG)",
                       markup=False)
+
+
+#: the exit status of ``ehss run`` when no controller completed the run (docs/scenarios.md)
+EXIT_ALL_STOPPED = 3
+
+
+def _warn_plant(sc: Any) -> None:
+    """The plant checks that fail and the plausibility warnings, one ``warning:`` line each."""
+    for v in sc.plant_verdicts():
+        if not v["passed"]:
+            print(f"warning: plant check failed: {v['check']}: {v['detail']}", file=sys.stderr)
+    for w in sc.plausibility_warnings():
+        print(f"warning: {w}", file=sys.stderr)
 
 
 def _warn_gains(sc: object, names: list[str] | None) -> None:
@@ -315,17 +334,29 @@ def plant(
 
     sc = _load(scenario)
     verdicts = sc.plant_verdicts()
+    derived = sc.datasheet_values()
+    warnings = sc.plausibility_warnings()
     if as_json:
-        doc = {**sc.plant_checks(), "checks": verdicts}
+        doc = {**sc.plant_checks(), "checks": verdicts, "derived": derived,
+               "warnings": warnings}
         out_console.print(json.dumps(clean_json(doc), indent=2), markup=False)
     else:
         out_console.print(f"plant of scenario {sc.name!r}", markup=False)
+        if derived:
+            out_console.print("derived from the data sheets:", markup=False)
+            kw = max(len(k) for k in derived)
+            for key, d in derived.items():
+                out_console.print(f"      {key:<{kw}} = {d['value']:.6g} {d['unit']}  "
+                                  f"({d['from']})", markup=False)
         width = max(len(v["check"]) for v in verdicts)
         for v in verdicts:
             mark = "pass" if v["passed"] else "FAIL"
             out_console.print(f"{mark}  {v['check']:<{width}}  {v['detail']}", markup=False)
+        for w in warnings:
+            out_console.print(f"warn  {w}", markup=False)
         n_ok = sum(v["passed"] for v in verdicts)
-        out_console.print(f"{n_ok} of {len(verdicts)} checks pass", markup=False)
+        out_console.print(f"{n_ok} of {len(verdicts)} checks pass"
+                          + (f"; {len(warnings)} warning(s)" if warnings else ""), markup=False)
     if not all(v["passed"] for v in verdicts):
         raise typer.Exit(1)
 

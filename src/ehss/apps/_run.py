@@ -33,6 +33,11 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
                         "delta1": scenario.disturbance_expressions[0].text,
                         "delta2": scenario.disturbance_expressions[1].text},
         "input_files_sha256": scenario.input_files(),
+        # the data sheets (docs/scenarios.md): as given, and the model parameters they gave
+        "cylinder": asdict(scenario.cylinder) if scenario.cylinder is not None else None,
+        "fluid": asdict(scenario.fluid) if scenario.fluid is not None else None,
+        "derived_from_datasheets": scenario.datasheet_values(),
+        "plausibility_warnings": scenario.plausibility_warnings(),
         # the rig (docs/rig.md): every effect, None where the section is absent (paper's ideal)
         **{key: asdict(sec) if sec is not None else None
            for key, sec in scenario.rig_sections.items()},

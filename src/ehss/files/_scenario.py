@@ -42,6 +42,7 @@ from ..inputs._expressions import (
     parse_expression,
 )
 from ..inputs._trajectory import SampledSignal, TrajectoryError, load_signals
+from ..model._datasheet import Cylinder, Fluid
 from ..model._plant import PlantParameters
 from ..model._rig import Computation, EndStops, Friction, Sensors, Valve, lugre_sigmas
 
@@ -228,6 +229,15 @@ class Scenario:
     end_stops: EndStops | None = None
     sensors: Sensors | None = None
     computation: Computation | None = None
+    cylinder: Cylinder | None = None
+    fluid: Fluid | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _datasheets(cls, data: Any) -> Any:
+        """The data-sheet sections ``[cylinder]``, ``[fluid]`` and the ``[valve]`` rating into
+        the ``[plant]`` keys they give (docs/scenarios.md, "The axis by its data sheets")."""
+        return _apply_datasheets(data) if isinstance(data, dict) else data
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -250,6 +260,10 @@ class Scenario:
         if not lo_stroke < x0[0] < hi_stroke:
             raise ValueError(f"[initial.y] y = {x0[0]:g} m leaves a chamber volume non-positive "
                              f"(stroke with V1, V2 > 0: {lo_stroke:g} .. {hi_stroke:g} m)")
+        if self.cylinder is not None and not 0.0 <= x0[0] <= self.cylinder.stroke:
+            raise ValueError(f"[initial.y] y = {x0[0]:g} m is outside the cylinder's stroke "
+                             f"0 .. {self.cylinder.stroke:g} m")
+        self._check_supply()
         for key, val in (("P1", x0[2]), ("P2", x0[3])):
             if not self.plant.Pr <= val <= self.plant.Ps:
                 raise ValueError(f"[initial.{key}] {key} = {val:g} Pa is outside "
@@ -257,6 +271,10 @@ class Scenario:
         self._check_rig_resolved()
         if self.end_stops is not None:
             es = self.end_stops
+            if self.cylinder is not None and not 0.0 <= es.lower < es.upper <= \
+                    self.cylinder.stroke:
+                raise ValueError(f"[end_stops] stops {es.lower:g} .. {es.upper:g} m must lie "
+                                 f"inside the cylinder's stroke 0 .. {self.cylinder.stroke:g} m")
             if not lo_stroke < es.lower < es.upper < hi_stroke:
                 raise ValueError(f"[end_stops] stops {es.lower:g} .. {es.upper:g} m must lie "
                                  f"inside the stroke with V1, V2 > 0 ({lo_stroke:g} .. "
@@ -282,6 +300,16 @@ class Scenario:
                 "needs x1d and its first three derivatives continuous (min, max, clip, abs, "
                 "sign and step are not smooth): write the move with smoothstep(t, t0, width), "
                 "which is C³ (docs/scenarios.md)")
+        bounds = []
+        if self.cylinder is not None:
+            bounds.append(("the cylinder's stroke", 0.0, self.cylinder.stroke))
+        if self.end_stops is not None:
+            bounds.append(("the end stops", self.end_stops.lower, self.end_stops.upper))
+        for what, lo, hi in bounds:
+            if xd.min() < lo or xd.max() > hi:
+                raise ValueError(f"[{rkey}] the reference spans {xd.min():g} .. {xd.max():g} m, "
+                                 f"beyond {what} {lo:g} .. {hi:g} m: the piston cannot follow "
+                                 "it there")
         if xd.min() <= lo_stroke or xd.max() >= hi_stroke:
             raise ValueError(f"[{rkey}] the reference spans {xd.min():g} .. "
                              f"{xd.max():g} m, outside the stroke where both chamber volumes are "
@@ -345,6 +373,134 @@ class Scenario:
             for sig in e.signals.values():
                 if isinstance(sig, SampledSignal):
                     out[sig.path] = sig.sha256
+        return out
+
+    def _check_supply(self) -> None:
+        """Refuse what no axis can be: a supply below ``PS_MIN``, an annulus larger than the
+        piston, a sensor coarser than a tenth of the stroke or of the supply."""
+        for key, p in (("plant", self.plant), ("true_plant", self.true_plant)):
+            if p is None:
+                continue
+            if p.Ps < PS_MIN:
+                raise ValueError(f"[{key}.Ps] Ps = {p.Ps:g} Pa is below {PS_MIN / 1e6:g} MPa, "
+                                 "where no servo or proportional valve works; Ps is in Pa "
+                                 f"({p.Ps:g} bar would be {p.Ps * 1e5:g} Pa)")
+            if p.A2 > p.A1:
+                raise ValueError(f"[{key}.A2] A2 = {p.A2:g} m² exceeds A1 = {p.A1:g} m²: the "
+                                 "annulus of a cylinder is the piston area less the rod's")
+        sen = self.sensors
+        if sen is None:
+            return
+        lo, hi = self.stroke
+        p = self.plant
+        for k, val, full, what, unit in (
+                ("position_resolution", sen.position_resolution, hi - lo, "stroke", "m"),
+                ("position_noise", sen.position_noise, hi - lo, "stroke", "m"),
+                ("pressure_resolution", sen.pressure_resolution, p.Ps - p.Pr, "Ps − Pr", "Pa"),
+                ("pressure_noise", sen.pressure_noise, p.Ps - p.Pr, "Ps − Pr", "Pa")):
+            if val >= SENSOR_IMPOSSIBLE * full:
+                raise ValueError(f"[sensors.{k}] {k} = {val:g} {unit} is {val / full * 100:.3g} "
+                                 f"% of the {what} ({full:g} {unit}): a sensor needs more than "
+                                 f"{1 / SENSOR_IMPOSSIBLE:.0f} steps over its range")
+
+    @property
+    def stroke(self) -> tuple[float, float]:
+        """The positions the piston can reach, m: ``0 … [cylinder] stroke``, else the end stops,
+        else the open interval where both chamber volumes of the nominal ``[plant]`` are
+        positive (:meth:`PlantParameters.stroke_limits`)."""
+        if self.cylinder is not None:
+            return 0.0, self.cylinder.stroke
+        if self.end_stops is not None:
+            return self.end_stops.lower, self.end_stops.upper
+        return self.plant.stroke_limits()
+
+    def plausibility_warnings(self) -> list[str]:
+        """What is possible but unusual for a servo axis, one line each (docs/scenarios.md,
+        "Plausibility"): printed by ``ehss plant`` and ``ehss run``; the impossible is refused
+        at load instead."""
+        out = []
+        has_stroke = self.cylinder is not None or self.end_stops is not None
+        a, b = self.stroke
+        for key, p in (("plant", self.plant), ("true_plant", self.true_plant)):
+            if p is None:
+                continue
+            bore = math.sqrt(4.0 * p.A1 / math.pi)
+            if not BORE_RANGE[0] <= bore <= BORE_RANGE[1]:
+                out.append(f"{key}.A1: A1 = {p.A1:g} m² is a piston of {bore:.4g} m bore, "
+                           f"outside {BORE_RANGE[0] * 1e3:g} mm … {BORE_RANGE[1]:g} m (A1 is in "
+                           "m²)")
+            if has_stroke:  # the dead volumes against the volumes swept over the stroke
+                V1, V2 = p.volumes(a)[0], p.volumes(b)[1]
+                for i, dead, area in ((1, V1, p.A1), (2, V2, p.A2)):
+                    swept = area * (b - a)
+                    if dead > DEAD_VOLUME_RATIO * swept:
+                        out.append(f"{key}.V0{i}: chamber {i} keeps {dead:.4g} m³ at its end of "
+                                   f"the stroke ({a:g} … {b:g} m), {dead / swept:.4g}× the "
+                                   f"{swept:.4g} m³ it sweeps (more than "
+                                   f"{DEAD_VOLUME_RATIO:g}×: a soft oil column; V01, V02 are "
+                                   "in m³)")
+            else:  # no stroke known: the length of cylinder that the volumes would fill
+                length = p.V01 / p.A1 + p.V02 / p.A2
+                if length > MAX_OIL_LENGTH:
+                    out.append(f"{key}.V02: V01/A1 + V02/A2 = {length:.4g} m, the chambers hold "
+                               f"the oil of a cylinder longer than {MAX_OIL_LENGTH:g} m (V01, "
+                               "V02 are in m³; give [end_stops] or [cylinder] for the stroke)")
+            if p.Ps > PS_UNUSUAL:
+                out.append(f"{key}.Ps: Ps = {p.Ps:g} Pa is above {PS_UNUSUAL / 1e6:g} MPa, "
+                           "beyond industrial hydraulics (Ps is in Pa)")
+        sen = self.sensors
+        if sen is not None:
+            lo, hi = self.stroke
+            p = self.plant
+            for k, val, full, what, unit in (
+                    ("position_resolution", sen.position_resolution, hi - lo, "stroke", "m"),
+                    ("position_noise", sen.position_noise, hi - lo, "stroke", "m"),
+                    ("pressure_resolution", sen.pressure_resolution, p.Ps - p.Pr, "Ps − Pr",
+                     "Pa"),
+                    ("pressure_noise", sen.pressure_noise, p.Ps - p.Pr, "Ps − Pr", "Pa")):
+                if val > SENSOR_UNUSUAL * full:
+                    out.append(f"sensors.{k}: {val:g} {unit} is {val / full * 100:.3g} % of the "
+                               f"{what} ({full:g} {unit}), more than {SENSOR_UNUSUAL * 100:g} %")
+        return out
+
+    def datasheet_values(self) -> dict[str, Any]:
+        """The model parameters derived from the data-sheet keys, with what gave them (empty
+        when the scenario has none): ``{"plant.A1": {"value": …, "unit": …, "from": …}}``."""
+        out: dict[str, Any] = {}
+
+        def put(key: str, value: float, unit: str, source: str) -> None:
+            out[key] = {"value": value, "unit": unit, "from": source}
+
+        p, c = self.plant, self.cylinder
+        if c is not None:
+            put("plant.A1", p.A1, "m²", "π·cylinder.bore²/4")
+            put("plant.A2", p.A2, "m²", "π·(cylinder.bore² − cylinder.rod²)/4")
+            put("plant.V01", p.V01, "m³", "cylinder.dead_volume_1 + line_volume_1")
+            put("plant.V02", p.V02, "m³",
+                "cylinder.dead_volume_2 + line_volume_2 + A2·cylinder.stroke")
+            put("plant.m", p.m, "kg", "cylinder.mass")
+            put("end_stops.lower", self.end_stops.lower if self.end_stops else 0.0, "m",
+                "0 (the retracted end) unless end_stops.lower is given")
+            put("end_stops.upper", self.end_stops.upper if self.end_stops else c.stroke, "m",
+                "cylinder.stroke unless end_stops.upper is given")
+        if self.fluid is not None:
+            fp = self.fluid.pressure
+            put("plant.beta_e", p.beta_e, "Pa",
+                "fluid: 1/βe = 1/βc + 1/βl + xa·(1/p − 1/βl) at p = "
+                f"{fp if fp is not None else 0.5 * (p.Ps + p.Pr):g} Pa gauge")
+        v = self.valve
+        if v is not None and v.rated_flow is not None:
+            put("plant.kt", p.kt, "m³/(s·V·√Pa)",
+                "valve.rated_flow/(u_N·√valve.rated_drop_per_land), u_N = "
+                f"{v.rated_input if v.rated_input is not None else p.u_max:g} V")
+        if v is not None and v.phase_90_frequency is not None:
+            put("valve.omega", v.omega, "rad/s", "2π·valve.phase_90_frequency")
+        if v is not None and v.bandwidth is not None:
+            if v.model == "first_order":
+                put("valve.tau", v.tau, "s", "1/(2π·valve.bandwidth)")
+            else:
+                put("valve.omega", v.omega, "rad/s",
+                    "2π·valve.bandwidth/√(1 − 2ζ² + √((1 − 2ζ²)² + 1))")
         return out
 
     def _check_files(self) -> None:
@@ -483,10 +639,17 @@ class Scenario:
         (y_lo, y_hi), (s_lo, s_hi) = c["reference_range_m"], c["stroke_with_positive_volumes_m"]
         w_max = c["omega_h_range_rad_s"][1]
         h, Ts = self.simulation.plant_step, self.simulation.control_period
+        inside = s_lo < y_lo and y_hi < s_hi
+        where = f"within ({s_lo:.4g}, {s_hi:.4g}) m"
+        if self.cylinder is not None or self.end_stops is not None:  # the stroke's closed ends
+            s_lo, s_hi = self.stroke
+            inside = inside and s_lo <= y_lo and y_hi <= s_hi
+            where = (f"within [{s_lo:.4g}, {s_hi:.4g}] m, the "
+                     + ("cylinder's stroke" if self.cylinder is not None else "end stops"))
         out = [
-            {"check": "reference inside the stroke", "passed": s_lo < y_lo and y_hi < s_hi,
+            {"check": "reference inside the stroke", "passed": inside,
              "value": [y_lo, y_hi], "bound": [s_lo, s_hi],
-             "detail": f"x1d spans {y_lo:.4g} … {y_hi:.4g} m within ({s_lo:.4g}, {s_hi:.4g}) m"},
+             "detail": f"x1d spans {y_lo:.4g} … {y_hi:.4g} m {where}"},
         ]
         for key, label in (("min_V1_m3", "V1"), ("min_V2_m3", "V2")):
             v = c[key]
@@ -515,8 +678,18 @@ class Scenario:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """The scenario as plain data (what a TOML file of it would hold)."""
-        return _ADAPTER.dump_python(self, mode="json")
+        """The scenario as plain data (what a TOML file of it would hold): the ``[plant]`` keys
+        that data-sheet sections give are left to them."""
+        d: dict[str, Any] = _ADAPTER.dump_python(self, mode="json")
+        drop = set()
+        if self.cylinder is not None:
+            drop |= set(self.cylinder.plant_keys())
+        if self.fluid is not None:
+            drop.add("beta_e")
+        if self.valve is not None and self.valve.rated_flow is not None:
+            drop.add("kt")
+        d["plant"] = {k: v for k, v in d["plant"].items() if k not in drop}
+        return d
 
 
 #: the undefined function of t that stands for a file reference in the sympy trees
@@ -528,6 +701,81 @@ _DERIVATIVE_NAMES = ("x1d", "dx1d/dt", "d²x1d/dt²", "d³x1d/dt³")
 class _DisturbanceError(Exception):
     def __init__(self, key: str, error: Exception) -> None:
         self.key, self.error = key, error
+
+
+#: the lowest supply accepted, Pa: servo and proportional valves need a few bar to work (their
+#: data sheets' minimum operating pressures are about 1 MPa); below it Ps is a unit slip
+PS_MIN = 0.5e6
+#: a supply above this is unusual (industrial high-pressure hydraulics ends near 70 MPa), Pa
+PS_UNUSUAL = 70.0e6
+#: a chamber's dead volume above this many times its swept volume is unusual
+DEAD_VOLUME_RATIO = 10.0
+#: without a stroke ([cylinder], [end_stops]), chambers holding the oil of a cylinder longer
+#: than this, V01/A1 + V02/A2 in m, are unusual (long-stroke cylinders reach a few metres)
+MAX_OIL_LENGTH = 10.0
+#: a sensor resolution or noise above this fraction of the stroke (position) or of Ps − Pr
+#: (pressure) is unusual; from SENSOR_IMPOSSIBLE on it is refused (fewer than 10 counts)
+SENSOR_UNUSUAL = 0.01
+SENSOR_IMPOSSIBLE = 0.1
+#: a piston bore (from A1) outside this range, m, is unusual (ISO 3320 bores: 8 … 500 mm)
+BORE_RANGE = (0.008, 1.0)
+
+
+def _section(cls: Any, raw: Any, name: str) -> Any:
+    """``raw`` validated as ``cls`` (a data-sheet section), errors as ``[name.key] message``."""
+    try:
+        return TypeAdapter(cls).validate_python(raw)
+    except ValidationError as exc:
+        key, msg = _format_error(exc, cls).split(": ", 1)
+        raise ValueError(f"[{name}] {msg}" if key == "(top level)" else
+                         f"[{name}.{key}] {msg}") from None
+
+
+def _plain_number(x: Any, default: float) -> float:
+    ok = isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    return float(x) if ok else default
+
+
+def _apply_datasheets(data: dict[str, Any]) -> dict[str, Any]:
+    """The ``[plant]`` keys given by ``[cylinder]`` (m, A1, A2, V01, V02), ``[fluid]``
+    (beta_e) and ``[valve] rated_flow`` (kt), written into ``[plant]`` (a key given both ways
+    is refused) and into ``[true_plant]`` where it does not give the key itself; with
+    ``[cylinder]``, the end stops default to the stroke's ends."""
+    plant = data.get("plant", {})
+    if not isinstance(plant, dict):
+        return data
+    defaults = PlantParameters()
+    Ps = _plain_number(plant.get("Ps"), defaults.Ps)
+    Pr = _plain_number(plant.get("Pr"), defaults.Pr)
+    u_max = _plain_number(plant.get("u_max"), defaults.u_max)
+    derived: dict[str, tuple[float, str]] = {}
+    cyl = None
+    if data.get("cylinder") is not None:
+        cyl = _section(Cylinder, data["cylinder"], "cylinder")
+        derived.update({k: (v, "[cylinder]") for k, v in cyl.plant_keys().items()})
+    if data.get("fluid") is not None:
+        derived["beta_e"] = (_section(Fluid, data["fluid"], "fluid").beta_e(Ps, Pr), "[fluid]")
+    valve = data.get("valve")
+    if isinstance(valve, dict) and valve.get("rated_flow") is not None:
+        kt = _section(Valve, valve, "valve").flow_gain(u_max)
+        derived["kt"] = (kt, "[valve] rated_flow")
+    if not derived:
+        return data
+    for key, (_, source) in derived.items():
+        if key in plant:
+            raise ValueError(f"[plant.{key}] given here and by {source}; give the plant by its "
+                             f"data sheet or by [plant] {key}, not both")
+    values = {k: v for k, (v, _) in derived.items()}
+    out = {**data, "plant": {**plant, **values}}
+    if isinstance(data.get("true_plant"), dict):
+        out["true_plant"] = {**values, **data["true_plant"]}
+    if cyl is not None:
+        stops = data.get("end_stops")
+        if stops is None:
+            out["end_stops"] = {"lower": 0.0, "upper": cyl.stroke}
+        elif isinstance(stops, dict):
+            out["end_stops"] = {"lower": 0.0, "upper": cyl.stroke, **stops}
+    return out
 
 
 _ADAPTER = TypeAdapter(Scenario)

@@ -34,9 +34,11 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field, Strict, model_validator
 from pydantic.dataclasses import dataclass
+from pydantic_core import ArgsKwargs
 
 from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive
+from ._datasheet import omega_from_bandwidth, valve_flow_gain
 from ._plant import hydraulics_rhs
 
 __all__ = [
@@ -94,6 +96,22 @@ class Valve:
         beyond it ui = u + bias ∓ dead_band (continuous).
     bias : float
         Null bias added to u, V.
+    phase_90_frequency : float, optional
+        Catalogue value: the frequency of −90° phase of the valve's response, Hz; gives
+        ``omega`` = 2π·phase_90_frequency (second order; not with ``omega``).
+    bandwidth : float, optional
+        Catalogue value: the −3 dB amplitude frequency, Hz; gives ``omega`` (second order, with
+        ``zeta``, :func:`ehss.model._datasheet.omega_from_bandwidth`) or ``tau`` =
+        1/(2π·bandwidth) (first order); not with those keys.
+    rated_flow : float, optional
+        Catalogue value: the rated flow Q_N at the rated input and pressure drop, m³/s; gives
+        the nominal ``[plant] kt`` (:meth:`flow_gain`; not with ``[plant] kt``).
+    rated_drop_per_land : float
+        The pressure drop per metering land at which ``rated_flow`` is rated, Pa (servo valves
+        rated at 7 MPa valve drop: 3.5e6; proportional valves rated at 1 MPa: 0.5e6).
+    rated_input : float, optional
+        The input at which ``rated_flow`` is rated, V (default: ``[plant] u_max``; for a valve
+        rated in mA, the command in V that gives the rated current through the amplifier).
     """
 
     model: Literal["ideal", "first_order", "second_order"] = "second_order"
@@ -102,6 +120,63 @@ class Valve:
     tau: Positive = 0.002
     dead_band: NonNegative = 0.0
     bias: Finite = 0.0
+    phase_90_frequency: Positive | None = None
+    bandwidth: Positive | None = None
+    rated_flow: Positive | None = None
+    rated_drop_per_land: Positive = 3.5e6
+    rated_input: Positive | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _catalogue(cls, data: Any) -> Any:
+        """``omega`` or ``tau`` from ``phase_90_frequency`` or ``bandwidth`` (a key given with
+        the one it derives is refused unless equal, as :func:`dataclasses.replace` passes
+        both)."""
+        kw = data.kwargs or {} if isinstance(data, ArgsKwargs) else data
+        if not isinstance(kw, dict):
+            return data
+        f90, fbw = kw.get("phase_90_frequency"), kw.get("bandwidth")
+        if f90 is None and fbw is None:
+            return data
+        if f90 is not None and fbw is not None:
+            raise ValueError("[bandwidth] give valve.phase_90_frequency or valve.bandwidth, not "
+                             "both")
+        model = kw.get("model", "second_order")
+        given = "phase_90_frequency" if f90 is not None else "bandwidth"
+        if model == "ideal" or (model == "first_order" and f90 is not None):
+            raise ValueError(f"[{given}] applies to model = \"second_order\""
+                             + ("" if f90 is not None else " or \"first_order\"")
+                             + f" (model = {model!r}"
+                             + (": a first-order lag never reaches −90°)" if model != "ideal"
+                                else ": the ideal valve has no dynamics)"))
+        zeta = kw.get("zeta", 0.7)
+        given_freq: Any = f90 if f90 is not None else fbw
+        freq = float(given_freq) if _number(given_freq) else -1.0
+        if not (freq > 0 and _number(zeta) and zeta > 0):
+            return data  # the fields' own validation names the bad value
+        if model == "first_order":
+            key, value = "tau", 1.0 / (2.0 * math.pi * freq)
+        elif f90 is not None:
+            key, value = "omega", 2.0 * math.pi * freq
+        else:
+            key, value = "omega", omega_from_bandwidth(freq, zeta)
+        if key in kw and not (_number(kw[key]) and math.isclose(kw[key], value, rel_tol=1e-12)):
+            raise ValueError(f"[{key}] given with valve.{given} = {freq:g} Hz, which gives "
+                             f"{key} = {value:.6g}; give one of them")
+        kw = {**kw, key: value}
+        return ArgsKwargs(data.args, kw) if isinstance(data, ArgsKwargs) else kw
+
+    def flow_gain(self, u_max: float) -> float | None:
+        """kt (m³/(s·V·√Pa)) from the rated flow (None when not given): Q_N/(u_N·√Δp_N), u_N
+        = ``rated_input`` or ``u_max`` (V); :func:`ehss.model._datasheet.valve_flow_gain`."""
+        if self.rated_flow is None:
+            return None
+        u_n = self.rated_input if self.rated_input is not None else u_max
+        return valve_flow_gain(self.rated_flow, self.rated_drop_per_land, u_n)
+
+
+def _number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -182,6 +257,13 @@ class Sensors:
         Quantization step of P1 and P2, Pa; 0 = none.
     velocity_noise : float
         Standard deviation of the noise on the velocity, m/s (for controllers that read one).
+    position_margin : float, optional
+        How far beyond the stroke a measured y is still accepted, m (default: 5 % of the
+        stroke's length); beyond it the run stops with ``measurement_fault``
+        (:func:`ehss.sim._faults.measurement_limits`).
+    pressure_margin : float, optional
+        How far below Pr and above Ps·max(1, A1/A2) (chamber 2 intensified by a chamber 1 at
+        Ps) a measured P1, P2 is still accepted, Pa (default: 10 % of Ps − Pr).
     """
 
     seed: NonNegInt = 1
@@ -190,6 +272,8 @@ class Sensors:
     pressure_noise: NonNegative = 0.0
     pressure_resolution: NonNegative = 0.0
     velocity_noise: NonNegative = 0.0
+    position_margin: NonNegative | None = None
+    pressure_margin: NonNegative | None = None
 
     def noise(self, n: int, seed: int | np.random.SeedSequence | None = None
               ) -> npt.NDArray[np.float64]:

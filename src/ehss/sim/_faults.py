@@ -16,6 +16,7 @@ simulator that feeds the law measured (sensor) signals calls :func:`measurement_
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +24,9 @@ import numpy.typing as npt
 from .._jit import kernel
 from ..control._registry import STEP_OK
 from ..model._plant import PlantParameters
+
+if TYPE_CHECKING:
+    from ..files._scenario import Scenario
 
 __all__ = [
     "FAULT_INPUTS",
@@ -33,6 +37,7 @@ __all__ = [
     "guarded_step_source",
     "measurement_fault",
     "measurement_limits",
+    "scenario_measurement_limits",
 ]
 
 # fault codes
@@ -50,23 +55,29 @@ LIM_Y_LO, LIM_Y_HI, LIM_P_LO, LIM_P_HI = range(4)
 
 #: default margin beyond the stroke, as a fraction of the stroke's length
 POSITION_MARGIN_FRACTION = 0.05
-#: default margin beyond [Pr, Ps], as a fraction of Ps − Pr
+#: default margin beyond [Pr, Ps·max(1, A1/A2)], as a fraction of Ps − Pr
 PRESSURE_MARGIN_FRACTION = 0.10
 
 
 def measurement_limits(plant: PlantParameters, position_margin: float | None = None,
-                       pressure_margin: float | None = None) -> npt.NDArray[np.float64]:
+                       pressure_margin: float | None = None,
+                       stroke: tuple[float, float] | None = None) -> npt.NDArray[np.float64]:
     """The accepted ranges of y and of P1, P2 for :func:`measurement_fault`.
 
     Parameters
     ----------
     plant : PlantParameters
         Gives the stroke (the open interval where both chamber volumes are positive,
-        :meth:`PlantParameters.stroke_limits`) and the supply and return pressures Ps, Pr.
+        :meth:`PlantParameters.stroke_limits`, unless ``stroke`` is given), the supply and
+        return pressures Ps, Pr and the areas A1, A2.
     position_margin : float, optional
         How far beyond the stroke y may read, m (default: 5 % of the stroke's length).
     pressure_margin : float, optional
-        How far below Pr and above Ps a pressure may read, Pa (default: 10 % of Ps − Pr).
+        How far below Pr and above the highest chamber pressure Ps·max(1, A1/A2) a pressure may
+        read, Pa (default: 10 % of Ps − Pr).  Ps·A1/A2 is chamber 2 intensified: with
+        chamber 1 at Ps and no external force, A1·Ps = A2·P2.
+    stroke : (float, float), optional
+        The positions the piston can reach, m (a ``[cylinder]``'s 0 … stroke).
 
     Returns
     -------
@@ -74,14 +85,30 @@ def measurement_limits(plant: PlantParameters, position_margin: float | None = N
         ``[y_lo, y_hi, p_lo, p_hi]``: a sample is accepted when y_lo ≤ y ≤ y_hi and
         p_lo ≤ P1, P2 ≤ p_hi (m, Pa).
     """
-    lo, hi = plant.stroke_limits()
+    lo, hi = plant.stroke_limits() if stroke is None else stroke
     dy = POSITION_MARGIN_FRACTION * (hi - lo) if position_margin is None else position_margin
     dp = (PRESSURE_MARGIN_FRACTION * (plant.Ps - plant.Pr) if pressure_margin is None
           else pressure_margin)
     for name, val in (("position_margin", dy), ("pressure_margin", dp)):
         if not (math.isfinite(val) and val >= 0.0):
             raise ValueError(f"{name} = {val!r}: must be finite and ≥ 0")
-    return np.array([lo - dy, hi + dy, plant.Pr - dp, plant.Ps + dp], dtype=np.float64)
+    p_top = plant.Ps * max(1.0, plant.A1 / plant.A2)
+    return np.array([lo - dy, hi + dy, plant.Pr - dp, p_top + dp], dtype=np.float64)
+
+
+def scenario_measurement_limits(scenario: Scenario, position_margin: float | None = None,
+                                pressure_margin: float | None = None
+                                ) -> npt.NDArray[np.float64]:
+    """:func:`measurement_limits` of a scenario: its nominal ``[plant]``, the margins given
+    here, else ``[sensors] position_margin`` and ``pressure_margin``, else the defaults, and
+    the stroke of its ``[cylinder]`` (0 … stroke) when it has one."""
+    sen = scenario.sensors
+    if position_margin is None and sen is not None:
+        position_margin = sen.position_margin
+    if pressure_margin is None and sen is not None:
+        pressure_margin = sen.pressure_margin
+    stroke = (0.0, scenario.cylinder.stroke) if scenario.cylinder is not None else None
+    return measurement_limits(scenario.plant, position_margin, pressure_margin, stroke)
 
 
 @kernel

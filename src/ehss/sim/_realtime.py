@@ -24,7 +24,7 @@ from ._faults import (
     FAULT_STATE_NONFINITE,
     FAULT_U_NONFINITE,
     guard_array,
-    measurement_limits,
+    scenario_measurement_limits,
 )
 from ._loops import compiled
 
@@ -70,10 +70,12 @@ class RealTimeController:
         The valve input returned in the fault state and at a funnel exit, V (default 0 V, the
         valve centred); finite and within ±u_max of the scenario's plant.
     position_margin : float, optional
-        How far y may read beyond the stroke (the positions where both chamber volumes are
-        positive), m; default 5 % of the stroke's length.
+        How far y may read beyond the stroke (a ``[cylinder]``'s 0 … stroke, else the
+        positions where both chamber volumes are positive), m; default ``[sensors]
+        position_margin``, else 5 % of the stroke's length.
     pressure_margin : float, optional
-        How far P1 and P2 may read below Pr and above Ps, Pa; default 10 % of Ps − Pr.
+        How far P1 and P2 may read below Pr and above Ps·max(1, A1/A2) (chamber 2 intensified),
+        Pa; default ``[sensors] pressure_margin``, else 10 % of Ps − Pr.
 
     Attributes
     ----------
@@ -129,7 +131,7 @@ class RealTimeController:
         self.name = controller
         self.Ts = scenario.simulation.control_period
         self.safe_output = safe
-        limits = measurement_limits(scenario.plant, position_margin, pressure_margin)
+        limits = scenario_measurement_limits(scenario, position_margin, pressure_margin)
         spec = controller_spec(cfg)
         loops = compiled(spec.step)
         self._guarded_step, self._guarded_step_at = loops.guarded_step, loops.guarded_step_at
@@ -222,7 +224,7 @@ class RealTimeController:
         elif reason == "out of range":
             lo, hi = self.limits[2:]
             self.message = (f"{name} = {values[name]!r} Pa is out of range [{lo:.6g}, {hi:.6g}]"
-                            f" Pa ([Pr, Ps] ± pressure_margin) at t = {t:.6g} s")
+                            f" Pa ([Pr, Ps·max(1, A1/A2)] ± pressure_margin) at t = {t:.6g} s")
         else:
             self.message = (f"{name} = {values[name]!r} {_UNITS[name]} is not finite at "
                             f"t = {t:.6g} s")

@@ -22,7 +22,7 @@ from ..inputs._program import Program
 from ..model._plant import PlantParameters
 from ..model._rig import noise_draws, pack_rig
 from . import _kernel as kn
-from ._faults import FAULT_INPUTS, FAULT_REASONS, measurement_limits
+from ._faults import FAULT_INPUTS, FAULT_REASONS, scenario_measurement_limits
 from ._loops import compiled
 
 __all__ = ["SimulationInputs", "SimulationResult", "prepare", "simulate"]
@@ -428,7 +428,7 @@ def simulate(
     sections = scenario.rig_sections
     rig = (plain(pack_rig(scenario.valve, scenario.friction, scenario.end_stops,
                           scenario.sensors, scenario.computation,
-                          measurement_limits(scenario.plant)))
+                          scenario_measurement_limits(scenario)))
            if any(sec is not None for sec in sections.values()) else None)
     streams = (scenario.sensors.noise_streams(sensor_seed) if scenario.sensors is not None
                else None)
