@@ -147,7 +147,8 @@ def test_samples_override_and_replay(tmp_path, clean):
     p = subprocess.run([sys.executable, "-m", "ehss", "run", w["scenario_file"], "--out",
                         str(tmp_path / "replay"), "-c", w["controller"]],
                        capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
+    # exit status 3: the one controller's run stopped (a worst case may), outputs written
+    assert p.returncode == (0 if w["status"] == "ok" else 3), p.stderr
     import json
 
     m = json.loads((tmp_path / "replay" / "metrics.json").read_text())["controllers"]

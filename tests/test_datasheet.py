@@ -303,3 +303,129 @@ def test_fault_limits_in_the_loop():
     r = ehss.simulate(scenario_from_dict(d), "OL")
     assert r.ok, r.message
     assert r.data["P1"].min() < -0.7e6  # beyond the default margin: the setting acted
+
+
+# ------------------------------------------------------------------ 4. state-dependent loads
+
+SPRING = {"name": "spring", "simulation": {"duration": 0.1},
+          "initial": {"y": 0.12},
+          "reference": {"expr": "0.12"},
+          # a spring of 2e5 N/m relaxed at y = 0.1 m, a viscous load and a force of t
+          "disturbance": {"delta1": "-2e5*(y - 0.1) - 300*v + 100*sin(30*t)",
+                          "delta2": "-1e6*v"},
+          "controllers": {"OL": {"type": "open_loop", "u": "0.8*sin(40*t)"}}}
+
+
+def _loads(t, y, v):
+    """Δ1 (N) and Δ2 (N/s) of SPRING, written out."""
+    return -2e5 * (y - 0.1) - 300.0 * v + 100.0 * math.sin(30.0 * t), -1e6 * v
+
+
+def _independent_rhs(p, t, x, u, D1, D2):
+    """(1)–(9), (12) written out from docs/equations.md (not ehss's code)."""
+    y, v, P1, P2 = x
+    V1, V2 = p.V01 + p.A1 * y, p.V02 - p.A2 * y
+    if u >= 0:
+        R1, R2 = math.sqrt(max(p.Ps - P1, 0)), math.sqrt(max(P2 - p.Pr, 0))
+    else:
+        R1, R2 = math.sqrt(max(P1 - p.Pr, 0)), math.sqrt(max(p.Ps - P2, 0))
+    leak = p.Ct * (P1 - P2)
+    return np.array([v, (p.A1 * P1 - p.A2 * P2 - p.B * v + D1) / p.m,
+                     p.beta_e / V1 * (p.kt * R1 * u - p.A1 * v - leak) + D2 / (2 * p.A1),
+                     p.beta_e / V2 * (-p.kt * R2 * u + p.A2 * v + leak) - D2 / (2 * p.A2)])
+
+
+def test_spring_load_against_solve_ivp():
+    """The spring k·(y − y0), a viscous load and a Δ2 proportional to v, read from the state
+    at every RK4 stage: the run equals scipy's DOP853 (rtol 1e-12) of the same plant with the
+    same held input to 1e-7 of the motion; the loads taken from the state at the sample (a
+    precomputed stand-in) are more than 100× further off."""
+    from scipy.integrate import solve_ivp
+
+    sc = scenario_from_dict(SPRING)
+    assert sc.disturbance_state_gains is not None
+    r = ehss.simulate(sc, "OL")
+    assert r.ok, r.message
+    p = sc.plant
+    y0, _, P10, P20 = sc.initial_state()
+    # static balance with the spring's force at y = 0.12 m: A1 P1 − A2 P2 = k·0.02 m
+    assert p.A1 * P10 - p.A2 * P20 == pytest.approx(2e5 * 0.02, rel=1e-12)
+
+    def exact(t, x, u):
+        return _independent_rhs(p, t, x, u, *_loads(t, x[0], x[1]))
+
+    Ts = sc.simulation.control_period
+    x = np.array([y0, 0.0, P10, P20])
+    xs, frozen = [x], [x]
+    for k in range(sc.simulation.n_control):
+        t0, u = k * Ts, 0.8 * math.sin(40 * k * Ts)
+        sol = solve_ivp(exact, (t0, t0 + Ts), x, args=(u,), method="DOP853", rtol=1e-12,
+                        atol=[1e-15, 1e-13, 1e-4, 1e-4])
+        x = sol.y[:, -1]
+        xs.append(x)
+        z = frozen[-1]  # RK4 with the state part of the loads held at the sample's state
+
+        def held(t, w, z=z, u=u):
+            return _independent_rhs(p, t, w, u, *_loads(t, z[0], z[1]))
+        k1 = held(t0, z)
+        k2 = held(t0 + Ts / 2, z + Ts / 2 * k1)
+        k3 = held(t0 + Ts / 2, z + Ts / 2 * k2)
+        k4 = held(t0 + Ts, z + Ts * k3)
+        frozen.append(z + Ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    every = round(sc.simulation.output_period / Ts)
+    ref = np.array(xs).T[:, ::every]
+    span = np.ptp(ref[0])
+    err = np.max(np.abs(r.data["x1"] - ref[0]))
+    # measured when written: span 4.04e-4 m, error 1.43e-12 m; P2 off by 0.004 Pa of its
+    # 3.43e5 Pa swing; the loads held at the sample's state 2.07e-7 m off
+    assert span > 2e-4  # the piston moves tenths of a millimetre against the spring
+    assert err < 1e-7 * span
+    assert np.max(np.abs(r.data["P2"] - ref[3])) < 1e-6 * np.ptp(ref[3])
+    assert np.max(np.abs(np.array(frozen).T[0, ::every] - ref[0])) > 100 * err
+    # the logged Δ1 is the load at the sample's state
+    t, y, v = r.data["t"], r.data["x1"], r.data["x2"]
+    assert np.allclose(r.data["delta1"], -2e5 * (y - 0.1) - 300 * v + 100 * np.sin(30 * t),
+                       rtol=0, atol=1e-9)
+
+
+def test_state_load_on_the_rig_path():
+    """The rig's RK4 (an ideal [valve] section, no other effect) with the same spring gives
+    the paper path's run."""
+    a = ehss.simulate(scenario_from_dict(SPRING), "OL")
+    b = ehss.simulate(scenario_from_dict({**SPRING, "valve": {"model": "ideal"}}), "OL")
+    assert a.ok and b.ok
+    assert np.max(np.abs(a.data["x1"] - b.data["x1"])) < 1e-12
+    assert np.max(np.abs(a.data["delta1"] - b.data["delta1"])) < 1e-6
+
+
+@pytest.mark.parametrize(("expr", "key"), [("1e4*y**2", "delta1"), ("50*abs(v)", "delta1"),
+                                           ("100*step(y - 0.1)", "delta1"),
+                                           ("1e3*y*v", "delta1")])
+def test_nonlinear_state_load_is_refused(expr, key):
+    d = with_(SPRING, (("disturbance", key), expr))
+    with pytest.raises(ScenarioError, match=rf"{key}: {key} must be affine in the plant's "
+                                            r"state"):
+        scenario_from_dict(d)
+
+
+def test_time_only_disturbances_keep_two_rows():
+    from ehss.sim._simulate import prepare
+
+    sc = ehss.load_scenario("paper")
+    assert sc.disturbance_state_gains is None and prepare(sc).dist.shape[0] == 2
+    sc = scenario_from_dict(SPRING)
+    assert prepare(sc).dist.shape[0] == 6
+
+
+def test_state_load_chunked_run_equals_the_one_chunk_run(monkeypatch):
+    from ehss.sim import _simulate as sm
+
+    sc = scenario_from_dict(with_(SPRING, (("simulation", "duration"), 0.3),
+                                  (("friction",), {"coulomb": 50.0, "static": 60.0})))
+    whole = ehss.simulate(sc, "OL", inputs=ehss.prepare(sc))
+    monkeypatch.setattr(sm, "_CACHE_BYTES", 0)
+    monkeypatch.setattr(sm, "CHUNK_SAMPLES", 409)  # 8 chunks: the six-row grids sliced
+    chunked = ehss.simulate(sc, "OL")
+    assert whole.ok and chunked.metrics == whole.metrics
+    for c in whole.data:
+        assert chunked.data[c].tobytes() == whole.data[c].tobytes(), c

@@ -195,8 +195,9 @@ class ReferenceSpec:
 
 @dataclass(frozen=True, config=CONFIG)
 class DisturbanceSpec:
-    """Δ1 (N, force on the load) and Δ2 (N/s, matched): expressions of t, xd, xd_dot, xd_ddot,
-    or columns ``delta1``, ``delta2`` of a CSV file (``file``, with ``t``; linear
+    """Δ1 (N, force on the load) and Δ2 (N/s, matched): expressions of t, xd, xd_dot, xd_ddot
+    and, affinely, of the true plant's position ``y`` (m) and velocity ``v`` (m/s), or
+    columns ``delta1``, ``delta2`` of a CSV file (``file``, with ``t``; linear
     interpolation).  A Δ given neither way is 0.
 
     ``delta1_scale`` and ``delta2_scale`` multiply them (amplitude studies, campaigns).
@@ -339,10 +340,23 @@ class Scenario:
     @cached_property
     def disturbance_expressions(self) -> tuple[Expression, Expression]:
         """Δ1(t) (N) and Δ2(t) (N/s), with xd, xd_dot, xd_ddot substituted, or the linear
-        interpolation of the columns of ``disturbance.file``."""
+        interpolation of the columns of ``disturbance.file``.  For a Δ that reads the plant's
+        state (``y``, ``v``), its part c0(t) at y = v = 0; the rest is
+        :attr:`disturbance_state_gains`."""
+        return self._disturbance_parts[0], self._disturbance_parts[1]
+
+    @cached_property
+    def disturbance_state_gains(self) -> tuple[Expression, ...] | None:
+        """∂Δ1/∂y (N/m), ∂Δ1/∂v (N·s/m), ∂Δ2/∂y (N/(s·m)), ∂Δ2/∂v (N/m), expressions of t,
+        when a disturbance reads the plant's state; None when neither does.  A Δ may read the
+        state affinely only: Δ = c0(t) + cy(t)·y + cv(t)·v (docs/scenarios.md)."""
+        return self._disturbance_parts[2]
+
+    @cached_property
+    def _disturbance_parts(self) -> tuple[Expression, Expression, tuple[Expression, ...] | None]:
         ref = self.reference_expression
         names = {"xd": ref.expr, "xd_dot": ref.derivative_expr(1),
-                 "xd_ddot": ref.derivative_expr(2)}
+                 "xd_ddot": ref.derivative_expr(2), "y": STATE_Y, "v": STATE_V}
         cols = {}
         if self.disturbance.file is not None:
             try:
@@ -350,6 +364,7 @@ class Scenario:
             except TrajectoryError as exc:
                 raise _DisturbanceError("file", exc) from None
         out = []
+        gains: list[Expression] = []
         for key in ("delta1", "delta2"):
             text = getattr(self.disturbance, key)
             if key in cols:
@@ -359,12 +374,18 @@ class Scenario:
                 out.append(Expression(f"linear interpolation of {key} in "
                                       f"{self.disturbance.file}", sp.Function(key)(T),
                                       {key: cols[key]}))
+                gains += [Expression("0", sp.Integer(0)), Expression("0", sp.Integer(0))]
                 continue
             try:
-                out.append(parse_expression("0" if text is None else text, names, ref.signals))
+                e = parse_expression("0" if text is None else text, names, ref.signals)
+                c0, cy, cv = _affine_in_state(e.expr, key)
             except ExpressionError as exc:
                 raise _DisturbanceError(key, exc) from None
-        return out[0], out[1]
+            out.append(Expression(e.text, c0, e.signals))
+            gains += [Expression(f"d({key})/dy", cy, e.signals),
+                      Expression(f"d({key})/dv", cv, e.signals)]
+        state = any(g.expr != 0 for g in gains)
+        return out[0], out[1], tuple(gains) if state else None
 
     def input_files(self) -> dict[str, str]:
         """The files the scenario reads (absolute paths) and the sha256 of their contents."""
@@ -565,7 +586,11 @@ class Scenario:
 
     def initial_state(self) -> tuple[float, float, float, float]:
         """``(y, v, P1, P2)`` at t = 0 in SI units (static balance of the simulated plant)."""
-        d1 = float(self.disturbance_expressions[0](0.0)[0]) * self.disturbance.delta1_scale
+        d1 = float(self.disturbance_expressions[0](0.0)[0])
+        if self.disturbance_state_gains is not None:  # Δ1(0) at the initial y, v
+            gy, gv = (float(g(0.0)[0]) for g in self.disturbance_state_gains[:2])
+            d1 += gy * self.initial.y + gv * self.initial.v
+        d1 *= self.disturbance.delta1_scale
         P1s, P2s = self.simulated_plant.static_pressures(d1)
         P1 = self.initial.P1 if self.initial.P1 is not None else P1s
         P2 = self.initial.P2 if self.initial.P2 is not None else P2s
@@ -701,6 +726,28 @@ _DERIVATIVE_NAMES = ("x1d", "dx1d/dt", "d²x1d/dt²", "d³x1d/dt³")
 class _DisturbanceError(Exception):
     def __init__(self, key: str, error: Exception) -> None:
         self.key, self.error = key, error
+
+
+#: the plant's position y (m) and velocity v (m/s), names a disturbance may read
+STATE_Y = sp.Symbol("y", real=True)
+STATE_V = sp.Symbol("v", real=True)
+
+
+def _affine_in_state(expr: sp.Expr, key: str) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+    """``(c0, cy, cv)`` with ``expr`` = c0 + cy·y + cv·v, each a function of t only (exact:
+    cy = ∂expr/∂y and cv = ∂expr/∂v must not depend on y, v); ExpressionError otherwise."""
+    state = {STATE_Y, STATE_V}
+    if not expr.free_symbols & state:
+        return expr, sp.Integer(0), sp.Integer(0)
+    cy, cv = sp.diff(expr, STATE_Y), sp.diff(expr, STATE_V)
+    if (cy.free_symbols | cv.free_symbols) & state or cy.has(sp.DiracDelta) or \
+            cv.has(sp.DiracDelta):
+        raise ExpressionError(
+            f"{key} must be affine in the plant's state, c0(t) + cy(t)*y + cv(t)*v (a spring "
+            "k*(y - y0), a viscous load c*v), so that the plant's RK4 stages evaluate it "
+            "exactly; nonlinear in y or v it is not supported (docs/scenarios.md)")
+    c0 = expr.subs({STATE_Y: 0, STATE_V: 0})
+    return c0, cy, cv
 
 
 #: the lowest supply accepted, Pa: servo and proportional valves need a few bar to work (their

@@ -232,3 +232,45 @@ def rk4_step(
         P1 + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
         P2 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
     )
+
+
+@kernel
+def state_load(dist: npt.NDArray[Any], i: int, j: int, y: float, v: float, s: float) -> float:
+    """Δ1 (``i`` = 0, N) or Δ2 (``i`` = 1, N/s) at column ``j`` of a disturbance grid whose
+    Δ reads the plant's state: s·(c0 + cy·y + cv·v), rows 0, 1 the parts c0 of Δ1, Δ2, rows
+    2, 3 Δ1's cy, cv and rows 4, 5 Δ2's (``ehss.files._scenario.Scenario
+    .disturbance_state_gains``); ``s`` is the scale (``delta1_scale``, ``delta2_scale``)."""
+    return s * (dist[i, j] + dist[2 + 2 * i, j] * y + dist[3 + 2 * i, j] * v)
+
+
+@kernel
+def rk4_step_state(
+    y: float, v: float, P1: float, P2: float, u: float, h: float, dist: npt.NDArray[Any],
+    j: int, s1: float, s2: float, p: npt.NDArray[Any],
+) -> tuple[float, float, float, float]:
+    """:func:`rk4_step` with Δ1, Δ2 affine in the state (:func:`state_load`): each RK4 stage
+    evaluates them at its own time (columns ``j``, ``j + 1``, ``j + 2`` of ``dist``: the start,
+    middle and end of the step) and its own stage state (y, v), as the stages of an ODE
+    solver evaluate a state-dependent force."""
+    k1 = plant_rhs(y, v, P1, P2, u, state_load(dist, 0, j, y, v, s1),
+                   state_load(dist, 1, j, y, v, s2), p)
+    hh = 0.5 * h
+    y2, v2 = y + hh * k1[0], v + hh * k1[1]
+    k2 = plant_rhs(y2, v2, P1 + hh * k1[2], P2 + hh * k1[3], u,
+                   state_load(dist, 0, j + 1, y2, v2, s1), state_load(dist, 1, j + 1, y2, v2, s2),
+                   p)
+    y3, v3 = y + hh * k2[0], v + hh * k2[1]
+    k3 = plant_rhs(y3, v3, P1 + hh * k2[2], P2 + hh * k2[3], u,
+                   state_load(dist, 0, j + 1, y3, v3, s1), state_load(dist, 1, j + 1, y3, v3, s2),
+                   p)
+    y4, v4 = y + h * k3[0], v + h * k3[1]
+    k4 = plant_rhs(y4, v4, P1 + h * k3[2], P2 + h * k3[3], u,
+                   state_load(dist, 0, j + 2, y4, v4, s1), state_load(dist, 1, j + 2, y4, v4, s2),
+                   p)
+    w = h / 6.0
+    return (
+        y + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        v + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        P1 + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        P2 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+    )

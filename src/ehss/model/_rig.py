@@ -39,7 +39,7 @@ from pydantic_core import ArgsKwargs
 from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive
 from ._datasheet import omega_from_bandwidth, valve_flow_gain
-from ._plant import hydraulics_rhs
+from ._plant import hydraulics_rhs, state_load
 
 __all__ = [
     "P_CAVITATION",
@@ -473,6 +473,40 @@ def rig_rk4_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m, d2m, d1b, d2b, 
                  xv + hh * k2[4], xvd + hh * k2[5], z + hh * k2[6], ui, d1m, d2m, p, r)
     k4 = rig_rhs(y + h * k3[0], v + h * k3[1], P1 + h * k3[2], P2 + h * k3[3],
                  xv + h * k3[4], xvd + h * k3[5], z + h * k3[6], ui, d1b, d2b, p, r)
+    w = h / 6.0
+    return (
+        y + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        v + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        P1 + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        P2 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+        xv + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+        xvd + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+        z + w * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+    )
+
+
+@kernel
+def rig_rk4_step_state(y, v, P1, P2, xv, xvd, z, ui, h, dist, j, s1, s2, p, r):
+    """:func:`rig_rk4_step` with Δ1, Δ2 affine in the state
+    (:func:`ehss.model._plant.state_load`), evaluated at each stage's time and state."""
+    hh = 0.5 * h
+    k1 = rig_rhs(y, v, P1, P2, xv, xvd, z, ui, state_load(dist, 0, j, y, v, s1),
+                 state_load(dist, 1, j, y, v, s2), p, r)
+    y2, v2 = y + hh * k1[0], v + hh * k1[1]
+    k2 = rig_rhs(y2, v2, P1 + hh * k1[2], P2 + hh * k1[3],
+                 xv + hh * k1[4], xvd + hh * k1[5], z + hh * k1[6], ui,
+                 state_load(dist, 0, j + 1, y2, v2, s1), state_load(dist, 1, j + 1, y2, v2, s2),
+                 p, r)
+    y3, v3 = y + hh * k2[0], v + hh * k2[1]
+    k3 = rig_rhs(y3, v3, P1 + hh * k2[2], P2 + hh * k2[3],
+                 xv + hh * k2[4], xvd + hh * k2[5], z + hh * k2[6], ui,
+                 state_load(dist, 0, j + 1, y3, v3, s1), state_load(dist, 1, j + 1, y3, v3, s2),
+                 p, r)
+    y4, v4 = y + h * k3[0], v + h * k3[1]
+    k4 = rig_rhs(y4, v4, P1 + h * k3[2], P2 + h * k3[3],
+                 xv + h * k3[4], xvd + h * k3[5], z + h * k3[6], ui,
+                 state_load(dist, 0, j + 2, y4, v4, s1), state_load(dist, 1, j + 2, y4, v4, s2),
+                 p, r)
     w = h / 6.0
     return (
         y + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),

@@ -131,9 +131,11 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
         x1d and its first three derivatives at the samples i0, i0 + 1, …
     u_ol : ndarray, shape (≥ k1 − i0,)
         The controller's prescribed input at the samples i0, … (zeros for most controllers).
-    dist : ndarray, shape (2, ≥ 2·(min(k1, n_ctrl) − i0)·n_sub + 1)
+    dist : ndarray, shape (2 or 6, ≥ 2·(min(k1, n_ctrl) − i0)·n_sub + 1)
         Δ1 (N) and Δ2 (N/s) on the grid of half plant steps from t = i0·Ts on, multiplied by
-        ``scale1``, ``scale2``.
+        ``scale1``, ``scale2``; with 6 rows, Δ1 and Δ2 read the plant's state: rows 0, 1 are
+        their parts c0(t), rows 2-5 their gains on y and v
+        (:func:`ehss.model._plant.state_load`), evaluated at each RK4 stage's state.
     Ts, h : float
         Control period and plant step, s; ``Ts = n_sub·h``.
     n_ctrl, n_sub : int
@@ -218,6 +220,8 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
     n_cav = met[MT_NCAV]
     tv_u = met[MT_TVU]
     u_prev = st[0].u_prev
+    # Δ1, Δ2 that read the plant's state: rows 2-5 of dist hold their gains on y and v
+    state_dist = dist.shape[0] > 2
     for k in range(k0, min(k1, n_ctrl + 1)):
         if k & 1023 == 0:
             done[0] = k
@@ -324,8 +328,12 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
             log[6, c] = P2
             log[7, c] = pt[0].A1 * P1 - pt[0].A2 * P2
             log[8, c] = v
-            log[9, c] = scale1 * dist[0, jd]
-            log[10, c] = scale2 * dist[1, jd]
+            if state_dist:
+                log[9, c] = pl.state_load(dist, 0, jd, y, v, scale1)
+                log[10, c] = pl.state_load(dist, 1, jd, y, v, scale2)
+            else:
+                log[9, c] = scale1 * dist[0, jd]
+                log[10, c] = scale2 * dist[1, jd]
             log[11, c] = lo
             log[12, c] = hi
             if rig is not None:
@@ -343,15 +351,22 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
         for i in range(n_sub):
             j = jd + 2 * i
             if rig is not None and effects:
-                y, v, P1, P2, xv, xvd, zf = rg.rig_rk4_step(
-                    y, v, P1, P2, xv, xvd, zf, ui, h,
-                    scale1 * dist[0, j], scale2 * dist[1, j],
-                    scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
-                    scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt, r)
+                if state_dist:
+                    y, v, P1, P2, xv, xvd, zf = rg.rig_rk4_step_state(
+                        y, v, P1, P2, xv, xvd, zf, ui, h, dist, j, scale1, scale2, pt, r)
+                else:
+                    y, v, P1, P2, xv, xvd, zf = rg.rig_rk4_step(
+                        y, v, P1, P2, xv, xvd, zf, ui, h,
+                        scale1 * dist[0, j], scale2 * dist[1, j],
+                        scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
+                        scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt, r)
                 if P1 < p_cav or P2 < p_cav:  # cavitation bound (docs/rig.md)
                     n_cav += 1.0
                     P1 = max(P1, p_cav)
                     P2 = max(P2, p_cav)
+            elif state_dist:
+                y, v, P1, P2 = pl.rk4_step_state(y, v, P1, P2, ua, h, dist, j, scale1, scale2,
+                                                 pt)
             else:
                 y, v, P1, P2 = rk4_step(
                     y, v, P1, P2, ua, h,

@@ -131,7 +131,7 @@ def _evaluate(scenario: Scenario, k0: int, k1: int) -> tuple[FloatArray, FloatAr
     ref_prog, dist_prog = _programs(scenario)
     ref = np.empty((4, tk.size))
     ref_prog.evaluate_into(tk, ref)
-    dist = np.empty((2, th.size))
+    dist = np.empty((_dist_rows(scenario), th.size))
     dist_prog.evaluate_into(th, dist)
     for name, arr in (("reference.expr", ref), ("disturbance", dist)):
         if not np.all(np.isfinite(arr)):
@@ -139,9 +139,16 @@ def _evaluate(scenario: Scenario, k0: int, k1: int) -> tuple[FloatArray, FloatAr
     return ref, dist, tk
 
 
+def _dist_rows(scenario: Scenario) -> int:
+    """Rows of the disturbance grid: Δ1, Δ2; and their gains on y and v when they read the
+    plant's state (:func:`ehss.model._plant.state_load`)."""
+    return 2 if scenario.disturbance_state_gains is None else 6
+
+
 def _input_key(scenario: Scenario) -> tuple[Any, ...]:
     """What the grids of :func:`prepare` depend on: the trees, their signals, the grid."""
-    exprs = (scenario.reference_expression, *scenario.disturbance_expressions)
+    exprs = (scenario.reference_expression, *scenario.disturbance_expressions,
+             *(scenario.disturbance_state_gains or ()))
     signals = tuple(tuple(sorted(e.signals.items(), key=lambda kv: kv[0])) for e in exprs)
     s = scenario.simulation
     return (tuple(e.expr for e in exprs), signals, s.n_control, s.n_sub, s.control_period,
@@ -161,9 +168,9 @@ def _programs(scenario: Scenario) -> tuple[Program, Program]:
     if hit is not None:
         return hit
     ref_e = scenario.reference_expression
-    d1, d2 = scenario.disturbance_expressions
+    dist = (*scenario.disturbance_expressions, *(scenario.disturbance_state_gains or ()))
     progs = (Program([ref_e.derivative_expr(order) for order in range(4)], ref_e.signals),
-             Program([d1.expr, d2.expr], {**d1.signals, **d2.signals}))
+             Program([d.expr for d in dist], {k: v for d in dist for k, v in d.signals.items()}))
     with _CACHE_LOCK:
         _PROGRAMS[key] = progs
         while len(_PROGRAMS) > 16:
@@ -188,7 +195,7 @@ def _grid_bytes(scenario: Scenario) -> int:
     """The memory of :func:`prepare`'s grids for ``scenario``, bytes."""
     s = scenario.simulation
     n = s.n_control
-    return 8 * (4 * (n + 1) + 2 * (2 * n * s.n_sub + 1) + (n + 1))
+    return 8 * (4 * (n + 1) + _dist_rows(scenario) * (2 * n * s.n_sub + 1) + (n + 1))
 
 
 def _cache_get(scenario: Scenario) -> SimulationInputs | None:
@@ -213,7 +220,8 @@ def _empty_inputs(scenario: Scenario) -> SimulationInputs:
     """Uninitialised whole-run grids of ``scenario`` (a first run fills them chunk by chunk)."""
     sm = scenario.simulation
     n = sm.n_control
-    return SimulationInputs(ref=np.empty((4, n + 1)), dist=np.empty((2, 2 * n * sm.n_sub + 1)),
+    return SimulationInputs(ref=np.empty((4, n + 1)),
+                            dist=np.empty((_dist_rows(scenario), 2 * n * sm.n_sub + 1)),
                             t_samples=np.arange(n + 1, dtype=np.float64) * sm.control_period)
 
 
