@@ -50,7 +50,7 @@ BAD = [
     (("initial", "y"), 0.3, "controllers.C1: initial error"),
     (("reference", "expr"), "0.1*foo(t)", "reference.expr: unknown function 'foo'"),
     (("reference", "expr"), "0.1 + x", "reference.expr: unknown name 'x'"),
-    (("disturbance", "delta1"), "50*y", "disturbance.delta1: unknown name 'y'"),
+    (("disturbance", "delta1"), "50*z", "disturbance.delta1: unknown name 'z'"),
     (("disturbance", "delta2"), "__import__('os').system('touch /tmp/ehss_pwned2')",
      "disturbance.delta2: unknown function"),
     (("simulation", "plant_step"), 3e-5, "simulation.plant_step: plant_step 3e-05 s does not "
