@@ -235,6 +235,15 @@ def test_unusual_is_a_warning(change, expected):
     assert len(w) == 1 and expected in w[0], w
 
 
+def test_stroke_typed_in_mm_is_a_warning():
+    d = with_(AXIS63, (("cylinder", "stroke"), 300.0), (("cylinder", "bore"), 63.0),
+              (("cylinder", "rod"), 36.0), (("friction",), None), (("sensors",), None))
+    w = scenario_from_dict(d).plausibility_warnings()
+    assert w[0] == "cylinder.stroke: 300 m is longer than 10 m (the stroke is in m)"
+    assert w[1].startswith("plant.A1: A1 = 3117.25 m² is a piston of 63 m bore")
+    assert scenario_from_dict(AXIS63).plausibility_warnings() == []
+
+
 def test_paper_and_rig_have_no_warnings():
     for name in ehss.bundled_scenarios():
         assert ehss.load_scenario(name).plausibility_warnings() == [], name

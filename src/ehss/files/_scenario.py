@@ -442,6 +442,9 @@ class Scenario:
         out = []
         has_stroke = self.cylinder is not None or self.end_stops is not None
         a, b = self.stroke
+        if self.cylinder is not None and self.cylinder.stroke > MAX_OIL_LENGTH:
+            out.append(f"cylinder.stroke: {self.cylinder.stroke:g} m is longer than "
+                       f"{MAX_OIL_LENGTH:g} m (the stroke is in m)")
         for key, p in (("plant", self.plant), ("true_plant", self.true_plant)):
             if p is None:
                 continue
