@@ -34,10 +34,12 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field, Strict, model_validator
 from pydantic.dataclasses import dataclass
+from pydantic_core import ArgsKwargs
 
 from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive
-from ._plant import hydraulics_rhs
+from ._datasheet import omega_from_bandwidth, valve_flow_gain
+from ._plant import hydraulics_rhs, state_load
 
 __all__ = [
     "P_CAVITATION",
@@ -94,6 +96,22 @@ class Valve:
         beyond it ui = u + bias ∓ dead_band (continuous).
     bias : float
         Null bias added to u, V.
+    phase_90_frequency : float, optional
+        Catalogue value: the frequency of −90° phase of the valve's response, Hz; gives
+        ``omega`` = 2π·phase_90_frequency (second order; not with ``omega``).
+    bandwidth : float, optional
+        Catalogue value: the −3 dB amplitude frequency, Hz; gives ``omega`` (second order, with
+        ``zeta``, :func:`ehss.model._datasheet.omega_from_bandwidth`) or ``tau`` =
+        1/(2π·bandwidth) (first order); not with those keys.
+    rated_flow : float, optional
+        Catalogue value: the rated flow Q_N at the rated input and pressure drop, m³/s; gives
+        the nominal ``[plant] kt`` (:meth:`flow_gain`; not with ``[plant] kt``).
+    rated_drop_per_land : float
+        The pressure drop per metering land at which ``rated_flow`` is rated, Pa (servo valves
+        rated at 7 MPa valve drop: 3.5e6; proportional valves rated at 1 MPa: 0.5e6).
+    rated_input : float, optional
+        The input at which ``rated_flow`` is rated, V (default: ``[plant] u_max``; for a valve
+        rated in mA, the command in V that gives the rated current through the amplifier).
     """
 
     model: Literal["ideal", "first_order", "second_order"] = "second_order"
@@ -102,6 +120,63 @@ class Valve:
     tau: Positive = 0.002
     dead_band: NonNegative = 0.0
     bias: Finite = 0.0
+    phase_90_frequency: Positive | None = None
+    bandwidth: Positive | None = None
+    rated_flow: Positive | None = None
+    rated_drop_per_land: Positive = 3.5e6
+    rated_input: Positive | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _catalogue(cls, data: Any) -> Any:
+        """``omega`` or ``tau`` from ``phase_90_frequency`` or ``bandwidth`` (a key given with
+        the one it derives is refused unless equal, as :func:`dataclasses.replace` passes
+        both)."""
+        kw = data.kwargs or {} if isinstance(data, ArgsKwargs) else data
+        if not isinstance(kw, dict):
+            return data
+        f90, fbw = kw.get("phase_90_frequency"), kw.get("bandwidth")
+        if f90 is None and fbw is None:
+            return data
+        if f90 is not None and fbw is not None:
+            raise ValueError("[bandwidth] give valve.phase_90_frequency or valve.bandwidth, not "
+                             "both")
+        model = kw.get("model", "second_order")
+        given = "phase_90_frequency" if f90 is not None else "bandwidth"
+        if model == "ideal" or (model == "first_order" and f90 is not None):
+            raise ValueError(f"[{given}] applies to model = \"second_order\""
+                             + ("" if f90 is not None else " or \"first_order\"")
+                             + f" (model = {model!r}"
+                             + (": a first-order lag never reaches −90°)" if model != "ideal"
+                                else ": the ideal valve has no dynamics)"))
+        zeta = kw.get("zeta", 0.7)
+        given_freq: Any = f90 if f90 is not None else fbw
+        freq = float(given_freq) if _number(given_freq) else -1.0
+        if not (freq > 0 and _number(zeta) and zeta > 0):
+            return data  # the fields' own validation names the bad value
+        if model == "first_order":
+            key, value = "tau", 1.0 / (2.0 * math.pi * freq)
+        elif f90 is not None:
+            key, value = "omega", 2.0 * math.pi * freq
+        else:
+            key, value = "omega", omega_from_bandwidth(freq, zeta)
+        if key in kw and not (_number(kw[key]) and math.isclose(kw[key], value, rel_tol=1e-12)):
+            raise ValueError(f"[{key}] given with valve.{given} = {freq:g} Hz, which gives "
+                             f"{key} = {value:.6g}; give one of them")
+        kw = {**kw, key: value}
+        return ArgsKwargs(data.args, kw) if isinstance(data, ArgsKwargs) else kw
+
+    def flow_gain(self, u_max: float) -> float | None:
+        """kt (m³/(s·V·√Pa)) from the rated flow (None when not given): Q_N/(u_N·√Δp_N), u_N
+        = ``rated_input`` or ``u_max`` (V); :func:`ehss.model._datasheet.valve_flow_gain`."""
+        if self.rated_flow is None:
+            return None
+        u_n = self.rated_input if self.rated_input is not None else u_max
+        return valve_flow_gain(self.rated_flow, self.rated_drop_per_land, u_n)
+
+
+def _number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -182,6 +257,13 @@ class Sensors:
         Quantization step of P1 and P2, Pa; 0 = none.
     velocity_noise : float
         Standard deviation of the noise on the velocity, m/s (for controllers that read one).
+    position_margin : float, optional
+        How far beyond the stroke a measured y is still accepted, m (default: 5 % of the
+        stroke's length); beyond it the run stops with ``measurement_fault``
+        (:func:`ehss.sim._faults.measurement_limits`).
+    pressure_margin : float, optional
+        How far below Pr and above Ps·max(1, A1/A2) (chamber 2 intensified by a chamber 1 at
+        Ps) a measured P1, P2 is still accepted, Pa (default: 10 % of Ps − Pr).
     """
 
     seed: NonNegInt = 1
@@ -190,6 +272,8 @@ class Sensors:
     pressure_noise: NonNegative = 0.0
     pressure_resolution: NonNegative = 0.0
     velocity_noise: NonNegative = 0.0
+    position_margin: NonNegative | None = None
+    pressure_margin: NonNegative | None = None
 
     def noise(self, n: int, seed: int | np.random.SeedSequence | None = None
               ) -> npt.NDArray[np.float64]:
@@ -389,6 +473,40 @@ def rig_rk4_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m, d2m, d1b, d2b, 
                  xv + hh * k2[4], xvd + hh * k2[5], z + hh * k2[6], ui, d1m, d2m, p, r)
     k4 = rig_rhs(y + h * k3[0], v + h * k3[1], P1 + h * k3[2], P2 + h * k3[3],
                  xv + h * k3[4], xvd + h * k3[5], z + h * k3[6], ui, d1b, d2b, p, r)
+    w = h / 6.0
+    return (
+        y + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        v + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        P1 + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        P2 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+        xv + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+        xvd + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+        z + w * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+    )
+
+
+@kernel
+def rig_rk4_step_state(y, v, P1, P2, xv, xvd, z, ui, h, dist, j, s1, s2, p, r):
+    """:func:`rig_rk4_step` with Δ1, Δ2 affine in the state
+    (:func:`ehss.model._plant.state_load`), evaluated at each stage's time and state."""
+    hh = 0.5 * h
+    k1 = rig_rhs(y, v, P1, P2, xv, xvd, z, ui, state_load(dist, 0, j, y, v, s1),
+                 state_load(dist, 1, j, y, v, s2), p, r)
+    y2, v2 = y + hh * k1[0], v + hh * k1[1]
+    k2 = rig_rhs(y2, v2, P1 + hh * k1[2], P2 + hh * k1[3],
+                 xv + hh * k1[4], xvd + hh * k1[5], z + hh * k1[6], ui,
+                 state_load(dist, 0, j + 1, y2, v2, s1), state_load(dist, 1, j + 1, y2, v2, s2),
+                 p, r)
+    y3, v3 = y + hh * k2[0], v + hh * k2[1]
+    k3 = rig_rhs(y3, v3, P1 + hh * k2[2], P2 + hh * k2[3],
+                 xv + hh * k2[4], xvd + hh * k2[5], z + hh * k2[6], ui,
+                 state_load(dist, 0, j + 1, y3, v3, s1), state_load(dist, 1, j + 1, y3, v3, s2),
+                 p, r)
+    y4, v4 = y + h * k3[0], v + h * k3[1]
+    k4 = rig_rhs(y4, v4, P1 + h * k3[2], P2 + h * k3[3],
+                 xv + h * k3[4], xvd + h * k3[5], z + h * k3[6], ui,
+                 state_load(dist, 0, j + 2, y4, v4, s1), state_load(dist, 1, j + 2, y4, v4, s2),
+                 p, r)
     w = h / 6.0
     return (
         y + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
