@@ -1,0 +1,575 @@
+"""``ehss export``: a scenario's controller (and its true plant) as C99 sources and FMUs.
+
+The C comes from the kernels the simulator compiles, translated by
+:mod:`ehss.apps._ctranslate`: the controller's registered step behind the very fault guard of
+:class:`ehss.RealTimeController` (``ehss.sim._faults.guarded_step_source``, translated with the
+step bound as ``controller_step``), and, with ``--plant``, the true plant's RK4 (the paper's
+``_plant.rk4_step`` or the rig's ``_rig.rig_rk4_step``) and the rig's valve input and
+sensors.  What is written here by hand is only the calling shell: the structs of the scenario's
+values, ``init``/``reset``/``step`` and the latch of a fault; the reference x1d(t) and its
+three derivatives (and the disturbances Δ1, Δ2 of the plant) are printed from the scenario's
+exact sympy expressions by sympy's C printer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import sympy as sp
+from sympy.printing.c import C99CodePrinter
+
+from ..control._registry import controller_spec
+from ..files._scenario import Scenario
+from ..inputs._expressions import T as T_SYMBOL
+from ..model._plant import PLANT_DTYPE
+from ..sim._faults import (
+    FAULT_INPUTS,
+    FAULT_REASONS,
+    guarded_step_source,
+    measurement_limits,
+)
+from ..sim._realtime import reads_measured_velocity
+from ._ctranslate import Arr, F, Rec, Untranslatable, c_float, c_name, translate
+
+__all__ = ["CFLAGS", "ExportError", "c_compiler", "controller_sources"]
+
+#: the flags the generated C is compiled with (and must compile warning-free with)
+CFLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-ffp-contract=off")
+
+
+class ExportError(ValueError):
+    """A scenario, controller or option that cannot be exported (one line)."""
+
+
+def c_prefix(name: str) -> str:
+    """The prefix of a controller's C names: ``ehss_`` + its name, lower case (``ehss_c1``)."""
+    s = re.sub(r"[^0-9a-zA-Z_]", "_", name).lower()
+    return f"ehss_{s}"
+
+
+def c_compiler() -> str | None:
+    """The C compiler: ``$CC`` if set (empty: none), else ``cc``/``gcc``/``clang`` on PATH."""
+    env = os.environ.get("CC")
+    if env is not None:
+        return shutil.which(env) if env.strip() else None
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+# ---- structs ------------------------------------------------------------------------------
+
+
+def c_struct(name: str, dtype: np.dtype[Any], doc: str,
+             comments: Mapping[str, str] | None = None) -> str:
+    """A C typedef of the record ``dtype`` (float64 → double, int64 → int64_t)."""
+    lines = [f"/* {doc} */", "typedef struct {"]
+    for fname in dtype.names or ():
+        ft = dtype.fields[fname][0]  # type: ignore[index]
+        base = "double" if ft.base == np.float64 else "int64_t"
+        dim = f"[{ft.shape[0]}]" if ft.shape else ""
+        note = (comments or {}).get(fname)
+        lines.append(f"    {base} {c_name(fname)}{dim};" + (f"  /* {note} */" if note else ""))
+    lines.append(f"}} {name};")
+    return "\n".join(lines)
+
+
+def c_values(rec: npt.NDArray[Any]) -> list[tuple[str, str]]:
+    """``(C field, C literal)`` of every field of the one-element record ``rec``."""
+    out = []
+    r = np.asarray(rec).view(np.ndarray)[0]
+    for fname in rec.dtype.names or ():
+        ft = rec.dtype[fname]
+        v = r[fname]
+        if ft.shape:
+            for i, x in enumerate(np.asarray(v).ravel()):
+                out.append((f"{c_name(fname)}[{i}]", c_float(float(x))))
+        elif ft.kind in "iu":
+            out.append((c_name(fname), f"INT64_C({int(v)})" if int(v) >= 0
+                        else f"(-INT64_C({-int(v)}))"))
+        else:
+            out.append((c_name(fname), c_float(float(v))))
+    return out
+
+
+# ---- expressions --------------------------------------------------------------------------
+
+
+class _Printer(C99CodePrinter):  # type: ignore[misc]
+    """sympy's C99 printer with every float printed as the double it is (round trip)."""
+
+    def _print_Float(self, expr: sp.Float) -> str:
+        return c_float(float(expr))
+
+
+def expression_c(expr: sp.Expr, what: str) -> str:
+    """The C99 expression of ``expr`` in the double ``t`` (s)."""
+    if expr.has(sp.core.function.AppliedUndef):
+        raise ExportError(f"the {what} is a sampled signal (a file), which cannot be "
+                          "generated into C: export with --reference input")
+    expr = expr.subs(T_SYMBOL, sp.Symbol("t"))
+    try:
+        return str(_Printer({"strict": True}).doprint(expr))
+    except Exception as exc:  # noqa: BLE001 - sympy raises several kinds
+        raise ExportError(f"the {what} {expr} has no C form: {exc}") from None
+
+
+# ---- the controller ----------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerExport:
+    """The generated C of one controller: file names to text, and what a caller needs."""
+
+    prefix: str
+    files: dict[str, str]
+    n_state: int
+    signals: tuple[str, ...]
+    reference_inside: bool
+    need_v: bool
+    gains: npt.NDArray[Any]
+
+
+def controller_sources(scenario: Scenario, name: str, *, reference: str = "inside",
+                       safe_output: float = 0.0) -> ControllerExport:
+    """The C99 header, source and README of controller ``name`` of ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the controller's configuration, the nominal model, Ts, the reference and the
+        fault limits (:func:`ehss.sim._faults.measurement_limits`, RealTimeController's).
+    name : str
+        The controller's name in the scenario (``"C1"``).
+    reference : {"inside", "input"}
+        ``inside``: x1d(t) and its three derivatives generated into the C; ``input``: the
+        caller passes them to every step.
+    safe_output : float
+        The valve input in V returned in the fault state and at a funnel exit.
+
+    Raises
+    ------
+    ExportError
+        An unknown controller, or a step (or reference) that cannot be translated: one line.
+    """
+    if name not in scenario.controllers:
+        have = ", ".join(scenario.controllers) or "none"
+        raise ExportError(f"--controller {name}: not in scenario {scenario.name!r} "
+                          f"(it has: {have})")
+    if reference not in ("inside", "input"):
+        raise ExportError(f"--reference {reference}: one of inside, input")
+    cfg = scenario.controllers[name]
+    spec = controller_spec(cfg)
+    prefix = c_prefix(name)
+    cp = cfg.pack()
+    n = spec.n_state
+    n_diag = max(len(spec.signals), 1)
+    gains_t, model_t = f"{prefix}_gains_t", f"{prefix}_model_t"
+    if cp.dtype.names:
+        cpt: Any = Rec(gains_t, cp.dtype, True)
+        gains_decl = c_struct(gains_t, cp.dtype, f"the packed parameters of {spec.type!r} "
+                                                 f"({type(cfg).__name__}.pack()), SI units")
+        gains_field = f"    {gains_t} gains;"
+    else:
+        cpt = Arr((int(cp.shape[0]),), True)
+        gains_decl = ""
+        gains_field = f"    double gains[{int(cp.shape[0])}];"
+    args = (cpt, Arr((n,)), Arr((n + 5,)), Rec(model_t, PLANT_DTYPE, True)) + (F,) * 11 + (
+        Arr((n_diag,)),)
+    try:
+        tr, root = translate(guarded_step_source, args, prefix, {},
+                             {"controller_step": spec.step})
+    except Untranslatable as exc:
+        raise ExportError(f"controller {name} (type {spec.type!r}) cannot be exported: "
+                          f"{exc}") from None
+    need_v = reads_measured_velocity(cfg)
+    limits = measurement_limits(scenario.plant)
+    inside = reference == "inside"
+    ref_c = ""
+    if inside:
+        ex = scenario.reference_expression
+        parts = [expression_c(ex.derivative_expr(k), "reference") for k in range(4)]
+        ref_c = "\n".join(f"    ref[{k}] = {c};" for k, c in enumerate(parts))
+    prescribed = getattr(cfg, "prescribed_input", None)
+    if prescribed is not None:
+        uex = getattr(cfg, "expression", None)
+        if uex is None:
+            raise ExportError(f"controller {name}: its prescribed input has no expression")
+        u_ol_c = expression_c(uex.expr, "prescribed input")
+    else:
+        u_ol_c = "0.0"
+    P = prefix.upper()
+    ref_args = "" if inside else ", double xd, double xd1, double xd2, double xd3"
+    hdr = _HEADER.format(
+        P=P, p=prefix, name=name, scenario=scenario.name, type=spec.type,
+        n_state=n, n_diag=n_diag, n_signals=len(spec.signals), gains_decl=gains_decl,
+        model_decl=c_struct(model_t, PLANT_DTYPE, "the nominal plant model the law knows "
+                                                  "([plant], PlantParameters, SI units)"),
+        gains_field=gains_field, ref_args=ref_args, inside=int(inside),
+        signals=", ".join(spec.signals) or "none",
+        ref_proto=(f"\n/* x1d(t) and its first three derivatives (m, m/s, m/s^2, m/s^3), from "
+                   f"the scenario's\n   expression {scenario.reference_expression.text!r}. */\n"
+                   f"void {prefix}_reference(double t, double ref[4]);\n") if inside else "",
+    )
+    if cp.dtype.names:
+        gains_init = "\n".join(f"    p->gains.{f} = {v};" for f, v in c_values(cp))
+    else:
+        gains_init = "\n".join(f"    p->gains[{i}] = {c_float(float(x))};"
+                               for i, x in enumerate(np.asarray(cp).ravel()))
+    model_init = "\n".join(f"    p->model.{f} = {v};" for f, v in c_values(scenario.plant.pack()))
+    faults = ", ".join(f'"{i} {r}"'.replace('" ', '"') if i else '"none"'
+                       for i, r in zip(FAULT_INPUTS, FAULT_REASONS, strict=True))
+    call_ref = "ref[0], ref[1], ref[2], ref[3]" if inside else "xd, xd1, xd2, xd3"
+    src = _SOURCE.format(
+        P=P, p=prefix, name=name, scenario=scenario.name, type=spec.type,
+        translated=tr.source(), root=root.name, gains_init=gains_init, model_init=model_init,
+        Ts=c_float(scenario.simulation.control_period), safe=c_float(float(safe_output)),
+        limits=", ".join(c_float(float(x)) for x in limits), need_v=int(need_v),
+        faults=faults, n_faults=len(FAULT_INPUTS), ref_decl="    double ref[4];\n" if inside
+        else "", ref_call=f"    {prefix}_reference(t, ref);\n" if inside else "",
+        call_ref=call_ref, u_ol=u_ol_c,
+        ref_def=(f"void {prefix}_reference(double t, double ref[4])\n{{\n{ref_c}\n}}\n\n"
+                 if inside else ""),
+        gains_arg="&p->gains" if cp.dtype.names else "p->gains",
+        ref_sig=ref_args, root_ret=tr.ctype(root.ret),
+    )
+    readme = _README.format(p=prefix, P=P, name=name, scenario=scenario.name, type=spec.type,
+                            ref_args=ref_args.replace("double ", ""),
+                            ref_note=("x1d(t) and its derivatives are generated inside "
+                                      f"(`{prefix}_reference`)") if inside else
+                            "the caller passes x1d and its first three derivatives",
+                            need_v="reads" if need_v else "does not read",
+                            flags=" ".join(CFLAGS))
+    files = {f"{prefix}.h": hdr, f"{prefix}.c": src, "README.md": readme}
+    return ControllerExport(prefix, files, n, spec.signals, inside, need_v, cp)
+
+
+_HEADER = """\
+/* {p}.h: controller {name} (type "{type}") of the ehss scenario "{scenario}", generated by
+   `ehss export` from the step the simulator compiles (do not edit: regenerate).
+   C99; caller-owned memory only; no allocation, no globals, no I/O. */
+#ifndef {P}_H
+#define {P}_H
+
+#include <stdint.h>
+
+#define {P}_N_STATE {n_state}
+#define {P}_N_DIAG {n_diag}        /* logged signals: {signals} */
+#define {P}_N_SIGNALS {n_signals}
+#define {P}_REFERENCE_INSIDE {inside}
+
+/* what a step returns (and the state's status) */
+#define {P}_OK 0       /* u is the law's command */
+#define {P}_FUNNEL 1   /* e1 is on the prescribed funnel's edge: u = safe_output */
+#define {P}_FAULT 2    /* a bad measurement or reference, or a non-finite law: u = safe_output,
+                          latched until {p}_reset() */
+
+{gains_decl}
+
+{model_decl}
+
+/* everything a step reads: fill with {p}_default_params() (the scenario's values), change
+   what you tune */
+typedef struct {{
+{gains_field}
+    {p}_model_t model;
+    double Ts;           /* control period, s */
+    double safe_output;  /* the input in the fault state and at a funnel exit, V */
+    double limits[4];    /* accepted y_lo, y_hi (m), p_lo, p_hi (Pa) of the measurements */
+    int32_t need_v;      /* 1: the law reads the measured velocity v (checked finite) */
+}} {p}_params_t;
+
+/* the controller's state: observers, integrals, filters, the fault latch */
+typedef struct {{
+    double cs[{P}_N_STATE];       /* the law's state (zeros at t = 0) */
+    double guard[{P}_N_STATE + 5];  /* the state before the step | limits | need_v */
+    double diag[{P}_N_DIAG];      /* the law's logged signals of the last step */
+    int32_t status;               /* {P}_OK, {P}_FUNNEL (sticky) or {P}_FAULT (latched) */
+    int32_t fault;                /* the fault code ({p}_fault_name), 0: none */
+}} {p}_state_t;
+
+void {p}_default_params({p}_params_t *p);
+void {p}_init({p}_state_t *s, const {p}_params_t *p);
+void {p}_reset({p}_state_t *s, const {p}_params_t *p);
+/* One sample at t = k*Ts (s): measurements y (m), v (m/s; ignored unless need_v), P1, P2 (Pa);
+   writes the valve input u (V) and returns {P}_OK, {P}_FUNNEL or {P}_FAULT. */
+int {p}_step({p}_state_t *s, const {p}_params_t *p, double t, double y, double v,
+             double P1, double P2{ref_args}, double *u);
+/* "y out of range", … for a fault code */
+const char *{p}_fault_name(int32_t code);
+{ref_proto}
+#endif
+"""
+
+_SOURCE = """\
+/* {p}.c: controller {name} (type "{type}") of the ehss scenario "{scenario}", generated by
+   `ehss export`.  The functions below {root} are translated from ehss's kernels (file and
+   line in each comment); the rest is the calling shell.  Compile with
+   -std=c99 -ffp-contract=off (no FMA contraction: the arithmetic of the simulator). */
+#include <math.h>
+#include <stdint.h>
+#include <stddef.h>
+
+#include "{p}.h"
+
+{translated}
+void {p}_default_params({p}_params_t *p)
+{{
+{gains_init}
+{model_init}
+    p->Ts = {Ts};
+    p->safe_output = {safe};
+    {{
+        const double lim[4] = {{{limits}}};
+        int i;
+        for (i = 0; i < 4; i++) {{
+            p->limits[i] = lim[i];
+        }}
+    }}
+    p->need_v = {need_v};
+}}
+
+void {p}_init({p}_state_t *s, const {p}_params_t *p)
+{{
+    int i;
+    for (i = 0; i < {P}_N_STATE; i++) {{
+        s->cs[i] = 0.0;
+        s->guard[i] = 0.0;
+    }}
+    for (i = 0; i < 4; i++) {{
+        s->guard[{P}_N_STATE + i] = p->limits[i];
+    }}
+    s->guard[{P}_N_STATE + 4] = p->need_v ? 1.0 : 0.0;
+    for (i = 0; i < {P}_N_DIAG; i++) {{
+        s->diag[i] = 0.0;
+    }}
+    s->status = {P}_OK;
+    s->fault = 0;
+}}
+
+void {p}_reset({p}_state_t *s, const {p}_params_t *p)
+{{
+    {p}_init(s, p);
+}}
+
+{ref_def}int {p}_step({p}_state_t *s, const {p}_params_t *p, double t, double y, double v,
+             double P1, double P2{ref_sig}, double *u)
+{{
+{ref_decl}    double u_ol = 0.0;
+    {root_ret} r;
+    if (s->status == {P}_FAULT) {{
+        *u = p->safe_output;
+        return {P}_FAULT;
+    }}
+{ref_call}    u_ol = {u_ol};
+    r = {root}({gains_arg}, s->cs, s->guard, &p->model, t, y, v, P1, P2, {call_ref},
+               u_ol, p->Ts, s->diag);
+    if (r.v2 != 0) {{
+        s->status = {P}_FAULT;
+        s->fault = (int32_t)r.v2;
+        *u = p->safe_output;
+        return {P}_FAULT;
+    }}
+    if (r.v1 != 0) {{
+        s->status = {P}_FUNNEL;
+        *u = p->safe_output;
+        return {P}_FUNNEL;
+    }}
+    *u = r.v0;
+    return {P}_OK;
+}}
+
+const char *{p}_fault_name(int32_t code)
+{{
+    static const char *const names[{n_faults}] = {{{faults}}};
+    return (code >= 0 && code < {n_faults}) ? names[code] : "unknown";
+}}
+"""
+
+_README = """\
+# Controller {name} of scenario `{scenario}` in C99
+
+Generated by `ehss export` from the step function ehss's simulator compiles (type
+`{type}`): the law and the fault guard of `RealTimeController` are translated from their
+Python source, the parameters are the scenario's.  `{p}.h` / `{p}.c`: C99, `<math.h>` and
+`<stdint.h>` only, no allocation, no global state, no I/O, double precision.
+
+Compile (the flags it is tested with; `-ffp-contract=off` keeps the simulator's arithmetic):
+
+    cc {flags} -c {p}.c
+
+## Calling sequence
+
+```c
+#include "{p}.h"
+
+{p}_params_t p;
+{p}_state_t s;
+{p}_default_params(&p);          /* the scenario's gains, model, Ts, limits */
+/* p.gains.k1 = ...;  tune here, before init */
+{p}_init(&s, &p);
+
+for (k = 0; ; k++) {{               /* every Ts = p.Ts seconds */
+    double t = k * p.Ts, u;
+    /* read y [m], v [m/s], P1, P2 [Pa] from the rig */
+    int st = {p}_step(&s, &p, t, y, v, P1, P2{ref_args}, &u);
+    /* write u [V] to the valve; st: {P}_OK, {P}_FUNNEL or {P}_FAULT */
+}}
+```
+
+- {ref_note}.
+- The law {need_v} the measured velocity `v`.
+- A non-finite or out-of-range measurement (`p.limits`), a non-finite reference, or a
+  non-finite command or state from the law puts the controller in the fault state: `u` is
+  `p.safe_output`, the law's state is that of the last good sample, and every later call
+  returns `{P}_FAULT` until `{p}_reset()`; `s.fault` and `{p}_fault_name()` say which input.
+- At the prescribed funnel's edge the step returns `{P}_FUNNEL` with `u = p.safe_output`.
+"""
+
+
+# ---- compiling and running the generated C (the proofs of equality) ----------------------
+
+
+def compile_shared(sources: Mapping[str, str], directory: Path, cc: str | None = None,
+                   flags: Sequence[str] = CFLAGS) -> Path:
+    """Compile the C files ``sources`` (name → text; headers are written, not compiled) into a
+    shared library in ``directory`` with ``flags`` (warnings are errors) and ``-fPIC``.
+
+    Raises
+    ------
+    ExportError
+        No compiler, or one that refuses the code (its first error line).
+    """
+    cc = cc or c_compiler()
+    if cc is None:
+        raise ExportError("no C compiler found (set CC or install gcc/clang); "
+                          "--sources-only writes the sources without compiling them")
+    directory.mkdir(parents=True, exist_ok=True)
+    for fname, text in sources.items():
+        (directory / fname).write_text(text)
+    cfiles = [str(directory / f) for f in sources if f.endswith(".c")]
+    digest = hashlib.sha256("".join(sources[f] for f in sorted(sources)).encode()).hexdigest()
+    lib = directory / f"lib{digest[:12]}.so"
+    cmd = [cc, *flags, "-fPIC", "-shared", "-o", str(lib), *cfiles, "-lm"]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        first = next((ln for ln in res.stderr.splitlines() if "error" in ln),
+                     res.stderr.strip().splitlines()[0] if res.stderr.strip() else "")
+        raise ExportError(f"{Path(cc).name} refused the generated C: {first}")
+    return lib
+
+
+def controller_driver(ex: ControllerExport, overrides: Mapping[str, float] | None = None
+                      ) -> str:
+    """A C driver of the exported controller for tests and ``check.json``:
+    ``<prefix>_run(n, meas, ref, u, status)`` steps it over ``n`` samples of measurements
+    ``meas`` (n × 4: y, v, P1, P2) and, with ``--reference input``, references ``ref``
+    (n × 4), writing u and the step's status; ``overrides`` sets gains after the defaults."""
+    p = ex.prefix
+    sets = "\n".join(f"    p.gains.{c_name(k)} = {c_float(float(v))};"
+                     for k, v in (overrides or {}).items())
+    ref = "" if ex.reference_inside else \
+        ", ref[4 * k], ref[4 * k + 1], ref[4 * k + 2], ref[4 * k + 3]"
+    return f"""#include <stdint.h>
+#include "{p}.h"
+
+int64_t {p}_run(int64_t n, const double *meas, const double *ref, double *u, int32_t *status);
+
+int64_t {p}_run(int64_t n, const double *meas, const double *ref, double *u, int32_t *status)
+{{
+    {p}_params_t p;
+    {p}_state_t s;
+    int64_t k;
+    (void)ref;
+    {p}_default_params(&p);
+{sets}
+    {p}_init(&s, &p);
+    for (k = 0; k < n; k++) {{
+        const double *m = meas + 4 * k;
+        status[k] = (int32_t){p}_step(&s, &p, (double)k * p.Ts, m[0], m[1], m[2], m[3]{ref},
+                                      &u[k]);
+    }}
+    return n;
+}}
+"""
+
+
+def run_controller_c(lib: Path, prefix: str, meas: npt.NDArray[np.float64],
+                     ref: npt.NDArray[np.float64] | None) -> tuple[npt.NDArray[np.float64],
+                                                                    npt.NDArray[np.int32]]:
+    """Call ``<prefix>_run`` of the library ``lib`` (:func:`controller_driver`)."""
+    import ctypes
+
+    dll = ctypes.CDLL(str(lib))
+    fn = getattr(dll, f"{prefix}_run")
+    dp = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [ctypes.c_int64, dp, dp, dp, ctypes.POINTER(ctypes.c_int32)]
+    fn.restype = ctypes.c_int64
+    m = np.ascontiguousarray(meas, dtype=np.float64)
+    n = m.shape[0]
+    r = np.ascontiguousarray(ref if ref is not None else np.zeros((n, 4)), dtype=np.float64)
+    u = np.empty(n)
+    st = np.empty(n, dtype=np.int32)
+    fn(n, m.ctypes.data_as(dp), r.ctypes.data_as(dp), u.ctypes.data_as(dp),
+       st.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)))
+    return u, st
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopRecord:
+    """What ehss's controller saw and did at every sample of a closed-loop run."""
+
+    t: npt.NDArray[np.float64]
+    meas: npt.NDArray[np.float64]  # n × 4: y, v, P1, P2 as the step received them
+    ref: npt.NDArray[np.float64]   # n × 4: x1d and its three derivatives
+    u: npt.NDArray[np.float64]
+    x1: npt.NDArray[np.float64]
+    status: str
+
+
+def every_sample(scenario: Scenario) -> Scenario:
+    """``scenario`` logging every control period (output_period = control_period)."""
+    s = scenario.simulation
+    return dataclasses.replace(scenario, simulation=dataclasses.replace(
+        s, output_period=s.control_period))
+
+
+def loop_record(scenario: Scenario, name: str, duration: float | None = None,
+                controller_config: Any = None) -> LoopRecord:
+    """Run ``ehss.simulate`` and keep, per sample, the measurements its step was given (the
+    sensors' y, P1, P2 when the scenario has [sensors], the measured v rebuilt from the same
+    noise draws), the reference and u.
+
+    ``duration`` shortens the run (s).
+    """
+    from ..sim._simulate import prepare, simulate
+
+    sc = every_sample(scenario)
+    if duration is not None:
+        sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+                                                                    duration=duration))
+    res = simulate(sc, name, controller_config=controller_config)
+    d = res.data
+    n = len(d["t"])
+    if sc.sensors is not None:
+        y, P1, P2 = d["y_meas"], d["P1_meas"], d["P2_meas"]
+        noise = sc.sensors.noise(n)
+        v = d["x2"] + (sc.sensors.velocity_noise * noise[3] if noise.shape[1] else 0.0)
+    else:
+        y, v, P1, P2 = d["x1"], d["x2"], d["P1"], d["P2"]
+    ref = prepare(sc).ref[:, :n].T
+    return LoopRecord(np.asarray(d["t"]), np.column_stack([y, v, P1, P2]),
+                      np.ascontiguousarray(ref), np.asarray(d["u"]), np.asarray(d["x1"]),
+                      res.status)

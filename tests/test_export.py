@@ -1,0 +1,167 @@
+"""ehss export: the C generated from the kernels equals the simulator, sample by sample.
+
+Every proof here compiles the generated C with the flags it ships with (``CFLAGS``: C99,
+-pedantic, every warning an error, ``-ffp-contract=off``) and drives it with what ehss's own
+closed-loop run saw (measurements, reference), then compares with what ehss computed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+import numpy as np
+import pytest
+from numba import njit
+from pydantic.dataclasses import dataclass
+
+import ehss
+from ehss._params import CONFIG
+from ehss.apps import _export as E
+from ehss.control._pid_ff import PidFeedforwardController
+from ehss.control._registry import (
+    STEP_OK,
+    register_controller,
+    registered_controllers,
+    unregister_controller,
+)
+
+pytestmark = pytest.mark.skipif(E.c_compiler() is None, reason="no C compiler")
+
+SHORT = 2.0  # s: 2e4 samples, the reference's fast start and the funnel's decay included
+
+
+def _scenario(name: str, extra: dict | None = None):
+    sc = ehss.load_scenario(name)
+    if extra:
+        sc = dataclasses.replace(sc, controllers={**sc.controllers, **extra})
+    return sc
+
+
+def _c_u(sc, name, rec, tmp_path, reference="input", mutate=None, overrides=None):
+    ex = E.controller_sources(sc, name, reference=reference)
+    files = {**ex.files, "driver.c": E.controller_driver(ex, overrides)}
+    if mutate is not None:
+        files[f"{ex.prefix}.c"] = mutate(files[f"{ex.prefix}.c"])
+    lib = E.compile_shared({k: v for k, v in files.items() if k != "README.md"}, tmp_path)
+    return E.run_controller_c(lib, ex.prefix, rec.meas,
+                              None if ex.reference_inside else rec.ref)
+
+
+@pytest.mark.parametrize("name", ["C1", "PID"])
+def test_c_step_equals_simulator_bit_for_bit(name, tmp_path):
+    sc = _scenario("paper", {"PID": PidFeedforwardController()})
+    rec = E.loop_record(sc, name, SHORT)
+    assert rec.status == "ok" and rec.u.size == round(SHORT / 1e-4) + 1
+    u, st = _c_u(sc, name, rec, tmp_path)
+    assert (st == 0).all()
+    np.testing.assert_array_equal(u, rec.u)  # bit for bit
+
+
+def test_one_character_changes_are_caught(tmp_path):
+    sc = _scenario("paper", {"PID": PidFeedforwardController()})
+    for name, gain in (("C1", "k1 = 60.0"), ("PID", "kp = 1000.0")):
+        rec = E.loop_record(sc, name, 0.2)
+        u, _ = _c_u(sc, name, rec, tmp_path / name)
+        np.testing.assert_array_equal(u, rec.u)
+        # a gain: one character of the generated default parameters
+        u_gain, _ = _c_u(sc, name, rec, tmp_path / f"{name}g",
+                         mutate=lambda s, g=gain: _once(s, g, g.replace("0.0", "1.0")))
+        assert np.abs(u_gain - rec.u).max() > 1e-6
+        # an operation: e1 = y - xd of the translated law as e1 = y + xd
+        u_op, _ = _c_u(sc, name, rec, tmp_path / f"{name}o",
+                       mutate=lambda s: _once(s, "e1 = (y - xd);", "e1 = (y + xd);"))
+        assert np.abs(u_op - rec.u).max() > 1e-6
+
+
+def _once(text: str, old: str, new: str) -> str:
+    assert text.count(old) >= 1, old
+    return text.replace(old, new, 1)
+
+
+def test_reference_inside_equals_the_expression_to_rounding(tmp_path):
+    """x1d and its derivatives printed by sympy's C printer vs ehss's numpy evaluation of the
+    same exact expressions: not bit for bit (another order of operations, numpy's own sin
+    and exp), so u differs by rounding only."""
+    sc = _scenario("paper")
+    rec = E.loop_record(sc, "C1", SHORT)
+    u, st = _c_u(sc, "C1", rec, tmp_path, reference="inside")
+    assert (st == 0).all()
+    assert np.abs(u - rec.u).max() <= 1e-12 * np.abs(rec.u).max()
+
+
+# ---- fault behaviour: RealTimeController's ------------------------------------------------
+
+
+def test_faults_latch_like_the_realtime_controller(tmp_path):
+    sc = _scenario("paper")
+    rec = E.loop_record(sc, "C1", 0.05)
+    meas = rec.meas.copy()
+    meas[100, 2] = math.nan  # P1 not finite
+    meas[200, 0] = 5.0  # y out of range, after the latch: no new fault code
+    u, st = _c_u(sc, "C1", dataclasses.replace(rec, meas=meas), tmp_path)
+    np.testing.assert_array_equal(u[:100], rec.u[:100])
+    assert (st[:100] == 0).all() and (st[100:] == 2).all() and (u[100:] == 0.0).all()
+    rt = ehss.RealTimeController(sc, "C1")
+    for k in range(102):
+        y, _v, P1, P2 = meas[k]
+        ur = rt.step(k * 1e-4, y, P1, P2)
+        assert ur == u[k]
+    assert rt.status == "fault"
+
+
+# ---- every registered controller ---------------------------------------------------------
+
+
+def _every_controller(scenario: str):
+    sc = ehss.load_scenario(scenario)
+    extra = {f"X_{tag}": spec.config() for tag, spec in registered_controllers().items()
+             if tag != "open_loop"}
+    return dataclasses.replace(sc, controllers={**sc.controllers, **extra})
+
+
+@pytest.mark.parametrize("scenario", ["paper", "rig"])
+def test_every_registered_controller_bit_for_bit(scenario, tmp_path):
+    sc = _every_controller(scenario)
+    checked = set()
+    for name, cfg in sc.controllers.items():
+        rec = E.loop_record(sc, name, 0.5)
+        u, st = _c_u(sc, name, rec, tmp_path / name)
+        assert (st == 0).all(), name
+        np.testing.assert_array_equal(u, rec.u, err_msg=name)
+        checked.add(cfg.type)
+    assert checked >= set(registered_controllers()) - {"open_loop"}
+
+
+# ---- a step that cannot be translated ----------------------------------------------------
+
+
+@dataclass(frozen=True, config=CONFIG)
+class _Allocating:
+    type: Literal["test_allocating"] = "test_allocating"
+    kp: float = 1.0
+
+    def pack(self):
+        return np.array([(self.kp,)], dtype=[("kp", "f8")]).view(np.recarray)
+
+
+@njit(cache=False)
+def _allocating_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
+    buf = np.empty(2)
+    buf[0] = -cp[0].kp * (y - xd)
+    return buf[0], STEP_OK
+
+
+def test_untranslatable_controller_refused_in_one_line():
+    register_controller(_Allocating, _allocating_step, n_state=1)
+    try:
+        sc = dataclasses.replace(ehss.load_scenario("paper"),
+                                 controllers={"A": _Allocating()})
+        with pytest.raises(E.ExportError) as exc:
+            E.controller_sources(sc, "A")
+        msg = str(exc.value)
+        assert "\n" not in msg
+        assert "test_export.py:" in msg and "np.empty" in msg and "test_allocating" in msg
+    finally:
+        unregister_controller("test_allocating")
