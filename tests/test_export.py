@@ -165,3 +165,34 @@ def test_untranslatable_controller_refused_in_one_line():
         assert "test_export.py:" in msg and "np.empty" in msg and "test_allocating" in msg
     finally:
         unregister_controller("test_allocating")
+
+
+# ---- the closed loop entirely in C -------------------------------------------------------
+
+
+@pytest.mark.parametrize(("scenario", "name"), [("paper", "C1"), ("rig", "C2")])
+def test_closed_loop_in_c_equals_simulate(scenario, name, tmp_path):
+    """Controller and --plant in C, the rig's sensor noise fed in (the draws of the run):
+    x1 equals ehss.simulate to 1e-9 m at every sample (measured: ~1e-16 m; the disturbances'
+    C and numpy evaluations differ by rounding)."""
+    sc = _scenario(scenario)
+    rec = E.loop_record(sc, name, SHORT)
+    cex = E.controller_sources(sc, name, reference="inside")
+    pex = E.plant_sources(sc)
+    srcs = {k: v for k, v in {**cex.files, **pex.files}.items() if not k.endswith(".md")}
+    lib = E.compile_shared({**srcs, "loop.c": E.loop_driver(cex, pex)}, tmp_path)
+    n = rec.u.size
+    noise = sc.sensors.noise(n) if pex.noise else None
+    x1, u = E.run_loop_c(lib, cex.prefix, n, noise, None)
+    assert x1.size == n
+    assert np.abs(x1 - rec.x1).max() <= 1e-9
+    # a one-character change of the plant (the friction's Coulomb force, the mass) is seen
+    if scenario == "rig":
+        mutated = {**srcs, f"{pex.prefix}.c": _once(srcs[f"{pex.prefix}.c"],
+                                                    "p->rig.Fc = 150.0;", "p->rig.Fc = 159.0;")}
+    else:
+        mutated = {**srcs, f"{pex.prefix}.c": _once(srcs[f"{pex.prefix}.c"],
+                                                    "p->plant.m = 40.0;", "p->plant.m = 41.0;")}
+    lib2 = E.compile_shared({**mutated, "loop.c": E.loop_driver(cex, pex)}, tmp_path / "m")
+    x1m, _ = E.run_loop_c(lib2, cex.prefix, n, noise, None)
+    assert np.abs(x1m - rec.x1[:x1m.size]).max() > 1e-7

@@ -191,7 +191,7 @@ class Translator:
         self._busy.add(py)
         try:
             n = sum(1 for k in self._specs if k[0] is py)
-            name = f"{self.prefix}_{py.__name__}" + (f"_{n}" if n else "")
+            name = f"{self.prefix}_k_{py.__name__}" + (f"_{n}" if n else "")
             spec = _FunctionTranslator(self, py, name, args).translate()
         finally:
             self._busy.discard(py)
@@ -558,9 +558,29 @@ class _FunctionTranslator:
             return f"({_cast(a, ta, t)} {_BIN[op]} {_cast(b, tb, t)})", t
         if op is ast.Div:  # true division: float64, as numba
             return f"({_cast(a, ta, F)} / {_cast(b, tb, F)})", F
+        if op is ast.Mod and ta in (I, B) and tb in (I, B):
+            return f"{self.imod()}({_cast(a, ta, I)}, {_cast(b, tb, I)})", I
         if op in _INT_BIN and ta in (I, B) and tb in (I, B):
             return f"({_cast(a, ta, I)} {_INT_BIN[op]} {_cast(b, tb, I)})", I
         raise self.err(n, f"the operator {op.__name__}")
+
+    def imod(self) -> str:
+        """Python's (numba's) integer %: the sign of the divisor; 0 for a zero divisor (numba's
+        numpy error model)."""
+        name = f"{self.owner.prefix}_imod"
+        return self.owner.helper(name, f"""/* a % b of Python's integers: b's sign; 0 if b == 0 */
+static int64_t {name}(int64_t a, int64_t b)
+{{
+    int64_t r;
+    if (b == 0) {{
+        return 0;
+    }}
+    r = a % b;
+    if (r != 0 && ((r < 0) != (b < 0))) {{
+        r += b;
+    }}
+    return r;
+}}""")
 
     def powi(self, k: int) -> str:
         """numba's x ** k for a literal k ≥ 0: res = 1; square-and-multiply, unrolled."""

@@ -573,3 +573,382 @@ def loop_record(scenario: Scenario, name: str, duration: float | None = None,
     return LoopRecord(np.asarray(d["t"]), np.column_stack([y, v, P1, P2]),
                       np.ascontiguousarray(ref), np.asarray(d["u"]), np.asarray(d["x1"]),
                       res.status)
+
+
+# ---- the plant ----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantExport:
+    """The generated C of a scenario's true plant."""
+
+    prefix: str
+    files: dict[str, str]
+    rig: bool
+    noise: bool
+    delay: int
+
+
+def plant_sources(scenario: Scenario) -> PlantExport:
+    """The C99 header, source and README of the true plant of ``scenario``.
+
+    The plant of :func:`ehss.simulate`: the paper's RK4 (``_plant.rk4_step``) or, with the
+    rig's effects, ``_rig.rig_step`` (RK4 of the true plant, then the cavitation bound), the
+    computation delay and the valve's input (``_rig.applied_input``), the sensors
+    (``_rig.measure``: noise draws given by the caller, quantization), ``n_sub`` RK4 steps per
+    control period with the input held, Δ1 and Δ2 at the stage times from the scenario's
+    expressions (sympy's C printer), each multiplied by its scale as the simulator does.
+    """
+    from ..model import _plant as pl
+    from ..model import _rig as rg
+
+    prefix = f"ehss_{re.sub(r'[^0-9a-zA-Z_]', '_', scenario.name).lower()}_plant"
+    P = prefix.upper()
+    sim = scenario.simulation
+    sections = scenario.rig_sections
+    have_rig = any(sec is not None for sec in sections.values())
+    plant_t, rig_t = f"{prefix}_true_t", f"{prefix}_rig_t"
+    pt = scenario.simulated_plant.pack()
+    ptt = Rec(plant_t, PLANT_DTYPE, True)
+    tr_args: list[tuple[Any, tuple[Any, ...]]] = [(pl.volumes, (F, ptt))]
+    delay, noise, effects = 0, False, False
+    rig = None
+    if have_rig:
+        rig = rg.pack_rig(scenario.valve, scenario.friction, scenario.end_stops,
+                          scenario.sensors, scenario.computation,
+                          measurement_limits(scenario.plant))
+        rt = Rec(rig_t, rg.RIG_DTYPE, False)
+        delay = int(rig["delay"][0])
+        effects = int(rig["plant_effects"][0]) != 0
+        noise = scenario.sensors is not None and scenario.sensors.noise_streams() is not None
+        tr_args += [
+            (rg.applied_input, (F, "int64_t", Arr((max(delay, 1),)), rt, F)),
+            (rg.measure, (F, F, F, F, "int64_t", Arr((4, 1 if noise else 0), True), rt))]
+    if effects:
+        tr_args.append((rg.rig_step, (F,) * 15 + (ptt, rt)))
+    else:
+        tr_args.append((pl.rk4_step, (F,) * 12 + (ptt,)))
+    from ._ctranslate import Translator
+
+    tr = Translator(prefix, {})
+    names = {}
+    try:
+        for fn, args in tr_args:
+            spec = tr.function(fn, args)
+            names[fn.__name__] = (spec.name, tr.ctype(spec.ret))
+    except Untranslatable as exc:
+        raise ExportError(f"the plant of {scenario.name} cannot be exported: {exc}") from None
+    d1, d2 = scenario.disturbance_expressions
+    dist_c = (f"    d[0] = {expression_c(d1.expr, 'disturbance delta1')};\n"
+              f"    d[1] = {expression_c(d2.expr, 'disturbance delta2')};")
+    y0 = scenario.initial_state()
+    rig_decl = c_struct(rig_t, rg.RIG_DTYPE, "the rig's effects, sensors and delay "
+                                             "(_rig.pack_rig)") if have_rig else ""
+    rig_field = f"    {rig_t} rig;" if have_rig else ""
+    rig_init = "\n".join(f"    p->rig.{f} = {v};" for f, v in c_values(rig)) \
+        if rig is not None else ""
+    plant_init = "\n".join(f"    p->plant.{f} = {v};" for f, v in c_values(pt))
+    if have_rig:
+        applied = (f"    {names['applied_input'][1]} a = {names['applied_input'][0]}(u, s->k, "
+                   "s->ubuf, &p->rig, p->plant.u_max);\n    ua = a.v0;\n    ui = a.v1;\n")
+        measure = (f"    {names['measure'][1]} m = {names['measure'][0]}(s->y, s->v, s->P1, "
+                   "s->P2, 0, noise, &p->rig);\n    out[0] = m.v0;\n    out[1] = m.v1;\n"
+                   "    out[2] = m.v2;\n    out[3] = m.v3;\n")
+    else:
+        applied = ""
+        measure = ("    (void)noise;\n    out[0] = s->y;\n    out[1] = s->v;\n"
+                   "    out[2] = s->P1;\n    out[3] = s->P2;\n")
+    if effects:
+        substep = f"""            {names['rig_step'][1]} r = {names['rig_step'][0]}(
+                s->y, s->v, s->P1, s->P2, s->xv, s->xvd, s->z, ui, h,
+                p->scale1 * da[0], p->scale2 * da[1], p->scale1 * dm[0], p->scale2 * dm[1],
+                p->scale1 * db[0], p->scale2 * db[1], &p->plant, &p->rig);
+            s->y = r.v0;
+            s->v = r.v1;
+            s->P1 = r.v2;
+            s->P2 = r.v3;
+            s->xv = r.v4;
+            s->xvd = r.v5;
+            s->z = r.v6;
+            if (r.v7) {{
+                s->n_cav += 1;
+            }}"""
+    else:
+        substep = f"""            {names['rk4_step'][1]} r = {names['rk4_step'][0]}(
+                s->y, s->v, s->P1, s->P2, ua, h,
+                p->scale1 * da[0], p->scale2 * da[1], p->scale1 * dm[0], p->scale2 * dm[1],
+                p->scale1 * db[0], p->scale2 * db[1], &p->plant);
+            s->y = r.v0;
+            s->v = r.v1;
+            s->P1 = r.v2;
+            s->P2 = r.v3;"""
+    hdr = _PLANT_HEADER.format(
+        P=P, p=prefix, scenario=scenario.name, nbuf=max(delay, 1),
+        plant_decl=c_struct(plant_t, PLANT_DTYPE, "the true plant (PlantParameters, SI units)"),
+        rig_decl=rig_decl, rig_field=rig_field, noise=int(noise), rig=int(have_rig),
+        effects=int(effects))
+    src = _PLANT_SOURCE.format(
+        P=P, p=prefix, scenario=scenario.name, translated=tr.source(), plant_init=plant_init,
+        rig_init=rig_init, h=c_float(sim.plant_step), n_sub=sim.n_sub,
+        Ts=c_float(sim.control_period), s1=c_float(scenario.disturbance.delta1_scale),
+        s2=c_float(scenario.disturbance.delta2_scale),
+        x0=", ".join(c_float(float(x)) for x in y0), dist_c=dist_c, applied=applied,
+        measure=measure, substep=substep, volumes=names["volumes"][0],
+        volumes_t=names["volumes"][1])
+    readme = _PLANT_README.format(p=prefix, P=P, scenario=scenario.name,
+                                  flags=" ".join(CFLAGS),
+                                  noise=("the sensors' noise: 4 unit normal draws per sample "
+                                         "(y, P1, P2, v), the caller's") if noise else
+                                  "no sensor noise: `noise` is not read (pass NULL)")
+    return PlantExport(prefix, {f"{prefix}.h": hdr, f"{prefix}.c": src,
+                                f"README_{prefix}.md": readme}, have_rig, noise, delay)
+
+
+_PLANT_HEADER = """\
+/* {p}.h: the true plant of the ehss scenario "{scenario}", generated by `ehss export
+   --plant` from the kernels the simulator compiles (do not edit: regenerate).
+   C99; caller-owned memory only; no allocation, no globals, no I/O. */
+#ifndef {P}_H
+#define {P}_H
+
+#include <stdint.h>
+
+#define {P}_RIG {rig}          /* the scenario has rig sections */
+#define {P}_EFFECTS {effects}      /* valve dynamics, friction or end stops in the plant */
+#define {P}_NOISE {noise}        /* the sensors add noise: 4 draws per sample */
+#define {P}_N_DELAY {nbuf}      /* room for the commands in flight (computation delay) */
+
+#define {P}_OK 0
+#define {P}_NONFINITE 3   /* the state became non-finite (ehss: diverged_nonfinite) */
+#define {P}_VOLUME 4      /* a chamber volume reached 0 (ehss: diverged_volume) */
+
+{plant_decl}
+
+{rig_decl}
+
+typedef struct {{
+    {p}_true_t plant;
+{rig_field}
+    double h;            /* RK4 step, s */
+    int64_t n_sub;       /* RK4 steps per control period */
+    double Ts;           /* control period, s */
+    double scale1;       /* factor on delta1 */
+    double scale2;       /* factor on delta2 */
+    double x0[4];        /* initial y (m), v (m/s), P1, P2 (Pa) */
+}} {p}_params_t;
+
+typedef struct {{
+    double y, v, P1, P2;  /* m, m/s, Pa, Pa */
+    double xv, xvd, z;    /* spool (V, V/s) and LuGre bristle (m) states */
+    double ubuf[{P}_N_DELAY];
+    int64_t k;            /* the sample the plant is at: t = k*Ts */
+    int64_t n_cav;        /* RK4 steps the cavitation bound acted */
+    int32_t status;
+}} {p}_state_t;
+
+void {p}_default_params({p}_params_t *p);
+void {p}_init({p}_state_t *s, const {p}_params_t *p);
+/* what the sensors deliver at the present sample: y, v, P1, P2 (noise: 4 unit draws y, P1,
+   P2, v when {P}_NOISE, else unused) */
+void {p}_measure(const {p}_state_t *s, const {p}_params_t *p, const double *noise,
+                 double out[4]);
+/* advance one control period with the command u (V) computed at this sample */
+int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u);
+/* delta1 (N) and delta2 (N/s) at t (s), unscaled */
+void {p}_disturbance(double t, double d[2]);
+
+#endif
+"""
+
+_PLANT_SOURCE = """\
+/* {p}.c: the true plant of the ehss scenario "{scenario}", generated by `ehss export
+   --plant`.  The static functions are translated from ehss's kernels (file and line in each
+   comment); the rest is the calling shell of the simulator's loop (sim/_kernel.py). */
+#include <math.h>
+#include <stdint.h>
+#include <stddef.h>
+
+#include "{p}.h"
+
+{translated}
+void {p}_default_params({p}_params_t *p)
+{{
+{plant_init}
+{rig_init}
+    p->h = {h};
+    p->n_sub = {n_sub};
+    p->Ts = {Ts};
+    p->scale1 = {s1};
+    p->scale2 = {s2};
+    {{
+        const double x0[4] = {{{x0}}};
+        int i;
+        for (i = 0; i < 4; i++) {{
+            p->x0[i] = x0[i];
+        }}
+    }}
+}}
+
+void {p}_init({p}_state_t *s, const {p}_params_t *p)
+{{
+    int i;
+    s->y = p->x0[0];
+    s->v = p->x0[1];
+    s->P1 = p->x0[2];
+    s->P2 = p->x0[3];
+    s->xv = 0.0;
+    s->xvd = 0.0;
+    s->z = 0.0;
+    for (i = 0; i < {P}_N_DELAY; i++) {{
+        s->ubuf[i] = 0.0;
+    }}
+    s->k = 0;
+    s->n_cav = 0;
+    s->status = {P}_OK;
+}}
+
+void {p}_disturbance(double t, double d[2])
+{{
+{dist_c}
+}}
+
+void {p}_measure(const {p}_state_t *s, const {p}_params_t *p, const double *noise,
+                 double out[4])
+{{
+    (void)p;
+{measure}}}
+
+int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
+{{
+    double ua = u, ui = u;
+    double h = p->h, da[2], dm[2], db[2];
+    int64_t i, j;
+    (void)ua;
+    (void)ui;
+    if (s->status != {P}_OK) {{
+        return s->status;
+    }}
+    {{
+{applied}    }}
+    for (i = 0; i < p->n_sub; i++) {{
+        j = 2 * s->k * p->n_sub + 2 * i;  /* the half-step grid of the simulator */
+        {p}_disturbance((double)j * (0.5 * h), da);
+        {p}_disturbance((double)(j + 1) * (0.5 * h), dm);
+        {p}_disturbance((double)(j + 2) * (0.5 * h), db);
+        {{
+{substep}
+        }}
+        if (!(isfinite(s->y) && isfinite(s->v) && isfinite(s->P1) && isfinite(s->P2))) {{
+            s->status = {P}_NONFINITE;
+            return s->status;
+        }}
+        {{
+            {volumes_t} V = {volumes}(s->y, &p->plant);
+            if (V.v0 <= 0.0 || V.v1 <= 0.0) {{
+                s->status = {P}_VOLUME;
+                return s->status;
+            }}
+        }}
+    }}
+    s->k += 1;
+    return {P}_OK;
+}}
+"""
+
+_PLANT_README = """\
+# The true plant of scenario `{scenario}` in C99
+
+Generated by `ehss export --plant` from the kernels `ehss.simulate` integrates: `{p}.h`,
+`{p}.c` (C99, `<math.h>`/`<stdint.h>` only, no allocation, no global state, no I/O).
+Compile with `cc {flags} -c {p}.c`.
+
+```c
+{p}_params_t pp;
+{p}_state_t ps;
+double meas[4], noise[4];
+{p}_default_params(&pp);
+{p}_init(&ps, &pp);
+for (k = 0; ; k++) {{
+    {p}_measure(&ps, &pp, noise, meas);   /* y, v, P1, P2 at t = k*Ts */
+    /* u = your controller(meas) */
+    if ({p}_advance(&ps, &pp, u) != {P}_OK) break;   /* to t = (k+1)*Ts */
+}}
+```
+
+The sample order is the simulator's: measure at t, compute u, advance over [t, t + Ts) with u
+held (after the computation delay, if any); {noise}.
+"""
+
+
+def loop_driver(cex: ControllerExport, pex: PlantExport,
+                overrides: Mapping[str, float] | None = None) -> str:
+    """A C closed loop of the exported controller and plant, in the simulator's order:
+    ``<c>_loop(n, noise, ref, x1, u, status)`` runs ``n`` samples (noise: n × 4 unit draws y,
+    P1, P2, v when the plant has noise; ref: n × 4 with ``--reference input``), writes the true
+    x1 (m) and u (V) of every sample and returns the samples run (fewer when the controller
+    or the plant stopped)."""
+    c, p = cex.prefix, pex.prefix
+    sets = "\n".join(f"    cp.gains.{c_name(k)} = {c_float(float(v))};"
+                     for k, v in (overrides or {}).items())
+    ref = "" if cex.reference_inside else \
+        ", ref[4 * k], ref[4 * k + 1], ref[4 * k + 2], ref[4 * k + 3]"
+    return f"""#include <stddef.h>
+#include <stdint.h>
+#include "{c}.h"
+#include "{p}.h"
+
+int64_t {c}_loop(int64_t n, const double *noise, const double *ref, double *x1, double *u,
+                 int32_t *status);
+
+int64_t {c}_loop(int64_t n, const double *noise, const double *ref, double *x1, double *u,
+                 int32_t *status)
+{{
+    {c}_params_t cp;
+    {c}_state_t cs;
+    {p}_params_t pp;
+    {p}_state_t ps;
+    int64_t k;
+    (void)ref;
+    {c}_default_params(&cp);
+{sets}
+    {c}_init(&cs, &cp);
+    {p}_default_params(&pp);
+    {p}_init(&ps, &pp);
+    for (k = 0; k < n; k++) {{
+        double m[4];
+        {p}_measure(&ps, &pp, noise != NULL ? noise + 4 * k : NULL, m);
+        x1[k] = ps.y;
+        status[k] = (int32_t){c}_step(&cs, &cp, (double)k * cp.Ts, m[0], m[1], m[2], m[3]{ref},
+                                      &u[k]);
+        if (status[k] != 0) {{
+            return k + 1;
+        }}
+        if (k + 1 < n && {p}_advance(&ps, &pp, u[k]) != 0) {{
+            return k + 1;
+        }}
+    }}
+    return n;
+}}
+"""
+
+
+def run_loop_c(lib: Path, prefix: str, n: int, noise: npt.NDArray[np.float64] | None,
+               ref: npt.NDArray[np.float64] | None
+               ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Call ``<prefix>_loop`` of ``lib`` (:func:`loop_driver`): the true x1 and u of the
+    samples it ran."""
+    import ctypes
+
+    dll = ctypes.CDLL(str(lib))
+    fn = getattr(dll, f"{prefix}_loop")
+    dp = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [ctypes.c_int64, dp, dp, dp, dp, ctypes.POINTER(ctypes.c_int32)]
+    fn.restype = ctypes.c_int64
+    nz = None if noise is None else np.ascontiguousarray(noise.T[:n], dtype=np.float64)
+    r = None if ref is None else np.ascontiguousarray(ref[:n], dtype=np.float64)
+    x1, u = np.empty(n), np.empty(n)
+    st = np.empty(n, dtype=np.int32)
+    ran = fn(n, None if nz is None else nz.ctypes.data_as(dp),
+             None if r is None else r.ctypes.data_as(dp), x1.ctypes.data_as(dp),
+             u.ctypes.data_as(dp), st.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)))
+    return x1[:ran], u[:ran]

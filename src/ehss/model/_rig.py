@@ -402,6 +402,35 @@ def rig_rk4_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m, d2m, d1b, d2b, 
 
 
 @kernel
+def rig_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m, d2m, d1b, d2b, p, r):
+    """:func:`rig_rk4_step`, then the cavitation bound: a chamber pressure below ``r.p_cav``
+    (Pa) is held there (docs/rig.md).  Returns the new state and whether the bound acted."""
+    y, v, P1, P2, xv, xvd, z = rig_rk4_step(y, v, P1, P2, xv, xvd, z, ui, h, d1a, d2a, d1m,
+                                            d2m, d1b, d2b, p, r)
+    cav = P1 < r.p_cav or P2 < r.p_cav
+    if cav:
+        P1 = max(P1, r.p_cav)
+        P2 = max(P2, r.p_cav)
+    return y, v, P1, P2, xv, xvd, z, cav
+
+
+@kernel
+def applied_input(u, k, ubuf, r, u_max):
+    """``(ua, ui)`` at sample ``k``: the command that reaches the valve after the computation
+    delay (u of ``r.delay`` samples ago, 0 V before; ``ubuf`` holds the commands in flight,
+    ``max(delay, 1)`` of them) and the spool input ui of :func:`valve_input` (``ua`` itself
+    without the plant's effects), V."""
+    ua = u
+    delay = r.delay
+    if delay > 0:
+        jb = k % delay
+        ua = ubuf[jb] if k >= delay else 0.0
+        ubuf[jb] = u
+    ui = valve_input(ua, r, u_max) if r.plant_effects != 0 else ua
+    return ua, ui
+
+
+@kernel
 def quantize(x, q):
     """Mid-tread quantization to the step q (q = 0: none)."""
     if q > 0.0:

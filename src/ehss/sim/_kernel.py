@@ -206,13 +206,9 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
     um = pt[0].u_max
     p_lo, p_hi = pt[0].Pr, pt[0].Ps
     effects = False
-    delay = 0
-    p_cav = -math.inf
     if rig is not None:  # a compile-time branch: pruned when rig is None
         r = rig[0]
         effects = r.plant_effects != 0
-        delay = r.delay
-        p_cav = r.p_cav
     # spool state and LuGre bristle deflection of the true plant
     xv, xvd, zf = st[0].xv, st[0].xvd, st[0].zf
     n_cav = met[MT_NCAV]
@@ -305,11 +301,7 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
         ui = u
         if rig is not None:
             # the input that reaches the valve: u of ``delay`` samples ago, 0 V before
-            if delay > 0:
-                jb = k % delay
-                ua = ubuf[jb] if k >= delay else 0.0
-                ubuf[jb] = u
-            ui = rg.valve_input(ua, r, um) if effects else ua
+            ua, ui = rg.applied_input(u, k, ubuf, r, um)
         if au >= um * (1.0 - 1e-12):
             n_sat += 1.0
         jd = 2 * kk * n_sub  # the column of the half-step grid at t
@@ -343,15 +335,13 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
         for i in range(n_sub):
             j = jd + 2 * i
             if rig is not None and effects:
-                y, v, P1, P2, xv, xvd, zf = rg.rig_rk4_step(
+                y, v, P1, P2, xv, xvd, zf, cav = rg.rig_step(
                     y, v, P1, P2, xv, xvd, zf, ui, h,
                     scale1 * dist[0, j], scale2 * dist[1, j],
                     scale1 * dist[0, j + 1], scale2 * dist[1, j + 1],
                     scale1 * dist[0, j + 2], scale2 * dist[1, j + 2], pt, r)
-                if P1 < p_cav or P2 < p_cav:  # cavitation bound (docs/rig.md)
+                if cav:  # the cavitation bound held a pressure (docs/rig.md)
                     n_cav += 1.0
-                    P1 = max(P1, p_cav)
-                    P2 = max(P2, p_cav)
             else:
                 y, v, P1, P2 = rk4_step(
                     y, v, P1, P2, ua, h,
