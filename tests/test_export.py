@@ -8,7 +8,10 @@ closed-loop run saw (measurements, reference), then compares with what ehss comp
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
+import zipfile
 from typing import Literal
 
 import numpy as np
@@ -196,3 +199,125 @@ def test_closed_loop_in_c_equals_simulate(scenario, name, tmp_path):
     lib2 = E.compile_shared({**mutated, "loop.c": E.loop_driver(cex, pex)}, tmp_path / "m")
     x1m, _ = E.run_loop_c(lib2, cex.prefix, n, noise, None)
     assert np.abs(x1m - rec.x1[:x1m.size]).max() > 1e-7
+
+
+# ---- FMUs: FMPy validates them, couples them, sets their parameters ----------------------
+
+
+def _short(name: str, duration: float):
+    sc = ehss.load_scenario(name)
+    return dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+                                                                  duration=duration))
+
+
+@pytest.fixture(scope="module")
+def paper_export(tmp_path_factory):
+    pytest.importorskip("fmpy")
+    from ehss.apps._fmu import export_scenario
+
+    out = tmp_path_factory.mktemp("export") / "paper"
+    res = export_scenario(_short("paper", 0.5), "C1", out, ["c", "fmu2", "fmu3"], plant=True)
+    return out, res
+
+
+def test_export_writes_everything_and_check_json(paper_export):
+    out, res = paper_export
+    check = json.loads((out / "check.json").read_text())
+    assert check == res["check"]
+    assert check["max_abs_du_reference_input"] == 0.0  # bit for bit
+    assert check["max_rel_du"] <= 1e-12  # reference inside: rounding of x1d only
+    for key in ("max_abs_dx1_closed_loop_c", "max_abs_dx1_fmu2", "max_abs_dx1_fmu3"):
+        assert check[key] <= 1e-9, key
+    assert check["fmu_validation_problems"] == 0
+    for f in ("c/ehss_c1.h", "c/ehss_c1.c", "c/README.md", "c/ehss_paper_plant.c",
+              "fmu2/ehss_c1.fmu", "fmu2/ehss_paper_plant.fmu", "fmu3/ehss_c1.fmu",
+              "fmu3/ehss_paper_plant.fmu"):
+        assert (out / f).is_file(), f
+    with zipfile.ZipFile(out / "fmu3/ehss_c1.fmu") as z:
+        names = set(z.namelist())
+        md = z.read("modelDescription.xml").decode()
+    assert {"binaries/x86_64-linux/ehss_c1.so", "sources/ehss_c1.c", "sources/fmi3Functions.h",
+            "sources/buildDescription.xml", "documentation/licenses/LICENSE_FMI.txt"} <= names
+    assert 'name="k1"' in md and 'variability="tunable"' in md and 'unit="1/s"' in md
+    with zipfile.ZipFile(out / "fmu2/ehss_c1.fmu") as z:
+        assert "binaries/linux64/ehss_c1.so" in z.namelist()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmu_parameters_change_the_result_as_in_ehss(paper_export, version):
+    from ehss.apps._fmu import cosimulate
+
+    out, _ = paper_export
+    sc = _short("paper", 0.5)
+    gains = {"k1": 70.0, "beta1": 5.0}
+    cfg = dataclasses.replace(sc.controllers["C1"], **gains)
+    rec = E.loop_record(sc, "C1", controller_config=cfg)
+    base = E.loop_record(sc, "C1")
+    fmu = out / f"fmu{version}"
+    x1, _ = cosimulate(fmu / "ehss_c1.fmu", fmu / "ehss_paper_plant.fmu", rec.u.size, 1e-4,
+                       start_values=gains)
+    assert np.abs(x1 - rec.x1).max() <= 1e-9
+    assert np.abs(x1 - base.x1).max() > 1e-6  # the gains did change the run
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_rig_fmus_with_the_noise_fed_in(tmp_path, version):
+    pytest.importorskip("fmpy")
+    from ehss.apps._fmu import export_scenario
+
+    res = export_scenario(_short("rig", 0.3), "C2", tmp_path / "rig", ["c", f"fmu{version}"],
+                          plant=True)
+    check = res["check"]
+    assert check["max_abs_dx1_closed_loop_c"] <= 1e-9
+    assert check[f"max_abs_dx1_fmu{version}"] <= 1e-9
+    assert check["fmu_validation_problems"] == 0
+
+
+# ---- the command -------------------------------------------------------------------------
+
+
+def _cli(monkeypatch, capsys, *args):
+    import sys
+
+    from ehss._cli import main
+
+    monkeypatch.setattr(sys, "argv", ["ehss", *args])
+    with pytest.raises(SystemExit) as info:
+        main()
+    out, err = capsys.readouterr()
+    return (info.value.code or 0), out, err
+
+
+def test_cli_bad_input_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = _cli(monkeypatch, capsys, "export", "paper", "-c", "C9", "--out", "x")
+    assert code == 2 and err.count("\n") == 1 and "C9" in err and "C1" in err
+    (tmp_path / "afile").write_text("")
+    code, _, err = _cli(monkeypatch, capsys, "export", "paper", "-c", "C1", "--out", "afile/x")
+    assert code == 2 and err.count("\n") == 1 and "not a directory" in err
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    if not os.access(ro, os.W_OK):  # (root writes anywhere)
+        code, _, err = _cli(monkeypatch, capsys, "export", "paper", "-c", "C1", "--out",
+                            "ro/x")
+        assert code == 2 and err.count("\n") == 1 and "not writable" in err
+    ro.chmod(0o700)
+    monkeypatch.setenv("CC", "")
+    code, _, err = _cli(monkeypatch, capsys, "export", "paper", "-c", "C1", "--out", "x")
+    assert code == 2 and err.count("\n") == 1 and "--sources-only" in err
+    code, _, err = _cli(monkeypatch, capsys, "export", "paper", "-c", "C1", "--out", "x",
+                        "--format", "c,fmu4")
+    assert code == 2 and err.count("\n") == 1 and "fmu4" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "ro"]  # nothing written
+    assert not any(ro.iterdir())
+
+
+def test_cli_sources_only_without_a_compiler(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("CC", "")
+    code, out, err = _cli(monkeypatch, capsys, "export", "paper", "-c", "C1", "--out", "x",
+                          "--sources-only", "--plant")
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "x").iterdir()) == ["c"]
+    assert "wrote" in out and (tmp_path / "x/c/ehss_c1.c").is_file()

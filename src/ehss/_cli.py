@@ -584,6 +584,52 @@ def scenarios(
     sys.stdout.write(res.read_text("utf-8"))
 
 
+@app.command()
+def export(
+    scenario: Annotated[str, typer.Argument(help="scenario file (.toml) or bundled name")],
+    controller: Annotated[str, typer.Option(
+        "--controller", "-c", help="controller name in the scenario")],
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")],
+    fmt: Annotated[str, typer.Option(
+        "--format", help="comma-separated: c (C99 sources), fmu2, fmu3 (co-simulation FMUs)")
+    ] = "c",
+    plant: Annotated[bool, typer.Option(
+        "--plant", help="also export the scenario's true plant (C and FMUs)")] = False,
+    reference: Annotated[str, typer.Option(
+        "--reference", help="inside: x1d(t) and its derivatives generated into the C; "
+        "input: the caller passes them")] = "inside",
+    sources_only: Annotated[bool, typer.Option(
+        "--sources-only", help="write the C sources without a compiler (no FMUs, no "
+        "check.json)")] = False,
+    check: Annotated[bool, typer.Option(
+        "--check/--no-check", help="measure the equality with ehss.simulate into "
+        "OUT/check.json")] = True,
+) -> None:
+    """The controller (and --plant) as C99 sources and FMI 2.0/3.0 co-simulation FMUs,
+    generated from the kernels the simulator compiles (docs/export.md)."""
+    from .apps._export import ExportError
+    from .apps._fmu import export_scenario, parse_formats
+
+    out_path = _out_dir(out)
+    sc = _load(scenario)
+    try:
+        formats = parse_formats(fmt)
+        res = export_scenario(sc, controller, out_path, formats, plant=plant,
+                              reference=reference, sources_only=sources_only, check=check)
+    except ExportError as exc:
+        raise _fail(str(exc)) from None
+    except KeyboardInterrupt:  # the staging directory is removed
+        print("interrupted: nothing was written", file=sys.stderr)
+        raise typer.Exit(130) from None
+    for f in res["files"]:
+        out_console.print(f"wrote {out_path / f}", markup=False)
+    doc = res["check"]
+    if doc:
+        keys = [k for k in doc if k.startswith(("max_abs", "fmu_validation"))]
+        print("check: " + ", ".join(f"{k} = {doc[k]:.3g}" if isinstance(doc[k], float)
+                                    else f"{k} = {doc[k]}" for k in keys))
+
+
 def _click_exceptions() -> Any:
     """The exception module of the click that typer runs on (typer ≥ 0.22 vendors one)."""
     try:
