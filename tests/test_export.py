@@ -117,24 +117,47 @@ def test_faults_latch_like_the_realtime_controller(tmp_path):
 # ---- every registered controller ---------------------------------------------------------
 
 
-def _every_controller(scenario: str):
-    sc = ehss.load_scenario(scenario)
-    extra = {f"X_{tag}": spec.config() for tag, spec in registered_controllers().items()
-             if tag != "open_loop"}
+def _every_controller(scenario: str, duration: float | None = None):
+    sc = ehss.load_scenario(scenario) if duration is None else _short(scenario, duration)
+    extra = {f"X_{tag}": (spec.config(u="2*sin(3*t)") if tag == "open_loop" else spec.config())
+             for tag, spec in registered_controllers().items()}
     return dataclasses.replace(sc, controllers={**sc.controllers, **extra})
 
 
 @pytest.mark.parametrize("scenario", ["paper", "rig"])
 def test_every_registered_controller_bit_for_bit(scenario, tmp_path):
+    """Every registered controller (the scenario's and each type's defaults) from the
+    measurements of its own ehss run: u bit for bit; the open loop's prescribed u(t) is
+    printed by sympy (C's sin against numpy's): within 1e-12 relative."""
     sc = _every_controller(scenario)
     checked = set()
     for name, cfg in sc.controllers.items():
         rec = E.loop_record(sc, name, 0.5)
         u, st = _c_u(sc, name, rec, tmp_path / name)
         assert (st == 0).all(), name
-        np.testing.assert_array_equal(u, rec.u, err_msg=name)
+        if cfg.type == "open_loop":
+            assert np.abs(u - rec.u).max() <= 1e-12 * np.abs(rec.u).max()
+        else:
+            np.testing.assert_array_equal(u, rec.u, err_msg=name)
         checked.add(cfg.type)
-    assert checked >= set(registered_controllers()) - {"open_loop"}
+    assert checked == set(registered_controllers())
+
+
+@pytest.mark.parametrize("scenario", ["paper", "rig"])
+def test_every_registered_controller_exports_c_and_fmus(scenario, tmp_path):
+    """``ehss export SCENARIO --controller NAME --format c,fmu2,fmu3 --plant`` for every
+    registered controller: check.json within the bounds (0.1 s runs)."""
+    pytest.importorskip("fmpy")
+    from ehss.apps._fmu import export_scenario
+
+    sc = _every_controller(scenario, 0.1)
+    for name in (n for n in sc.controllers if n.startswith("X_")):  # each type's defaults
+        check = export_scenario(sc, name, tmp_path / name, ["c", "fmu2", "fmu3"],
+                                plant=True)["check"]
+        assert check["max_rel_du"] <= 1e-12, name
+        for key in ("max_abs_dx1_closed_loop_c", "max_abs_dx1_fmu2", "max_abs_dx1_fmu3"):
+            assert check[key] <= 1e-9, (name, key)
+        assert check["fmu_validation_problems"] == 0, name
 
 
 # ---- a step that cannot be translated ----------------------------------------------------

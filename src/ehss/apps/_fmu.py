@@ -795,10 +795,8 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
             written.append(f"c/{fname}")
         csrc = {k: v for k, v in cex.files.items() if k.endswith((".c", ".h"))}
         psrc = {k: v for k, v in (pex.files if pex else {}).items() if k.endswith((".c", ".h"))}
-        if not sources_only:  # the sources compile as shipped, warnings as errors
-            compile_shared(csrc, work / "c_controller", cc)
-            if pex:
-                compile_shared(psrc, work / "c_plant", cc)
+        if not sources_only and not check:  # they compile as shipped, warnings as errors
+            compile_shared({**csrc, **psrc}, work / "c", cc)
         fmus: dict[str, Path] = {}
         for f in fmts:
             if f == "c":
@@ -830,8 +828,11 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
                                   "driver.c": controller_driver(ex_in)}, work / "du_in", cc)
             u_in, _ = run_controller_c(lib, ex_in.prefix, rec.meas, rec.ref)
             doc["max_abs_du_reference_input"] = float(np.abs(u_in - rec.u).max())
-            lib = compile_shared({**csrc, "driver.c": controller_driver(cex)},
-                                 work / "du", cc)
+            # the sources as shipped, with the two drivers, in one library (the compile check)
+            drivers = {"driver.c": controller_driver(cex)}
+            if pex:
+                drivers["loop.c"] = loop_driver(cex, pex)
+            lib = compile_shared({**csrc, **psrc, **drivers}, work / "lib", cc)
             u_c, _ = run_controller_c(lib, cex.prefix, rec.meas,
                                       None if cex.reference_inside else rec.ref)
             doc["max_abs_du"] = float(np.abs(u_c - rec.u).max())
@@ -840,8 +841,6 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
             doc["reference"] = reference
             if pex:
                 noise = scenario.sensors.noise(n) if pex.noise else None
-                lib = compile_shared({**csrc, **psrc, "loop.c": loop_driver(cex, pex)},
-                                     work / "loop", cc)
                 x1, _ = run_loop_c(lib, cex.prefix, n, noise,
                                    None if cex.reference_inside else rec.ref)
                 doc["max_abs_dx1_closed_loop_c"] = _dx1(x1, rec.x1)
