@@ -11,6 +11,8 @@ import dataclasses
 import json
 import math
 import os
+import shutil
+import subprocess
 import zipfile
 from typing import Literal
 
@@ -344,3 +346,26 @@ def test_cli_sources_only_without_a_compiler(tmp_path, monkeypatch, capsys):
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "x").iterdir()) == ["c"]
     assert "wrote" in out and (tmp_path / "x/c/ehss_c1.c").is_file()
+
+
+@pytest.mark.skipif(shutil.which("clang") is None, reason="clang not installed")
+@pytest.mark.parametrize("scenario", ["paper", "rig"])
+def test_clang_compiles_every_export_warning_free(scenario, tmp_path, monkeypatch):
+    sc = _every_controller(scenario)
+    pex = E.plant_sources(sc)
+    for f, t in pex.files.items():
+        (tmp_path / f).write_text(t)
+    cfiles = [pex.prefix + ".c"]
+    for name in sc.controllers:
+        ex = E.controller_sources(sc, name)
+        for f, t in ex.files.items():
+            (tmp_path / f).write_text(t)
+        cfiles.append(ex.prefix + ".c")
+    for f in cfiles:
+        r = subprocess.run(["clang", *E.CFLAGS, "-c", str(tmp_path / f), "-o", os.devnull],
+                           capture_output=True, text=True, check=False)
+        assert r.returncode == 0, (f, r.stderr[:500])
+    monkeypatch.setenv("CC", "clang")  # and clang's binary gives ehss's u bit for bit too
+    rec = E.loop_record(sc, "C1", 0.5)
+    u, _ = _c_u(sc, "C1", rec, tmp_path / "lib")
+    np.testing.assert_array_equal(u, rec.u)

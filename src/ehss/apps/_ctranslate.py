@@ -340,7 +340,7 @@ class _FunctionTranslator:
                 raise self.err(s, f"augmented assignment {type(s.op).__name__}")
             return self.assign(s.target, target, d, s)
         if isinstance(s, ast.If):
-            cond = self.cond(s.test)
+            cond = _bare(self.cond(s.test))
             out = [f"{ind}if ({cond}) {{"] + self.block(s.body, d + 1)
             if s.orelse:
                 out.append(f"{ind}}} else {{")
@@ -351,7 +351,7 @@ class _FunctionTranslator:
         if isinstance(s, ast.While):
             if s.orelse:
                 raise self.err(s, "while … else")
-            return [f"{ind}while ({self.cond(s.test)}) {{"] + self.block(s.body, d + 1) + \
+            return [f"{ind}while ({_bare(self.cond(s.test))}) {{"] + self.block(s.body, d + 1) + \
                 [f"{ind}}}"]
         if isinstance(s, ast.Break):
             return [f"{ind}break;"]
@@ -772,6 +772,20 @@ static int64_t {name}(int64_t a, int64_t b)
                 return f"{base}->{fld}", B
             raise self.err(n, f"the field {n.attr!r} of type {ft}")
         raise self.err(n, f"the attribute .{n.attr} of a {_tname(bt)}")
+
+
+def _bare(cond: str) -> str:
+    """``cond`` without one pair of enclosing parentheses (``if ((a == b))`` is a clang
+    warning, -Wparentheses-equality)."""
+    if not (cond.startswith("(") and cond.endswith(")")):
+        return cond
+    depth = 0
+    for i, ch in enumerate(cond):
+        depth += ch == "("
+        depth -= ch == ")"
+        if depth == 0 and i < len(cond) - 1:
+            return cond  # the first parenthesis closes before the end: (a) && (b)
+    return cond[1:-1]
 
 
 def _int_literal(node: ast.expr) -> int | None:
