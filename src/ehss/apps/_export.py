@@ -126,6 +126,21 @@ def expression_c(expr: sp.Expr, what: str) -> str:
         raise ExportError(f"the {what} {expr} has no C form: {exc}") from None
 
 
+def expressions_c(exprs: Sequence[sp.Expr], targets: Sequence[str], what: str) -> str:
+    """C statements setting ``targets`` to ``exprs`` (in the double ``t``), their common
+    subexpressions computed once (``sympy.cse``: one exp, sin, cos for x1d and its three
+    derivatives)."""
+    for e in exprs:
+        expression_c(e, what)  # refuses a sampled signal in one line
+    t = sp.Symbol("t")
+    reps, reduced = sp.cse([e.subs(T_SYMBOL, t) for e in exprs],
+                           symbols=sp.numbered_symbols("c"))
+    lines = [f"    const double {sym} = {expression_c(e, what)};" for sym, e in reps]
+    lines += [f"    {tg} = {expression_c(e, what)};" for tg, e in zip(targets, reduced,
+                                                                    strict=True)]
+    return "\n".join(lines)
+
+
 # ---- the controller ----------------------------------------------------------------------
 
 
@@ -200,8 +215,8 @@ def controller_sources(scenario: Scenario, name: str, *, reference: str = "insid
     ref_c = ""
     if inside:
         ex = scenario.reference_expression
-        parts = [expression_c(ex.derivative_expr(k), "reference") for k in range(4)]
-        ref_c = "\n".join(f"    ref[{k}] = {c};" for k, c in enumerate(parts))
+        ref_c = expressions_c([ex.derivative_expr(k) for k in range(4)],
+                              [f"ref[{k}]" for k in range(4)], "reference")
     prescribed = getattr(cfg, "prescribed_input", None)
     if prescribed is not None:
         uex = getattr(cfg, "expression", None)
@@ -639,8 +654,7 @@ def plant_sources(scenario: Scenario) -> PlantExport:
     except Untranslatable as exc:
         raise ExportError(f"the plant of {scenario.name} cannot be exported: {exc}") from None
     d1, d2 = scenario.disturbance_expressions
-    dist_c = (f"    d[0] = {expression_c(d1.expr, 'disturbance delta1')};\n"
-              f"    d[1] = {expression_c(d2.expr, 'disturbance delta2')};")
+    dist_c = expressions_c([d1.expr, d2.expr], ["d[0]", "d[1]"], "disturbance")
     y0 = scenario.initial_state()
     rig_decl = c_struct(rig_t, rg.RIG_DTYPE, "the rig's effects, sensors and delay "
                                              "(_rig.pack_rig)") if have_rig else ""
