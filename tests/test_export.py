@@ -369,3 +369,22 @@ def test_clang_compiles_every_export_warning_free(scenario, tmp_path, monkeypatc
     rec = E.loop_record(sc, "C1", 0.5)
     u, _ = _c_u(sc, "C1", rec, tmp_path / "lib")
     np.testing.assert_array_equal(u, rec.u)
+
+
+def test_examples_rig_loop_compiles_and_runs(tmp_path):
+    """examples/rig_loop.c against the exported C1 and plant: warning-free, and in 2000
+    real-time periods with ehss's plant as the I/O stub it tracks like ehss."""
+    from pathlib import Path
+
+    from ehss.apps._fmu import export_scenario
+
+    export_scenario(ehss.load_scenario("paper"), "C1", tmp_path / "c1", ["c"], plant=True,
+                    check=False)
+    src = Path(__file__).resolve().parent.parent / "examples" / "rig_loop.c"
+    c = tmp_path / "c1" / "c"
+    exe = tmp_path / "rig_loop"
+    subprocess.run([E.c_compiler(), *E.CFLAGS, "-D_POSIX_C_SOURCE=200809L", "-I", str(c),
+                    str(src), str(c / "ehss_c1.c"), str(c / "ehss_paper_plant.c"), "-lm", "-o",
+                    str(exe)], check=True)
+    r = subprocess.run([str(exe), "2000"], capture_output=True, text=True, check=True)
+    assert r.stdout.startswith("samples 2000,") and "faulted samples 0" in r.stdout
