@@ -214,6 +214,14 @@ def test_closed_loop_in_c_equals_simulate(scenario, name, tmp_path):
     x1, u = E.run_loop_c(lib, cex.prefix, n, noise, None)
     assert x1.size == n
     assert np.abs(x1 - rec.x1).max() <= 1e-9
+    # given ehss's grids of x1d and of Δ1, Δ2 (advance_with), the loop is ehss's bit for bit
+    cin = E.controller_sources(sc, name, reference="input")
+    sin = {k: v for k, v in {**cin.files, **pex.files}.items() if not k.endswith(".md")}
+    lib_in = E.compile_shared({**sin, "loop.c": E.loop_driver(cin, pex)}, tmp_path / "in")
+    x1i, ui = E.run_loop_c(lib_in, cin.prefix, n, noise, rec.ref,
+                           ehss.prepare(E.every_sample(sc)).dist[:, :2 * n + 1])
+    np.testing.assert_array_equal(x1i, rec.x1)
+    np.testing.assert_array_equal(ui, rec.u)
     # a one-character change of the plant (the friction's Coulomb force, the mass) is seen
     if scenario == "rig":
         mutated = {**srcs, f"{pex.prefix}.c": _once(srcs[f"{pex.prefix}.c"],

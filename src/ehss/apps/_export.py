@@ -697,7 +697,7 @@ def plant_sources(scenario: Scenario) -> PlantExport:
             s->P1 = r.v2;
             s->P2 = r.v3;"""
     hdr = _PLANT_HEADER.format(
-        P=P, p=prefix, scenario=scenario.name, nbuf=max(delay, 1),
+        P=P, p=prefix, scenario=scenario.name, nbuf=max(delay, 1), ngrid=2 * sim.n_sub + 1,
         plant_decl=c_struct(plant_t, PLANT_DTYPE, "the true plant (PlantParameters, SI units)"),
         rig_decl=rig_decl, rig_field=rig_field, noise=int(noise), rig=int(have_rig),
         effects=int(effects))
@@ -731,10 +731,12 @@ _PLANT_HEADER = """\
 #define {P}_EFFECTS {effects}      /* valve dynamics, friction or end stops in the plant */
 #define {P}_NOISE {noise}        /* the sensors add noise: 4 draws per sample */
 #define {P}_N_DELAY {nbuf}      /* room for the commands in flight (computation delay) */
+#define {P}_N_GRID {ngrid}      /* disturbance values per control period: 2 n_sub + 1 */
 
 #define {P}_OK 0
 #define {P}_NONFINITE 3   /* the state became non-finite (ehss: diverged_nonfinite) */
 #define {P}_VOLUME 4      /* a chamber volume reached 0 (ehss: diverged_volume) */
+#define {P}_BAD_N_SUB 5   /* p->n_sub outside 1 … ({P}_N_GRID - 1) / 2 */
 
 {plant_decl}
 
@@ -766,8 +768,13 @@ void {p}_init({p}_state_t *s, const {p}_params_t *p);
    P2, v when {P}_NOISE, else unused) */
 void {p}_measure(const {p}_state_t *s, const {p}_params_t *p, const double *noise,
                  double out[4]);
-/* advance one control period with the command u (V) computed at this sample */
+/* advance one control period with the command u (V) computed at this sample, delta1 and
+   delta2 from the scenario's expressions */
 int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u);
+/* the same with delta1 (N) and delta2 (N/s), unscaled, given at the {P}_N_GRID times
+   t_k + j h/2, j = 0 … 2 n_sub, of this period (from your own disturbance model or data) */
+int {p}_advance_with({p}_state_t *s, const {p}_params_t *p, double u, const double *d1,
+                    const double *d2);
 /* delta1 (N) and delta2 (N/s) at t (s), unscaled */
 void {p}_disturbance(double t, double d[2]);
 
@@ -832,23 +839,30 @@ void {p}_measure(const {p}_state_t *s, const {p}_params_t *p, const double *nois
     (void)p;
 {measure}}}
 
-int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
+int {p}_advance_with({p}_state_t *s, const {p}_params_t *p, double u, const double *d1,
+                    const double *d2)
 {{
     double ua = u, ui = u;
     double h = p->h, da[2], dm[2], db[2];
-    int64_t i, j;
+    int64_t i;
     (void)ua;
     (void)ui;
     if (s->status != {P}_OK) {{
         return s->status;
     }}
+    if (p->n_sub < 1 || 2 * p->n_sub + 1 > {P}_N_GRID) {{
+        s->status = {P}_BAD_N_SUB;
+        return s->status;
+    }}
     {{
 {applied}    }}
     for (i = 0; i < p->n_sub; i++) {{
-        j = 2 * s->k * p->n_sub + 2 * i;  /* the half-step grid of the simulator */
-        {p}_disturbance((double)j * (0.5 * h), da);
-        {p}_disturbance((double)(j + 1) * (0.5 * h), dm);
-        {p}_disturbance((double)(j + 2) * (0.5 * h), db);
+        da[0] = d1[2 * i];
+        da[1] = d2[2 * i];
+        dm[0] = d1[2 * i + 1];
+        dm[1] = d2[2 * i + 1];
+        db[0] = d1[2 * i + 2];
+        db[1] = d2[2 * i + 2];
         {{
 {substep}
         }}
@@ -866,6 +880,19 @@ int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
     }}
     s->k += 1;
     return {P}_OK;
+}}
+
+int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
+{{
+    double d1[{P}_N_GRID], d2[{P}_N_GRID], d[2];
+    int64_t j;
+    for (j = 0; j < {P}_N_GRID; j++) {{
+        /* the simulator's grid of half plant steps: t = (2 k n_sub + j) h / 2 */
+        {p}_disturbance((double)(2 * s->k * p->n_sub + j) * (0.5 * p->h), d);
+        d1[j] = d[0];
+        d2[j] = d[1];
+    }}
+    return {p}_advance_with(s, p, u, d1, d2);
 }}
 """
 
@@ -897,8 +924,9 @@ held (after the computation delay, if any); {noise}.
 def loop_driver(cex: ControllerExport, pex: PlantExport,
                 overrides: Mapping[str, float] | None = None) -> str:
     """A C closed loop of the exported controller and plant, in the simulator's order:
-    ``<c>_loop(n, noise, ref, x1, u, status)`` runs ``n`` samples (noise: n × 4 unit draws y,
-    P1, P2, v when the plant has noise; ref: n × 4 with ``--reference input``), writes the true
+    ``<c>_loop(n, noise, ref, dist, n_dist, x1, u, status)`` runs ``n`` samples (noise: n × 4
+    unit draws y, P1, P2, v when the plant has noise; ref: n × 4 with ``--reference input``;
+    dist: NULL, or Δ1 then Δ2 on the simulator's half-step grid, rows of n_dist), writes the true
     x1 (m) and u (V) of every sample and returns the samples run (fewer when the controller
     or the plant stopped)."""
     c, p = cex.prefix, pex.prefix
@@ -911,11 +939,11 @@ def loop_driver(cex: ControllerExport, pex: PlantExport,
 #include "{c}.h"
 #include "{p}.h"
 
-int64_t {c}_loop(int64_t n, const double *noise, const double *ref, double *x1, double *u,
-                 int32_t *status);
+int64_t {c}_loop(int64_t n, const double *noise, const double *ref, const double *dist,
+                 int64_t n_dist, double *x1, double *u, int32_t *status);
 
-int64_t {c}_loop(int64_t n, const double *noise, const double *ref, double *x1, double *u,
-                 int32_t *status)
+int64_t {c}_loop(int64_t n, const double *noise, const double *ref, const double *dist,
+                 int64_t n_dist, double *x1, double *u, int32_t *status)
 {{
     {c}_params_t cp;
     {c}_state_t cs;
@@ -937,8 +965,14 @@ int64_t {c}_loop(int64_t n, const double *noise, const double *ref, double *x1, 
         if (status[k] != 0) {{
             return k + 1;
         }}
-        if (k + 1 < n && {p}_advance(&ps, &pp, u[k]) != 0) {{
-            return k + 1;
+        if (k + 1 < n) {{
+            int r = dist != NULL
+                ? {p}_advance_with(&ps, &pp, u[k], dist + 2 * k * pp.n_sub,
+                                   dist + n_dist + 2 * k * pp.n_sub)
+                : {p}_advance(&ps, &pp, u[k]);
+            if (r != 0) {{
+                return k + 1;
+            }}
         }}
     }}
     return n;
@@ -947,22 +981,28 @@ int64_t {c}_loop(int64_t n, const double *noise, const double *ref, double *x1, 
 
 
 def run_loop_c(lib: Path, prefix: str, n: int, noise: npt.NDArray[np.float64] | None,
-               ref: npt.NDArray[np.float64] | None
+               ref: npt.NDArray[np.float64] | None,
+               dist: npt.NDArray[np.float64] | None = None
                ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Call ``<prefix>_loop`` of ``lib`` (:func:`loop_driver`): the true x1 and u of the
-    samples it ran."""
+    samples it ran; ``dist`` (2 × m, unscaled Δ1, Δ2 on the half-step grid, as
+    ``ehss.prepare(scenario).dist``) replaces the plant's generated disturbances."""
     import ctypes
 
     dll = ctypes.CDLL(str(lib))
     fn = getattr(dll, f"{prefix}_loop")
     dp = ctypes.POINTER(ctypes.c_double)
-    fn.argtypes = [ctypes.c_int64, dp, dp, dp, dp, ctypes.POINTER(ctypes.c_int32)]
+    fn.argtypes = [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, dp, dp,
+                   ctypes.POINTER(ctypes.c_int32)]
     fn.restype = ctypes.c_int64
     nz = None if noise is None else np.ascontiguousarray(noise.T[:n], dtype=np.float64)
     r = None if ref is None else np.ascontiguousarray(ref[:n], dtype=np.float64)
+    d = None if dist is None else np.ascontiguousarray(dist, dtype=np.float64)
     x1, u = np.empty(n), np.empty(n)
     st = np.empty(n, dtype=np.int32)
     ran = fn(n, None if nz is None else nz.ctypes.data_as(dp),
-             None if r is None else r.ctypes.data_as(dp), x1.ctypes.data_as(dp),
+             None if r is None else r.ctypes.data_as(dp),
+             None if d is None else d.ctypes.data_as(dp), 0 if d is None else d.shape[1],
+             x1.ctypes.data_as(dp),
              u.ctypes.data_as(dp), st.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)))
     return x1[:ran], u[:ran]

@@ -761,6 +761,7 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
         compile_shared,
         controller_driver,
         controller_sources,
+        every_sample,
         loop_driver,
         loop_record,
         plant_sources,
@@ -844,6 +845,16 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
                 x1, _ = run_loop_c(lib, cex.prefix, n, noise,
                                    None if cex.reference_inside else rec.ref)
                 doc["max_abs_dx1_closed_loop_c"] = _dx1(x1, rec.x1)
+                # the same loop given ehss's x1d and Δ grids: the arithmetic alone
+                from ..sim._simulate import prepare
+
+                lib_in = compile_shared({**{k: v for k, v in ex_in.files.items()
+                                            if k.endswith((".c", ".h"))}, **psrc,
+                                         "loop.c": loop_driver(ex_in, pex)}, work / "lib_in", cc)
+                x1i, ui = run_loop_c(lib_in, ex_in.prefix, n, noise, rec.ref,
+                                     prepare(every_sample(scenario)).dist)
+                doc["max_abs_dx1_closed_loop_c_inputs_given"] = _dx1(x1i, rec.x1)
+                doc["max_abs_du_closed_loop_c_inputs_given"] = _dx1(ui, rec.u)
                 for f in ("fmu2", "fmu3"):
                     if f in fmts and cex.reference_inside:
                         x1f, _ = cosimulate(fmus[f"{f}/controller"], fmus[f"{f}/plant"], n, Ts,
