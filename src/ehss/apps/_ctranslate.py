@@ -759,17 +759,21 @@ static int64_t {name}(int64_t a, int64_t b)
             if n.attr not in names:
                 raise self.err(n, f"the field {n.attr!r} (not in the record)")
             fld = _cname(n.attr)
+            if base.startswith("(&") and base.endswith("[0])"):  # cp[0].kp, not (&cp[0])->kp
+                base, arrow = base[2:-1], "."
+            else:
+                arrow = "->"
             ft = bt.dtype.fields[n.attr][0]
             if ft.shape:
                 if ft.base != np.float64 or len(ft.shape) != 1:
                     raise self.err(n, f"the field {n.attr!r} of type {ft}")
-                return f"{base}->{fld}", Arr((int(ft.shape[0]),), True)
+                return f"{base}{arrow}{fld}", Arr((int(ft.shape[0]),), True)
             if ft == np.float64:
-                return f"{base}->{fld}", F
+                return f"{base}{arrow}{fld}", F
             if ft.kind in "iu":
-                return f"{base}->{fld}", I
+                return f"{base}{arrow}{fld}", I
             if ft.kind == "b":
-                return f"{base}->{fld}", B
+                return f"{base}{arrow}{fld}", B
             raise self.err(n, f"the field {n.attr!r} of type {ft}")
         raise self.err(n, f"the attribute .{n.attr} of a {_tname(bt)}")
 

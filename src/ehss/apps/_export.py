@@ -117,8 +117,11 @@ class _Printer(C99CodePrinter):  # type: ignore[misc]
 def expression_c(expr: sp.Expr, what: str) -> str:
     """The C99 expression of ``expr`` in the double ``t`` (s)."""
     if expr.has(sp.core.function.AppliedUndef):
+        hint = ("export with --reference input" if what == "reference" else
+                "--plant needs the disturbances as expressions (the C plant's "
+                "advance_with takes sampled ones at run time)")
         raise ExportError(f"the {what} is a sampled signal (a file), which cannot be "
-                          "generated into C: export with --reference input")
+                          f"generated into C: {hint}")
     expr = expr.subs(T_SYMBOL, sp.Symbol("t"))
     try:
         return str(_Printer({"strict": True}).doprint(expr))
