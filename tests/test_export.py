@@ -7,6 +7,7 @@ closed-loop run saw (measurements, reference), then compares with what ehss comp
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import json
 import math
@@ -274,6 +275,23 @@ def test_export_writes_everything_and_check_json(paper_export):
     assert 'name="k1"' in md and 'variability="tunable"' in md and 'unit="1/s"' in md
     with zipfile.ZipFile(out / "fmu2/ehss_c1.fmu") as z:
         assert "binaries/linux64/ehss_c1.so" in z.namelist()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmu_sources_rebuild_the_binary(paper_export, version, tmp_path):
+    """A source-code FMU: what is in sources/ compiles into the FMU's library on its own (as a
+    tool that rebuilds FMUs for its target does), warnings as errors."""
+    out, _ = paper_export
+    with zipfile.ZipFile(out / f"fmu{version}/ehss_paper_plant.fmu") as z:
+        z.extractall(tmp_path)
+    src = tmp_path / "sources"
+    cfiles = sorted(str(f) for f in src.glob("*.c"))
+    assert len(cfiles) == 2
+    subprocess.run([E.c_compiler(), *E.CFLAGS, "-fPIC", "-shared", "-I", str(src), *cfiles,
+                    "-lm", "-o", str(tmp_path / "rebuilt.so")], check=True)
+    lib = ctypes.CDLL(str(tmp_path / "rebuilt.so"))
+    assert hasattr(lib, f"fmi{version}DoStep") and hasattr(lib, f"fmi{version}GetVersion" if
+                                                            version == 3 else "fmi2GetVersion")
 
 
 @pytest.mark.parametrize("version", [2, 3])

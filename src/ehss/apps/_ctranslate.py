@@ -244,8 +244,9 @@ class _FunctionTranslator:
         src = textwrap.dedent(inspect.getsource(py))
         mod = ast.parse(src)
         fdef = mod.body[0]
-        if not isinstance(fdef, ast.FunctionDef):
-            raise Untranslatable(f"{_where(py, None)}: not a function definition")
+        if not isinstance(fdef, ast.FunctionDef) or fdef.name != py.__name__:
+            raise Untranslatable(f"{_where(py, None)}: the source of {py.__name__} is not "
+                                 "there (its file changed since it was imported?)")
         self.fdef = fdef
         self.globals = dict(py.__globals__)
         self.globals.update(owner.overrides)
