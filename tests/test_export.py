@@ -148,17 +148,21 @@ def test_every_registered_controller_bit_for_bit(scenario, tmp_path):
 
 @pytest.mark.parametrize("scenario", ["paper", "rig"])
 def test_every_registered_controller_exports_c_and_fmus(scenario, tmp_path):
-    """``ehss export SCENARIO --controller NAME --format c,fmu2,fmu3 --plant`` for every
-    registered controller: check.json within the bounds (0.1 s runs)."""
+    """``ehss export SCENARIO --controller NAME --format c,fmuN --plant`` for every registered
+    controller (each type's defaults), FMI 3.0 on paper and 2.0 on rig (both on both for C1
+    and C2 above: the suite's time is watched): check.json within the bounds (0.1 s runs)."""
     pytest.importorskip("fmpy")
     from ehss.apps._fmu import export_scenario
 
+    fmu = "fmu3" if scenario == "paper" else "fmu2"
     sc = _every_controller(scenario, 0.1)
-    for name in (n for n in sc.controllers if n.startswith("X_")):  # each type's defaults
-        check = export_scenario(sc, name, tmp_path / name, ["c", "fmu2", "fmu3"],
-                                plant=True)["check"]
+    for name in (n for n in sc.controllers if n.startswith("X_")):
+        check = export_scenario(sc, name, tmp_path / name, ["c", fmu], plant=True)["check"]
         assert check["max_rel_du"] <= 1e-12, name
-        for key in ("max_abs_dx1_closed_loop_c", "max_abs_dx1_fmu2", "max_abs_dx1_fmu3"):
+        assert check["max_abs_du_reference_input"] == 0.0 or name == "X_open_loop", name
+        assert check["max_abs_dx1_closed_loop_c_inputs_given"] <= (
+            0.0 if name != "X_open_loop" else 1e-12), name
+        for key in ("max_abs_dx1_closed_loop_c", f"max_abs_dx1_{fmu}"):
             assert check[key] <= 1e-9, (name, key)
         assert check["fmu_validation_problems"] == 0, name
 

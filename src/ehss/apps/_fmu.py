@@ -20,9 +20,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import inspect
+import os
 import re
 import zipfile
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -753,7 +755,6 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
     at the end, removed on any error).  Returns ``{"files": [...], "check": {...} | None}``.
     """
     import json
-    import os
     import shutil
     import tempfile
 
@@ -796,44 +797,56 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
             written.append(f"c/{fname}")
         csrc = {k: v for k, v in cex.files.items() if k.endswith((".c", ".h"))}
         psrc = {k: v for k, v in (pex.files if pex else {}).items() if k.endswith((".c", ".h"))}
-        if not sources_only and not check:  # they compile as shipped, warnings as errors
-            compile_shared({**csrc, **psrc}, work / "c", cc)
-        fmus: dict[str, Path] = {}
-        for f in fmts:
-            if f == "c":
-                continue
-            v = int(f[-1])
-            cv = controller_variables(cex, cfg, safe_output)
-            n_in = sum(1 for x in cv if x.causality == "input")
-            fmus[f"{f}/controller"] = build_fmu(
-                v, "controller", cex.prefix, csrc, cv,
-                f"controller {name} ({cfg.type}) of ehss scenario {scenario.name}",
-                stage / f / f"{cex.prefix}.fmu", work, n_in=n_in,
-                ref_inside=cex.reference_inside, cc=cc)
-            written.append(f"{f}/{cex.prefix}.fmu")
-            if pex:
-                fmus[f"{f}/plant"] = build_fmu(
-                    v, "plant", pex.prefix, psrc, plant_variables(pex, scenario.simulated_plant),
-                    f"true plant of ehss scenario {scenario.name}",
-                    stage / f / f"{pex.prefix}.fmu", work, cc=cc)
-                written.append(f"{f}/{pex.prefix}.fmu")
+        # the compilers run side by side (threads waiting on processes), the run meanwhile
+        pool = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)))
+        try:
+            if not sources_only and not check:  # they compile as shipped, -Werror
+                pool.submit(compile_shared, {**csrc, **psrc}, work / "c", cc).result()
+            jobs: dict[str, Future[Path]] = {}
+            for f in fmts:
+                if f == "c":
+                    continue
+                v = int(f[-1])
+                cv = controller_variables(cex, cfg, safe_output)
+                n_in = sum(1 for x in cv if x.causality == "input")
+                jobs[f"{f}/controller"] = pool.submit(
+                    build_fmu, v, "controller", cex.prefix, csrc, cv,
+                    f"controller {name} ({cfg.type}) of ehss scenario {scenario.name}",
+                    stage / f / f"{cex.prefix}.fmu", work, n_in, cex.reference_inside, cc)
+                written.append(f"{f}/{cex.prefix}.fmu")
+                if pex:
+                    jobs[f"{f}/plant"] = pool.submit(
+                        build_fmu, v, "plant", pex.prefix, psrc,
+                        plant_variables(pex, scenario.simulated_plant),
+                        f"true plant of ehss scenario {scenario.name}",
+                        stage / f / f"{pex.prefix}.fmu", work, 0, True, cc)
+                    written.append(f"{f}/{pex.prefix}.fmu")
+            if check and not sources_only:
+                ex_in = controller_sources(scenario, name, reference="input",
+                                           safe_output=safe_output)
+                # the law given ehss's reference (and the loop given its grids)
+                drivers_in = {"driver.c": controller_driver(ex_in)}
+                # the sources as shipped with the two drivers (the compile check too)
+                drivers = {"driver.c": controller_driver(cex)}
+                if pex:
+                    drivers_in["loop.c"] = loop_driver(ex_in, pex)
+                    drivers["loop.c"] = loop_driver(cex, pex)
+                fut_in = pool.submit(compile_shared, {
+                    **{k: v for k, v in ex_in.files.items() if k.endswith((".c", ".h"))},
+                    **psrc, **drivers_in}, work / "lib_in", cc)
+                fut = pool.submit(compile_shared, {**csrc, **psrc, **drivers}, work / "lib", cc)
+                rec = loop_record(scenario, name)
+            fmus = {k: j.result() for k, j in jobs.items()}
+            if check and not sources_only:
+                lib_in, lib = fut_in.result(), fut.result()
+        finally:
+            pool.shutdown(wait=True)
         if check and not sources_only:
-            rec = loop_record(scenario, name)
             n = rec.u.size
             doc = {"scenario": scenario.name, "controller": name, "type": cfg.type,
                    "samples": int(n), "run_status": rec.status}
-            ex_in = controller_sources(scenario, name, reference="input",
-                                       safe_output=safe_output)
-            lib = compile_shared({**{k: v for k, v in ex_in.files.items()
-                                     if k.endswith((".c", ".h"))},
-                                  "driver.c": controller_driver(ex_in)}, work / "du_in", cc)
-            u_in, _ = run_controller_c(lib, ex_in.prefix, rec.meas, rec.ref)
+            u_in, _ = run_controller_c(lib_in, ex_in.prefix, rec.meas, rec.ref)
             doc["max_abs_du_reference_input"] = float(np.abs(u_in - rec.u).max())
-            # the sources as shipped, with the two drivers, in one library (the compile check)
-            drivers = {"driver.c": controller_driver(cex)}
-            if pex:
-                drivers["loop.c"] = loop_driver(cex, pex)
-            lib = compile_shared({**csrc, **psrc, **drivers}, work / "lib", cc)
             u_c, _ = run_controller_c(lib, cex.prefix, rec.meas,
                                       None if cex.reference_inside else rec.ref)
             doc["max_abs_du"] = float(np.abs(u_c - rec.u).max())
@@ -848,9 +861,6 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
                 # the same loop given ehss's x1d and Δ grids: the arithmetic alone
                 from ..sim._simulate import prepare
 
-                lib_in = compile_shared({**{k: v for k, v in ex_in.files.items()
-                                            if k.endswith((".c", ".h"))}, **psrc,
-                                         "loop.c": loop_driver(ex_in, pex)}, work / "lib_in", cc)
                 x1i, ui = run_loop_c(lib_in, ex_in.prefix, n, noise, rec.ref,
                                      prepare(every_sample(scenario)).dist)
                 doc["max_abs_dx1_closed_loop_c_inputs_given"] = _dx1(x1i, rec.x1)
