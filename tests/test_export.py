@@ -418,3 +418,23 @@ def test_examples_rig_loop_compiles_and_runs(tmp_path):
                     str(exe)], check=True)
     r = subprocess.run([str(exe), "2000"], capture_output=True, text=True, check=True)
     assert r.stdout.startswith("samples 2000,") and "faulted samples 0" in r.stdout
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmpy_simulate_fmu_runs_the_controller_fmu(paper_export, version):
+    """FMPy's own master (``fmpy.simulate_fmu``) on the controller FMU, fed the measurements
+    of ehss's run as its input signal: its u at t_(k+1) (the value after the step at t_k) is
+    ehss's u_k to rounding of the reference generated inside."""
+    from fmpy import simulate_fmu
+
+    out, _ = paper_export
+    rec = E.loop_record(_short("paper", 0.5), "C1")
+    sig = np.zeros(rec.t.size, dtype=[("time", "f8"), ("y", "f8"), ("v", "f8"), ("P1", "f8"),
+                                      ("P2", "f8")])
+    sig["time"] = rec.t
+    sig["y"], sig["v"], sig["P1"], sig["P2"] = rec.meas.T
+    res = simulate_fmu(str(out / f"fmu{version}/ehss_c1.fmu"), start_time=0.0, stop_time=0.5,
+                       step_size=1e-4, output_interval=1e-4, input=sig, output=["u"])
+    u = np.asarray(res["u"])
+    assert u.size == rec.u.size
+    assert np.abs(u[1:] - rec.u[:-1]).max() <= 1e-12 * np.abs(rec.u).max()

@@ -29,7 +29,7 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
 from ..control._registry import controller_spec
-from ..files._scenario import Scenario
+from ..files._scenario import Scenario, did_you_mean
 from ..inputs._expressions import T as T_SYMBOL
 from ..model._plant import PLANT_DTYPE
 from ..sim._faults import (
@@ -185,7 +185,7 @@ def controller_sources(scenario: Scenario, name: str, *, reference: str = "insid
     if name not in scenario.controllers:
         have = ", ".join(scenario.controllers) or "none"
         raise ExportError(f"--controller {name}: not in scenario {scenario.name!r} "
-                          f"(it has: {have})")
+                          f"(it has: {have}){did_you_mean(name, list(scenario.controllers))}")
     if reference not in ("inside", "input"):
         raise ExportError(f"--reference {reference}: one of inside, input")
     cfg = scenario.controllers[name]
