@@ -33,7 +33,13 @@ from pydantic.dataclasses import dataclass
 
 from .. import _signals
 from .._params import CONFIG, Finite, Positive
-from ..files._scenario import Scenario, ScenarioError, _format_error, load_scenario
+from ..files._scenario import (
+    Scenario,
+    ScenarioError,
+    _format_error,
+    did_you_mean,
+    load_scenario,
+)
 from ._cluster import close, local_cluster, quiet_dask
 
 __all__ = ["Campaign", "CampaignError", "check_campaign", "load_campaign", "run_campaign"]
@@ -189,11 +195,40 @@ INITIAL_KEYS = ("y", "v", "P1", "P2")
 DISTURBANCE_KEYS = ("delta1_scale", "delta2_scale")
 
 
+#: the rig sections whose numeric keys a campaign may vary, and the keys it may not (a string
+#: choice, or the seed of the noise streams that campaigns spawn per case)
+RIG_SECTIONS = ("valve", "friction", "end_stops", "sensors", "computation")
+_NOT_VARIED = {"valve": ("model",), "sensors": ("seed",)}
+#: the integer-valued keys: a draw is rounded to the nearest whole number, a sweep value must be
+#: one
+INTEGER_KEYS = ("computation.delay",)
+
+
+def _rig_fields(section: str) -> dict[str, Any]:
+    from ..model import _rig
+
+    cls = {"valve": _rig.Valve, "friction": _rig.Friction, "end_stops": _rig.EndStops,
+           "sensors": _rig.Sensors, "computation": _rig.Computation}[section]
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
 def _check_param(path: str, sc: Scenario) -> str | None:
     """Why ``path`` is not a parameter of the campaign's scenario (None if it is)."""
     parts = path.split(".")
-    if parts[0] == "plant" and len(parts) == 2:
+    if parts[0] in ("plant", "true_plant") and len(parts) == 2:
         return None if parts[1] in _plant_keys() else f"the plant has no parameter {parts[1]!r}"
+    if parts[0] in RIG_SECTIONS and len(parts) == 2:
+        section, key = parts
+        rig_keys = set(_rig_fields(section))
+        if key not in rig_keys:
+            options = sorted(rig_keys - set(_NOT_VARIED.get(section, ())))
+            return f"[{section}] has no key {key!r}{did_you_mean(key, options)}"
+        if key in _NOT_VARIED.get(section, ()):
+            return f"{section}.{key} is not a number a campaign can vary"
+        if getattr(sc, section) is None:
+            return (f"the scenario has no [{section}] section (a campaign varies the rig "
+                    "the scenario has; add the section to the scenario)")
+        return None
     if parts[0] == "initial" and len(parts) == 2:
         return None if parts[1] in INITIAL_KEYS else f"initial has no key {parts[1]!r}"
     if parts[0] == "disturbance" and len(parts) == 2:
@@ -209,8 +244,18 @@ def _check_param(path: str, sc: Scenario) -> str | None:
         if not isinstance(getattr(sc.controllers[name], key), float):
             return f"controllers.{name}.{key} is not a number"
         return None
-    return ("a parameter is plant.KEY, controllers.NAME.KEY, initial.KEY or "
-            "disturbance.delta1_scale / delta2_scale")
+    return ("a parameter is plant.KEY (or true_plant.KEY), valve.KEY, friction.KEY, "
+            "end_stops.KEY, sensors.KEY, computation.delay, controllers.NAME.KEY, initial.KEY "
+            "or disturbance.delta1_scale / delta2_scale")
+
+
+def _check_values(path: str, values: list[float]) -> str | None:
+    """Why a sweep's ``values`` do not suit ``path`` (None if they do)."""
+    if path in INTEGER_KEYS:
+        bad = [v for v in values if v != round(v) or v < 0]
+        if bad:
+            return f"{path} is a whole number of samples >= 0, not {bad[0]!r}"
+    return None
 
 
 def load_campaign(path: str | Path, samples: int | None = None) -> tuple[Campaign, Scenario]:
@@ -252,9 +297,19 @@ def load_campaign(path: str | Path, samples: int | None = None) -> tuple[Campaig
             why = _check_param(item.param, sc)
             if why:
                 raise CampaignError(f"{p}: {kind}[{i}].param: {item.param!r}: {why}")
+            if isinstance(item, Sweep):
+                why = _check_values(item.param, item.values)
+                if why:
+                    raise CampaignError(f"{p}: {kind}[{i}].values: {why}")
     dup = [x for x in camp.parameters() if camp.parameters().count(x) > 1]
     if dup:
         raise CampaignError(f"{p}: {dup[0]!r} is given more than once")
+    both = sorted({x.split(".", 1)[1] for x in camp.parameters() if x.startswith("plant.")}
+                  & {x.split(".", 1)[1] for x in camp.parameters()
+                     if x.startswith("true_plant.")})
+    if both:
+        raise CampaignError(f"{p}: plant.{both[0]} and true_plant.{both[0]} name the same "
+                            "parameter (the true plant's); give it once")
     return camp, sc
 
 
@@ -274,8 +329,10 @@ def case_values(camp: Campaign, sc: Scenario, case: int) -> dict[str, float]:
 
 def _nominal(sc: Scenario, path: str) -> float:
     parts = path.split(".")
-    if parts[0] == "plant":
+    if parts[0] in ("plant", "true_plant"):
         return float(getattr(sc.simulated_plant, parts[1]))
+    if parts[0] in RIG_SECTIONS:
+        return float(getattr(getattr(sc, parts[0]), parts[1]))
     if parts[0] == "initial":
         return float(sc.initial_state()[INITIAL_KEYS.index(parts[1])])
     if parts[0] == "disturbance":
@@ -285,8 +342,12 @@ def _nominal(sc: Scenario, path: str) -> float:
 
 def case_scenario(sc: Scenario, values: dict[str, float]) -> Scenario:
     """The base scenario with a case's values applied, as a standalone scenario: the plant
-    values go into ``[true_plant]`` (the controllers keep ``[plant]`` as their model)."""
-    plant = {k.split(".")[1]: v for k, v in values.items() if k.startswith("plant.")}
+    values (``plant.KEY`` or ``true_plant.KEY``) go into ``[true_plant]`` (the controllers keep
+    ``[plant]`` as their model), the rig's into their sections (``computation.delay`` rounded
+    to the nearest whole sample).  The result is validated as a scenario file would be, so an
+    invalid combination (static below Coulomb friction) raises ``ValueError``."""
+    plant = {k.split(".")[1]: v for k, v in values.items()
+             if k.split(".")[0] in ("plant", "true_plant")}
     initial = {k.split(".")[1]: v for k, v in values.items() if k.startswith("initial.")}
     dist = {k.split(".")[1]: v for k, v in values.items() if k.startswith("disturbance.")}
     ctrls = dict(sc.controllers)
@@ -294,6 +355,12 @@ def case_scenario(sc: Scenario, values: dict[str, float]) -> Scenario:
         if k.startswith("controllers."):
             _, name, key = k.split(".")
             ctrls[name] = dataclasses.replace(ctrls[name], **{key: v})  # type: ignore[arg-type]
+    rig: dict[str, Any] = {}
+    for section in RIG_SECTIONS:
+        given = {k.split(".")[1]: (int(round(v)) if k in INTEGER_KEYS else v)
+                 for k, v in values.items() if k.split(".")[0] == section}
+        if given:
+            rig[section] = dataclasses.replace(getattr(sc, section), **given)
     true_plant = dataclasses.replace(sc.simulated_plant, **plant) if plant else sc.true_plant
     init = sc.initial
     if initial:
@@ -301,7 +368,7 @@ def case_scenario(sc: Scenario, values: dict[str, float]) -> Scenario:
     return dataclasses.replace(
         sc, true_plant=true_plant, initial=init, controllers=ctrls,
         disturbance=(dataclasses.replace(sc.disturbance, **dist)  # type: ignore[arg-type]
-                     if dist else sc.disturbance))
+                     if dist else sc.disturbance), **rig)
 
 
 _WORKER_CACHE: dict[str, tuple[Campaign, Scenario, Any]] = {}
