@@ -567,6 +567,92 @@ def tune(
                       f"{out_path}/best.toml, trials.parquet, report.md, figures/", markup=False)
 
 
+@app.command(context_settings={"allow_interspersed_args": True})
+def identify(
+    files: Annotated[list[str], typer.Argument(
+        help="CSV records (t, u, y; optional P1, P2, v), fitted together; or `design BASE` "
+        "to write an excitation experiment")],
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")],
+    scenario: Annotated[str | None, typer.Option(
+        help="the base scenario: the model and the start of every estimate")] = None,
+    estimate: Annotated[str | None, typer.Option(
+        help="comma-separated keys, e.g. plant.kt,plant.beta_e,friction.coulomb")] = None,
+    bounds: Annotated[str | None, typer.Option(
+        help="KEY=LOW:HIGH,... (default: start/10 … start·10)")] = None,
+    columns: Annotated[str | None, typer.Option(
+        help="CHANNEL=COLUMN,... e.g. y=y_meas,P1=P1_meas,P2=P2_meas")] = None,
+    validate: Annotated[list[str] | None, typer.Option(
+        help="a record held out for validation (repeatable)")] = None,
+    noise: Annotated[str | None, typer.Option(
+        help="noise standard deviations, e.g. y=1e-6,P1=1e4,P2=1e4 (SI units)")] = None,
+    window: Annotated[float, typer.Option(
+        help="replay window, s: the position is set to the measured one at each start")
+    ] = 0.25,
+    drop_nan: Annotated[bool, typer.Option(
+        "--drop-nan", help="drop rows with a missing sample instead of refusing them")
+    ] = False,
+    duration: Annotated[float, typer.Option(help="design: the experiment's length, s")] = 20.0,
+    amplitude: Annotated[float | None, typer.Option(
+        help="design: the reference's peak excursion from the stroke's centre, m")] = None,
+) -> None:
+    """Estimate a scenario's parameters from records: identified.toml, estimates.json,
+    uncertainty.toml, report.md (docs/identification.md).  `ehss identify design BASE --out
+    DIR` writes the excitation experiment whose record `identify` reads."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    from .apps._identify import IdentifyError, design, identify, write_outputs
+
+    out_path = _out_dir(out)
+    command = "ehss identify " + " ".join(sys.argv[2:])
+    if files and files[0] == "design":
+        if len(files) != 2:
+            raise _fail("identify design: give one base scenario: ehss identify design BASE "
+                        "--out DIR")
+        sc = _load(files[1])
+        try:
+            written = design(sc, out_path, duration=duration, amplitude=amplitude,
+                             command=command)
+        except IdentifyError as exc:
+            raise _fail(str(exc)) from None
+        out_console.print(f"wrote {', '.join(str(w) for w in written)}", markup=False)
+        return
+    if scenario is None:
+        raise _fail("identify: give --scenario BASE (the model whose keys are estimated)")
+    if estimate is None:
+        raise _fail("identify: give --estimate KEYS, e.g. --estimate plant.kt,plant.beta_e")
+    sc = _load(scenario)
+    given: dict[str, float] = {}
+    for item in (noise or "").split(","):
+        if item.strip():
+            key, _, val = item.partition("=")
+            try:
+                given[key.strip()] = float(val)
+            except ValueError:
+                raise _fail(f"--noise {item.strip()!r}: write CHANNEL=STD, e.g. y=1e-6") \
+                    from None
+    with Progress(SpinnerColumn(), TextColumn("[bold]identify[/] {task.fields[n]} simulations"),
+                  TimeElapsedColumn(), console=err, disable=not err.is_terminal,
+                  transient=True) as bar:
+        task = bar.add_task("identify", n=0)
+        try:
+            fit = identify(files, sc, estimate, bounds=bounds, columns=columns,
+                           drop_nan=drop_nan, validate=validate or (), noise=given or None,
+                           window=window, progress=lambda n: bar.update(task, n=n))
+        except IdentifyError as exc:
+            bar.stop()
+            raise _fail(str(exc)) from None
+    write_outputs(fit, out_path, command)
+    for p in fit.parameters:
+        lo, hi = fit.ci95[p.key]
+        flag = "" if fit.identifiable[p.key] else "  (not identifiable)"
+        out_console.print(f"{p.key} = {fit.values[p.key]:.6g}  95 % [{lo:.6g}, {hi:.6g}]{flag}",
+                          markup=False)
+    fits = ", ".join(f"{c} {v:.2f} %" for c, v in fit.fit.items())
+    out_console.print(f"fit: {fits}; {fit.evaluations} simulations, {fit.seconds:.1f} s; wrote "
+                      f"{out_path}/identified.toml, estimates.json, uncertainty.toml, "
+                      "report.md, figures/", markup=False)
+
+
 @app.command()
 def scenarios(
     show: Annotated[str | None, typer.Option(

@@ -226,8 +226,8 @@ def _check_param(path: str, sc: Scenario) -> str | None:
         if key in _NOT_VARIED.get(section, ()):
             return f"{section}.{key} is not a number a campaign can vary"
         if getattr(sc, section) is None:
-            return (f"the scenario has no [{section}] section (a campaign varies the rig "
-                    "the scenario has; add the section to the scenario)")
+            return (f"the scenario has no [{section}] section (add the section to the scenario "
+                    "to vary its keys)")
         return None
     if parts[0] == "initial" and len(parts) == 2:
         return None if parts[1] in INITIAL_KEYS else f"initial has no key {parts[1]!r}"

@@ -1,0 +1,1013 @@
+"""Grey-box identification, ``ehss identify``: a scenario's parameters from a rig's records.
+
+The records (CSV: ``t``, ``u``, ``y``, optionally ``P1``, ``P2``, ``v``) are replayed through the
+compiled simulator: the recorded valve command ``u`` drives the true-plant model of the base
+scenario (its valve, friction, end stops and computation delay) in open loop, and
+:func:`scipy.optimize.least_squares` adjusts the chosen parameters to minimise the simulation
+error of every measured channel, each weighted by its noise.  The method and its reasons are in
+docs/identification.md:
+
+* the replay runs on the scenario's control period, the recorded ``u`` held (zero-order) from
+  each recorded time to the next, so that records uniform or not, at the control rate or
+  slower, are replayed as the valve saw them;
+* the record is cut into windows (``window`` s); at each window's start the simulated position
+  is set back to the measured one (the one integrating state; everything else — velocity,
+  pressures, spool, LuGre bristle, the delay line — carries over from the simulation, since
+  they are stable and forget their start within the hydraulic time constant), so that a small
+  parameter error cannot make a long replay drift off while the dynamics within a window still
+  carry the information on every parameter;
+* parameters are scaled: a positive one by its logarithm relative to its start, a signed one
+  relative to its bounds' width; bounds are given or physical defaults;
+* ``computation.delay`` (whole samples) is scanned: every delay in its bounds is fitted and the
+  lowest cost kept;
+* the 95 % intervals come from the Jacobian at the optimum: the sandwich covariance of
+  :func:`hac_covariance` (Newey–West), which is ``s² (JᵀJ)⁻¹`` for white residuals and widens
+  the intervals by what the residuals' correlation in time (quantization, unmodelled
+  dynamics) takes from the information; ``s² = ‖r‖²/(N − p − windows)``, the residual
+  variance, is reported (the weights are the noise levels, so s² ≈ 1 when the model and the
+  noise levels are right).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ..files._scenario import Scenario, ScenarioError
+from ._campaign import INTEGER_KEYS, _check_param
+
+__all__ = ["Experiment", "IdentifyError", "identify", "read_experiment"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: the channels a record may carry besides ``t`` and ``u``, and their SI units
+CHANNELS = {"y": "m", "P1": "Pa", "P2": "Pa", "v": "m/s"}
+#: the channels fitted (``v``, when recorded, is used only for the initial state)
+FITTED = ("y", "P1", "P2")
+UNITS = {"t": "s", "u": "V", **CHANNELS}
+#: the sections whose numeric keys can be estimated (the model of the true plant)
+ESTIMABLE = ("plant", "valve", "friction", "computation")
+#: default bounds of a positive parameter: its start divided and multiplied by this factor
+DEFAULT_FACTOR = 10.0
+#: default scan of ``computation.delay``: this many samples either side of the start
+DELAY_SCAN = 2
+#: the scales of the estimated corrections of each record's initial v (m/s), P1, P2 (Pa)
+START_SCALE = (1e-3, 1e5, 1e5)
+
+
+class IdentifyError(ValueError):
+    """Invalid identification input: one line naming the file, column, key or flag."""
+
+
+# ---------------------------------------------------------------- records
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """One record: sample times and channels, SI units.
+
+    Attributes
+    ----------
+    name : str
+        The file it was read from.
+    t : ndarray
+        Sample times, s, strictly increasing.
+    u : ndarray
+        Valve command, V.
+    channels : dict
+        ``y`` (m) and those of ``P1``, ``P2`` (Pa), ``v`` (m/s) the record has.
+    dropped : int
+        Rows dropped for a missing value (``drop_nan``).
+    """
+
+    name: str
+    t: FloatArray
+    u: FloatArray
+    channels: dict[str, FloatArray]
+    dropped: int = 0
+
+
+_HEADER = re.compile(r"^\s*([^\[\]]+?)\s*(?:\[([^\[\]]*)\])?\s*$")
+
+
+def parse_columns(text: str | None) -> dict[str, str]:
+    """``--columns y=y_meas,P1=P1_meas`` as {channel: CSV column}."""
+    out: dict[str, str] = {}
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        if "=" not in item:
+            raise IdentifyError(f"--columns {item!r}: write CHANNEL=COLUMN, e.g. y=y_meas")
+        key, col = (s.strip() for s in item.split("=", 1))
+        if key not in UNITS:
+            raise IdentifyError(f"--columns {key}: not a channel (one of: {', '.join(UNITS)})")
+        out[key] = col
+    return out
+
+
+def read_experiment(path: str | Path, sc: Scenario, columns: dict[str, str] | None = None,
+                    drop_nan: bool = False) -> Experiment:
+    """Read and check one record.
+
+    Parameters
+    ----------
+    path : path
+        CSV file; headers ``name`` or ``name [unit]`` (the CSV of ``ehss run`` is valid input,
+        with ``columns``).
+    sc : Scenario
+        The base scenario: its stroke, supply pressure and ``u_max`` judge the units.
+    columns : dict, optional
+        Channel → column name, for columns named otherwise.
+    drop_nan : bool
+        Drop the rows with a missing sample (else they are refused, with their count and the
+        first time).
+
+    Raises
+    ------
+    IdentifyError
+        A missing column, a unit other than SI, a time that is missing or not strictly
+        increasing, missing samples, or values whose range says the units are wrong.
+    """
+    import pandas as pd
+
+    p = Path(path)
+    try:
+        df = pd.read_csv(p)
+    except FileNotFoundError:
+        raise IdentifyError(f"{p}: no such file") from None
+    except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file, one line
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise IdentifyError(f"{p}: cannot read as CSV ({type(exc).__name__}: {first})") from None
+    names: dict[str, tuple[str, str | None]] = {}
+    for raw in df.columns:
+        m = _HEADER.match(str(raw))
+        name, unit = (m.group(1), m.group(2)) if m else (str(raw), None)
+        names[name] = (str(raw), unit.strip() if unit is not None else None)
+    mapping = {**{c: c for c in UNITS}, **(columns or {})}
+    found: dict[str, FloatArray] = {}
+    for channel, col in mapping.items():
+        if col not in names:
+            if channel in ("t", "u", "y"):
+                hint = (" (an ehss run CSV: --columns y=y_meas,P1=P1_meas,P2=P2_meas)"
+                        if channel == "y" and "y_meas" in names else
+                        " (name it with --columns y=COLUMN)" if channel == "y" else "")
+                raise IdentifyError(f"{p}: no column {col!r} for {channel}{hint}")
+            if channel in (columns or {}):
+                raise IdentifyError(f"{p}: --columns {channel}={col}: no such column")
+            continue
+        raw, unit = names[col]
+        if unit is not None and unit != UNITS[channel]:
+            raise IdentifyError(f"{p}: column {raw!r}: unit {unit!r}; ehss reads SI units, "
+                                f"{channel} in {UNITS[channel]}")
+        values = pd.to_numeric(df[raw], errors="coerce").to_numpy(dtype=np.float64)
+        found[channel] = values
+    t = found["t"]
+    if len(t) < 10:
+        raise IdentifyError(f"{p}: {len(t)} rows; a record needs at least 10")
+    bad_t = ~np.isfinite(t)
+    if bad_t.any():
+        raise IdentifyError(f"{p}: column t: {int(bad_t.sum())} missing or non-numeric "
+                            f"time(s), the first at row {int(np.argmax(bad_t)) + 2}")
+    bad = np.zeros(len(t), dtype=bool)
+    for values in found.values():
+        bad |= ~np.isfinite(values)
+    dropped = 0
+    if bad.any():
+        which = [c for c, v in found.items() if not np.all(np.isfinite(v))]
+        where = f"{int(bad.sum())} row(s) with a missing sample ({', '.join(which)}), the " \
+                f"first at t = {t[np.argmax(bad)]:.9g} s"
+        if not drop_nan:
+            raise IdentifyError(f"{p}: {where}; fix the record or pass --drop-nan to drop "
+                                "those rows")
+        dropped = int(bad.sum())
+        found = {c: v[~bad] for c, v in found.items()}
+        t = found["t"]
+    dt = np.diff(t)
+    if np.any(dt <= 0.0):
+        i = int(np.argmax(dt <= 0.0))
+        raise IdentifyError(f"{p}: column t is not strictly increasing: t = {t[i]:.9g} s at "
+                            f"row {i + 2} is followed by {t[i + 1]:.9g} s")
+    _check_units(p, found, sc)
+    chans = {c: found[c] for c in CHANNELS if c in found}
+    return Experiment(p.name, t - t[0], found["u"], chans, dropped)
+
+
+def _check_units(p: Path, found: dict[str, FloatArray], sc: Scenario) -> None:
+    """Refuse values whose range says the units are not SI."""
+    plant = sc.simulated_plant
+    lo, hi = plant.stroke_limits()
+    span = hi - lo
+    y = found["y"]
+    if float(np.ptp(y)) > 2.0 * span or float(np.max(np.abs(y))) > 10.0 * span:
+        raise IdentifyError(f"{p}: y ranges over {np.min(y):.6g} … {np.max(y):.6g}, far beyond "
+                            f"the cylinder's stroke ({span:.4g} m): not metres?")
+    u = found["u"]
+    if float(np.max(np.abs(u))) > 1.5 * plant.u_max:
+        raise IdentifyError(f"{p}: |u| reaches {np.max(np.abs(u)):.6g}, beyond u_max = "
+                            f"{plant.u_max:g} V of the scenario: not volts?")
+    for c in ("P1", "P2"):
+        if c in found:
+            P = found[c]
+            if float(np.max(np.abs(P))) > 10.0 * plant.Ps:
+                raise IdentifyError(f"{p}: {c} reaches {np.max(np.abs(P)):.6g}, over ten times "
+                                    f"the supply pressure {plant.Ps:g} Pa: not pascals?")
+            if float(np.ptp(P)) < 1e-3 * plant.Ps and float(np.max(np.abs(P))) < 1e-3 * plant.Ps:
+                raise IdentifyError(f"{p}: {c} stays within ±{np.max(np.abs(P)):.6g}, a "
+                                    f"thousandth of the supply pressure {plant.Ps:g} Pa: bar "
+                                    "or MPa rather than pascals?")
+
+
+# ---------------------------------------------------------------- parameters
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """One estimated key: its start, bounds and scaling (log for a positive start and lower
+    bound, else linear over the bounds' width)."""
+
+    key: str
+    initial: float
+    lower: float
+    upper: float
+
+    @property
+    def log(self) -> bool:
+        return self.initial > 0.0 and self.lower > 0.0
+
+    def to_x(self, value: float) -> float:
+        if self.log:
+            return math.log(value / self.initial)
+        return (value - self.initial) / (self.upper - self.lower)
+
+    def from_x(self, x: float) -> float:
+        if self.log:
+            return self.initial * math.exp(x)
+        return self.initial + x * (self.upper - self.lower)
+
+
+def _value(sc: Scenario, key: str) -> float:
+    section, name = key.split(".")
+    obj = sc.simulated_plant if section == "plant" else getattr(sc, section)
+    return float(getattr(obj, name))
+
+
+def parse_estimate(text: str, bounds_text: str | None, sc: Scenario) -> list[Parameter]:
+    """``--estimate`` and ``--bounds`` checked against the base scenario."""
+    keys = [k.strip() for k in text.split(",") if k.strip()]
+    if not keys:
+        raise IdentifyError("--estimate: give the keys to estimate, e.g. plant.kt,plant.beta_e")
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise IdentifyError(f"--estimate {dup}: given more than once")
+    bounds: dict[str, tuple[float, float]] = {}
+    for item in (bounds_text or "").split(","):
+        if not item.strip():
+            continue
+        m = re.fullmatch(r"\s*([\w.]+)\s*=\s*([^:]+):([^:]+)\s*", item)
+        if not m:
+            raise IdentifyError(f"--bounds {item.strip()!r}: write KEY=LOW:HIGH, e.g. "
+                                "plant.kt=5e-9:5e-8")
+        try:
+            lo, hi = float(m.group(2)), float(m.group(3))
+        except ValueError:
+            raise IdentifyError(f"--bounds {item.strip()!r}: LOW and HIGH must be numbers") \
+                from None
+        if m.group(1) not in keys:
+            raise IdentifyError(f"--bounds {m.group(1)}: not one of the --estimate keys")
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise IdentifyError(f"--bounds {m.group(1)}: need finite LOW < HIGH, got "
+                                f"{lo:g}:{hi:g}")
+        bounds[m.group(1)] = (lo, hi)
+    out = []
+    for key in keys:
+        section = key.split(".")[0]
+        if section not in ESTIMABLE or (section == "computation" and key not in INTEGER_KEYS):
+            why: str | None = (
+                f"not a parameter of the plant's model (estimable: "
+                f"{', '.join(s + '.KEY' for s in ESTIMABLE[:-1])}, computation.delay)")
+        else:
+            why = _check_param(key, sc)
+        if why:
+            raise IdentifyError(f"--estimate {key}: {why}")
+        v0 = _value(sc, key)
+        if key in INTEGER_KEYS:
+            lo, hi = bounds.get(key, (max(0.0, v0 - DELAY_SCAN), v0 + DELAY_SCAN))
+            if lo != round(lo) or hi != round(hi) or lo < 0:
+                raise IdentifyError(f"--bounds {key}: whole samples >= 0, got {lo:g}:{hi:g}")
+        elif key in bounds:
+            lo, hi = bounds[key]
+        elif v0 > 0.0:
+            lo, hi = v0 / DEFAULT_FACTOR, v0 * DEFAULT_FACTOR
+        elif key == "valve.bias":
+            u_max = sc.simulated_plant.u_max
+            lo, hi = -0.1 * u_max, 0.1 * u_max
+        else:
+            raise IdentifyError(f"--estimate {key}: the base scenario's value is {v0:g}, no "
+                                f"scale to search from; give --bounds {key}=LOW:HIGH")
+        if not lo <= v0 <= hi:
+            raise IdentifyError(f"--bounds {key}={lo:g}:{hi:g}: does not contain the start "
+                                f"{v0:g} (the base scenario's value)")
+        out.append(Parameter(key, v0, lo, hi))
+    return out
+
+
+def apply(sc: Scenario, values: dict[str, float]) -> Scenario:
+    """``sc`` with ``values`` written in: ``plant.KEY`` into the nominal ``[plant]`` and into
+    ``[true_plant]`` when the scenario has one, rig keys into their sections.  Validated as a
+    scenario file is (raises ``ValueError``/``ValidationError`` for an invalid combination)."""
+    plant = {k.split(".")[1]: v for k, v in values.items() if k.startswith("plant.")}
+    rig: dict[str, Any] = {}
+    for section in ESTIMABLE[1:]:
+        given = {k.split(".")[1]: (int(round(v)) if k in INTEGER_KEYS else v)
+                 for k, v in values.items() if k.split(".")[0] == section}
+        if given:
+            rig[section] = dataclasses.replace(getattr(sc, section), **given)
+    new_plant = dataclasses.replace(sc.plant, **plant) if plant else sc.plant
+    true_plant = (dataclasses.replace(sc.true_plant, **plant)
+                  if plant and sc.true_plant is not None else sc.true_plant)
+    return dataclasses.replace(sc, plant=new_plant, true_plant=true_plant, **rig)
+
+
+# ---------------------------------------------------------------- the replay
+
+
+class Replay:
+    """One record replayed through the compiled loop under a scenario's true-plant model.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The record.
+    sc : Scenario
+        The base scenario: control period and plant step, reference and disturbances (evaluated
+        from the record's start), the true plant's model.
+    window : float
+        Length of the windows at whose starts the position is set to the measured one, s.
+    """
+
+    def __init__(self, exp: Experiment, sc: Scenario, window: float) -> None:
+        from ..control._open_loop import OpenLoopInput
+        from ..files._scenario import SimulationSettings
+        from ..sim._simulate import prepare
+
+        s = sc.simulation
+        Ts = s.control_period
+        n = int(math.floor(exp.t[-1] / Ts + 1e-9))
+        if n < 2:
+            raise IdentifyError(f"{exp.name}: the record ({exp.t[-1]:g} s) is shorter than two "
+                                f"control periods of the scenario ({Ts:g} s)")
+        self.exp = exp
+        self.Ts, self.n = Ts, n
+        self.sc = dataclasses.replace(
+            sc, simulation=SimulationSettings(duration=n * Ts, control_period=Ts,
+                                              plant_step=s.plant_step, output_period=Ts),
+            sensors=None, controllers={"replay": OpenLoopInput()})
+        inputs = prepare(self.sc)
+        self.ref, self.dist = inputs.ref, inputs.dist
+        tk = np.arange(n + 1) * Ts
+        # u held from each recorded time to the next (the sample at t_k itself included)
+        idx = np.searchsorted(exp.t, tk + 1e-9 * Ts, side="right") - 1
+        self.u_ol = np.ascontiguousarray(exp.u[np.clip(idx, 0, len(exp.t) - 1)])
+        self.keep = exp.t <= n * Ts * (1 + 1e-12)  # the recorded samples the replay covers
+        self.t_data = exp.t[self.keep]
+        w = max(1, int(round(window / Ts)))
+        self.starts = list(range(0, n + 1, w))
+        y = exp.channels["y"]
+        self.y_reset = np.interp(np.array(self.starts) * Ts, exp.t, y)
+        # the window of each recorded sample, and the samples per window
+        self.window_of = np.searchsorted(np.array(self.starts) * Ts, self.t_data * (1 + 1e-12),
+                                         side="right") - 1
+        self.window_n = np.maximum(np.bincount(self.window_of, minlength=len(self.starts)), 1)
+        self.x0 = self._initial(sc)
+
+    def _initial(self, sc: Scenario) -> tuple[float, float, float, float]:
+        """(y, v, P1, P2) at the record's start: measured where recorded; v by a local
+        polynomial fit of y when not; P1, P2 from the scenario's initial state when not."""
+        from scipy.signal import savgol_filter
+
+        ch = self.exp.channels
+        y0 = float(ch["y"][0])
+        if "v" in ch:
+            v0 = float(ch["v"][0])
+        else:
+            # the slope at the first sample of a quadratic fitted to the first 11 samples
+            m = 11
+            dt = float(np.median(np.diff(self.exp.t[:m])))
+            v0 = float(savgol_filter(ch["y"][:m], m, 2, deriv=1, delta=dt, mode="interp")[0])
+        s0 = sc.initial_state()
+        P1 = float(ch["P1"][0]) if "P1" in ch else s0[2]
+        P2 = float(ch["P2"][0]) if "P2" in ch else s0[3]
+        return y0, v0, P1, P2
+
+    def run(self, sc: Scenario, start: Sequence[float] | FloatArray = (0.0, 0.0, 0.0)
+            ) -> dict[str, FloatArray] | None:
+        """The simulated y, P1, P2 (and v) at the recorded times under ``sc``'s true-plant
+        model (the record's scenario with the candidate values); None if the run failed.
+
+        ``start``: corrections of the initial v, P1, P2, in units of START_SCALE (the
+        initial state is estimated with the parameters)."""
+        from .._jit import plain
+        from ..control._open_loop import open_loop_step
+        from ..model._rig import pack_rig
+        from ..sim import _kernel as kn
+        from ..sim._loops import compiled
+
+        run_sc = dataclasses.replace(self.sc, plant=sc.plant, true_plant=sc.true_plant,
+                                     valve=sc.valve, friction=sc.friction,
+                                     end_stops=sc.end_stops, computation=sc.computation)
+        pm = plain(run_sc.plant.pack())
+        pt = plain(run_sc.simulated_plant.pack())
+        sections = (run_sc.valve, run_sc.friction, run_sc.end_stops, None, run_sc.computation)
+        rig = plain(pack_rig(*sections)) if any(x is not None for x in sections) else None
+        delay = int(rig["delay"][0]) if rig is not None else 0
+        ubuf = np.zeros(max(delay, 1))
+        y0, v0, P10, P20 = self.x0
+        st, met = kn.new_run((y0, v0 + start[0] * START_SCALE[0], P10 + start[1] * START_SCALE[1],
+                              P20 + start[2] * START_SCALE[2]))
+        st = plain(st)
+        n = self.n
+        log = np.empty((kn.N_LOG_BASE, n + 1))
+        cp, cs, diag = np.zeros(1), np.zeros(1), np.zeros(0)
+        loop = compiled(open_loop_step).closed_loop
+        done = np.zeros(1)
+        t_after = np.array(kn.T_WINDOWS)
+        funnel = np.empty((2, 0))
+        noise = np.zeros((4, 0))
+        bounds = [*self.starts[1:], n + 1]
+        for j, (k0, k1) in enumerate(zip(self.starts, bounds, strict=True)):
+            if j > 0:
+                st[0]["y"] = self.y_reset[j]
+            status = loop(cp, cs, pt, pm, st, self.ref, self.u_ol, self.dist, 1.0, 1.0,
+                          self.Ts, run_sc.simulation.plant_step, n, run_sc.simulation.n_sub,
+                          k0, k1, 0, funnel, t_after, 1, log, 0, diag, met, rig, noise, ubuf,
+                          done)
+            if status != kn.STATUS_OK:
+                return None
+        t = log[0]
+        return {c: np.interp(self.t_data, t, log[row])
+                for c, row in (("y", 2), ("P1", 5), ("P2", 6), ("v", 8))}
+
+
+# ---------------------------------------------------------------- the fit
+
+
+def noise_levels(experiments: Sequence[Experiment], sc: Scenario,
+                 given: dict[str, float] | None = None) -> dict[str, float]:
+    """The standard deviation (SI units) that weights each fitted channel: given, else the
+    scenario's ``[sensors]`` (noise and quantization, ``√(σ² + q²/12)``), else estimated from
+    the records' second differences (``var(Δ²x) = 6σ²`` for white noise), never below 1e-9 of
+    the channel's range."""
+    out: dict[str, float] = {}
+    s = sc.sensors
+    for c in FITTED:
+        if not any(c in e.channels for e in experiments):
+            continue
+        rng = max(float(np.ptp(e.channels[c])) for e in experiments if c in e.channels)
+        sigma = (given or {}).get(c)
+        if sigma is None and s is not None:
+            sd, q = ((s.position_noise, s.position_resolution) if c == "y"
+                     else (s.pressure_noise, s.pressure_resolution))
+            sigma = math.sqrt(sd**2 + q**2 / 12.0) or None
+        if sigma is None:
+            d2 = np.concatenate([np.diff(e.channels[c], 2) for e in experiments
+                                 if c in e.channels])
+            sigma = float(np.std(d2) / math.sqrt(6.0))
+        out[c] = max(float(sigma), 1e-9 * max(rng, 1e-300))
+    return out
+
+
+def nrmse_fit(meas: FloatArray, sim: FloatArray) -> float:
+    """100·(1 − ‖meas − sim‖/‖meas − mean(meas)‖), %."""
+    den = float(np.linalg.norm(meas - np.mean(meas)))
+    return 100.0 * (1.0 - float(np.linalg.norm(meas - sim)) / den) if den > 0 else math.nan
+
+
+@dataclasses.dataclass
+class Fit:
+    """What :func:`identify` found (see :func:`write_outputs` for the files)."""
+
+    parameters: list[Parameter]
+    values: dict[str, float]
+    ci95: dict[str, tuple[float, float]]
+    identifiable: dict[str, bool]
+    reasons: dict[str, str]
+    correlation: dict[str, dict[str, float]]
+    fit: dict[str, float]
+    validation_fit: dict[str, float] | None
+    cost: float
+    evaluations: int
+    sigma: dict[str, float]
+    residual_variance: float
+    scenario: Scenario
+    estimation: list[tuple[Replay, dict[str, FloatArray] | None]]
+    validation: list[tuple[Replay, dict[str, FloatArray] | None]]
+    seconds: float
+
+
+def _stack(replays: Sequence[Replay], sc: Scenario, sigma: dict[str, float],
+           starts: FloatArray | None = None) -> FloatArray | None:
+    parts = []
+    for i, r in enumerate(replays):
+        sim = r.run(sc, starts[3 * i:3 * i + 3] if starts is not None else (0.0, 0.0, 0.0))
+        if sim is None:
+            return None
+        for c in FITTED:
+            if c in r.exp.channels:
+                res = (sim[c] - r.exp.channels[c][r.keep]) / sigma[c]
+                if c == "y":  # each window's position offset projected out
+                    res = res - (np.bincount(r.window_of, res) / r.window_n)[r.window_of]
+                parts.append(res)
+    return np.concatenate(parts)
+
+
+def identify(
+    files: Sequence[str | Path],
+    base: Scenario,
+    estimate: str,
+    *,
+    bounds: str | None = None,
+    columns: str | None = None,
+    drop_nan: bool = False,
+    validate: Sequence[str | Path] = (),
+    noise: dict[str, float] | None = None,
+    window: float = 0.25,
+    progress: Callable[[int], None] | None = None,
+) -> Fit:
+    """Estimate ``estimate``'s keys of ``base`` from the records ``files``.
+
+    Parameters
+    ----------
+    files : paths
+        CSV records, fitted together (each replayed from its own start).
+    base : Scenario
+        The model whose keys are estimated, and the start of every estimate.
+    estimate : str
+        Comma-separated keys (``plant.kt,plant.beta_e,friction.coulomb,computation.delay``).
+    bounds : str, optional
+        ``KEY=LOW:HIGH,...``; default: start/10 … start·10 for a positive start, ±u_max/10
+        for ``valve.bias``, ±2 samples for ``computation.delay``.
+    columns : str, optional
+        ``CHANNEL=COLUMN,...`` for records whose columns are named otherwise.
+    drop_nan : bool
+        Drop rows with a missing sample (counted in the report) instead of refusing them.
+    validate : paths
+        Records held out: replayed with the estimates, their fit reported.
+    noise : dict, optional
+        Noise standard deviation per channel (``y`` m, ``P1``/``P2`` Pa); default: see
+        :func:`noise_levels`.
+    window : float
+        Replay window, s (the position is re-set to the measured one at each start).
+    progress : callable, optional
+        Called with the number of simulations so far.
+
+    Raises
+    ------
+    IdentifyError
+        Bad records, keys, bounds or options (nothing is written).
+    """
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
+    if not files:
+        raise IdentifyError("give at least one record (DATA.csv)")
+    if not (window > 0 and math.isfinite(window)):
+        raise IdentifyError(f"--window {window}: must be a positive number of seconds")
+    cols = parse_columns(columns)
+    params = parse_estimate(estimate, bounds, base)
+    exps = [read_experiment(f, base, cols, drop_nan) for f in files]
+    vexps = [read_experiment(f, base, cols, drop_nan) for f in validate]
+    for c, v in (noise or {}).items():
+        if c not in FITTED or not (v > 0 and math.isfinite(v)):
+            raise IdentifyError(f"--noise {c}={v}: a channel of {', '.join(FITTED)} and a "
+                                "positive standard deviation")
+    sigma = noise_levels(exps, base, noise)
+    replays = [Replay(e, base, window) for e in exps]
+    ints = [p for p in params if p.key in INTEGER_KEYS]
+    conts = [p for p in params if p.key not in INTEGER_KEYS]
+    count = [0]
+
+    npar = len(conts)
+
+    def values_of(x: FloatArray, fixed: dict[str, float]) -> dict[str, float]:
+        return {**fixed, **{p.key: p.from_x(float(xi))
+                            for p, xi in zip(conts, x[:npar], strict=True)}}
+
+    penalty: list[FloatArray] = []
+
+    def residuals(x: FloatArray, fixed: dict[str, float]) -> FloatArray:
+        count[0] += 1
+        if progress is not None:
+            progress(count[0])
+        try:
+            sc = apply(base, values_of(x, fixed))
+        except (ValueError, ScenarioError):
+            sc = None
+        r = _stack(replays, sc, sigma, x[npar:]) if sc is not None else None
+        if r is None:  # an invalid or diverging candidate: far worse than any real one
+            return penalty[0]
+        return r
+
+    r0 = _stack(replays, base, sigma)
+    if r0 is None:
+        raise IdentifyError("the base scenario's model diverges when it replays the record: "
+                            "check the record's units and the scenario")
+    penalty.append(np.full(r0.shape, 1e3 * max(1.0, float(np.sqrt(np.mean(r0**2))))))
+    # the parameters, then each record's initial v, P1, P2 corrections (unbounded)
+    n_start = 3 * len(replays)
+    lows = np.array([p.to_x(p.lower) for p in conts] + [-np.inf] * n_start)
+    highs = np.array([p.to_x(p.upper) for p in conts] + [np.inf] * n_start)
+    delays = ([{ints[0].key: float(d)} for d in range(int(ints[0].lower), int(ints[0].upper) + 1)]
+              if ints else [{}])
+    best: Any = None
+    for fixed in delays:
+        res = least_squares(residuals, np.zeros(npar + n_start), args=(fixed,),
+                            bounds=(lows, highs), method="trf", x_scale=1.0,
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100 * (npar + 4))
+        x, cost, jac, fun = res.x, float(res.cost), res.jac, res.fun
+        if best is None or cost < best[1]:
+            best = (x, cost, jac, fun, fixed)
+    x, cost, jac, fun, fixed = best
+    values = values_of(x, fixed)
+    final = apply(base, values)
+    n_res, n_par = len(fun), len(conts)
+    # degrees of freedom: the residuals less the parameters, the initial states and the
+    # projected window offsets
+    n_off = sum(len(r.starts) for r in replays)
+    s2 = 2.0 * cost / max(n_res - n_par - n_start - n_off, 1)
+    ci95: dict[str, tuple[float, float]] = {}
+    ident: dict[str, bool] = {}
+    reasons: dict[str, str] = {}
+    corr: dict[str, dict[str, float]] = {}
+    if n_par:
+        jtj = jac.T @ jac
+        rank = np.linalg.matrix_rank(jtj)
+        cov = hac_covariance(jac, fun)[:n_par, :n_par]
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cr = cov / np.outer(sd, sd)
+        for i, p in enumerate(conts):
+            lo_x, hi_x = x[i] - 1.96 * sd[i], x[i] + 1.96 * sd[i]
+            ci95[p.key] = (p.from_x(lo_x), p.from_x(hi_x))
+            why = []
+            if rank < n_par + n_start and sd[i] == 0.0:
+                why.append("the records do not inform it (the Jacobian has no rank for it)")
+            if lo_x < p.to_x(p.lower) or hi_x > p.to_x(p.upper):
+                why.append(f"its 95 % interval [{ci95[p.key][0]:.4g}, {ci95[p.key][1]:.4g}] "
+                           f"is wider than its bounds [{p.lower:.4g}, {p.upper:.4g}]")
+            for j, q in enumerate(conts):
+                if j != i and abs(cr[i, j]) > 0.99:
+                    why.append(f"its correlation with {q.key} is {cr[i, j]:.4f}")
+            ident[p.key] = not why
+            reasons[p.key] = "; ".join(why)
+            corr[p.key] = {q.key: float(cr[i, j]) for j, q in enumerate(conts) if j != i}
+    for p in ints:
+        ci95[p.key] = (values[p.key], values[p.key])
+        ident[p.key] = True
+        reasons[p.key] = (f"scanned {int(p.lower)} … {int(p.upper)} samples; the lowest cost "
+                          "kept")
+    est = [(r, r.run(final, x[npar + 3 * i:npar + 3 * i + 3])) for i, r in enumerate(replays)]
+    # the validation records start from their measured state (nothing of them is fitted)
+    vres = [(r, r.run(final)) for r in (Replay(e, base, window) for e in vexps)]
+    return Fit(params, values, ci95, ident, reasons, corr, _fits(est), _fits(vres) if vres
+               else None, cost, count[0], sigma, s2, final, est, vres,
+               time.perf_counter() - t0)
+
+
+def hac_covariance(jac: FloatArray, res: FloatArray, lags: int | None = None) -> FloatArray:
+    """The covariance of a least-squares estimate whose residuals are correlated in time: the
+    Newey–West sandwich ``(JᵀJ)⁻¹ S (JᵀJ)⁻¹`` with ``S = Σ_|l|≤L w_l Σ_t g_t g_(t−l)ᵀ``, the
+    scores ``g_t = J_t r_t`` and Bartlett weights ``w_l = 1 − |l|/(L + 1)`` (Newey and West,
+    Econometrica 55(3), 1987).  For white residuals of variance s² it is ``s² (JᵀJ)⁻¹``.
+    ``lags`` defaults to ``⌈4 N^(1/3)⌉`` (the sensors' quantization makes the residuals of a
+    slowly moving axis correlated over many samples)."""
+    n = len(res)
+    L = int(math.ceil(4.0 * n ** (1.0 / 3.0))) if lags is None else lags
+    g = jac * res[:, None]
+    S = g.T @ g
+    for lag in range(1, min(L, n - 1) + 1):
+        gamma = g[lag:].T @ g[:-lag]
+        S += (1.0 - lag / (L + 1.0)) * (gamma + gamma.T)
+    inv = np.linalg.pinv(jac.T @ jac)
+    return np.asarray(inv @ S @ inv)
+
+
+def _fits(pairs: Sequence[tuple[Replay, dict[str, FloatArray] | None]]) -> dict[str, float]:
+    """NRMSE fit (%) of every fitted channel over the records (None for a failed replay)."""
+    out: dict[str, float] = {}
+    for c in FITTED:
+        have = [(r, s) for r, s in pairs if c in r.exp.channels]
+        if have and all(s is not None for _, s in have):
+            meas = np.concatenate([r.exp.channels[c][r.keep] for r, _ in have])
+            sim = np.concatenate([s[c] for _, s in have if s is not None])
+            out[c] = nrmse_fit(meas, sim)
+    return out
+
+
+# ---------------------------------------------------------------- outputs
+
+
+def estimates_document(fit: Fit) -> dict[str, Any]:
+    """The content of estimates.json (docs/identification.md)."""
+    params = {}
+    for p in fit.parameters:
+        params[p.key] = {"value": fit.values[p.key], "initial": p.initial,
+                         "ci95": list(fit.ci95[p.key]), "identifiable": fit.identifiable[p.key],
+                         "reason": fit.reasons[p.key] or None,
+                         "bounds": [p.lower, p.upper],
+                         "scaling": "log" if p.log else "linear"}
+    return {"parameters": params, "fit": fit.fit, "validation_fit": fit.validation_fit,
+            "correlation": fit.correlation, "cost": fit.cost, "evaluations": fit.evaluations,
+            "residual_variance": fit.residual_variance, "noise": fit.sigma,
+            "records": [{"file": r.exp.name, "samples": int(r.keep.sum()),
+                         "duration_s": float(r.t_data[-1]), "dropped_rows": r.exp.dropped,
+                         "channels": sorted(r.exp.channels)} for r, _ in fit.estimation],
+            "seconds": fit.seconds}
+
+
+def uncertainty_campaign(fit: Fit, scenario_file: str = "identified.toml",
+                         samples: int = 32) -> dict[str, Any]:
+    """A campaign (docs/campaigns.md) drawing every continuous estimate uniformly from its
+    95 % interval (identifiable) or from its bounds (not identifiable: the records do not narrow
+    it); ``computation.delay`` is scanned exactly and kept."""
+    unc = []
+    for p in fit.parameters:
+        if p.key in INTEGER_KEYS:
+            continue
+        lo, hi = fit.ci95[p.key] if fit.identifiable[p.key] else (p.lower, p.upper)
+        lo, hi = max(lo, p.lower), min(hi, p.upper)
+        if not lo < hi:  # an interval narrower than a float's resolution
+            lo, hi = fit.values[p.key] * (1 - 1e-9), fit.values[p.key] * (1 + 1e-9)
+            lo, hi = min(lo, hi), max(lo, hi)
+        unc.append({"param": p.key, "dist": "uniform", "low": float(lo), "high": float(hi)})
+    return {"name": f"{fit.scenario.name}-uncertainty", "scenario": scenario_file,
+            "controllers": list(fit.scenario.controllers), "samples": samples, "seed": 0,
+            "description": "the identified parameters drawn from their 95 % intervals "
+                           "(ehss identify)",
+            "uncertain": unc}
+
+
+def write_outputs(fit: Fit, out: Path, command: str) -> list[Path]:
+    """Write identified.toml, estimates.json, uncertainty.toml, report.md and figures/ into
+    ``out``: everything is written under a temporary folder first and each file then renamed
+    into place, so that a failure leaves no half-written file."""
+    import os
+    import shutil
+
+    import tomli_w
+
+    from ..files._io import write_json, write_text
+    from ._campaign_report import _strip_none
+
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / f".identify-{os.getpid()}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "figures").mkdir(parents=True)
+    try:
+        sc = fit.scenario
+        data = _strip_none(sc.to_dict())
+        data["name"] = f"{sc.name}-identified"
+        data["description"] = f"{sc.description} (identified: {', '.join(fit.values)})".strip()
+        header = f"# written by: {command}\n# the estimates (estimates.json) are in [plant] " \
+                 "and the rig's sections\n"
+        write_text(header + tomli_w.dumps(data), tmp / "identified.toml")
+        write_json(estimates_document(fit), tmp / "estimates.json")
+        camp = uncertainty_campaign(fit)
+        write_text(f"# written by: {command}\n" + tomli_w.dumps(camp), tmp / "uncertainty.toml")
+        figs = _figures(fit, tmp / "figures")
+        write_text(_report(fit, command, figs), tmp / "report.md")
+        written = []
+        for f in sorted(tmp.rglob("*")):
+            if f.is_file():
+                dest = out / f.relative_to(tmp)
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(f, dest)
+                written.append(dest)
+        return written
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _figures(fit: Fit, directory: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    for kind, pairs in (("estimation", fit.estimation), ("validation", fit.validation)):
+        for i, (r, sim) in enumerate(pairs):
+            if sim is None:
+                continue
+            chans = [c for c in FITTED if c in r.exp.channels]
+            fig, axes = plt.subplots(len(chans), 2, figsize=(11, 2.6 * len(chans)),
+                                     squeeze=False)
+            for j, c in enumerate(chans):
+                meas = r.exp.channels[c][r.keep]
+                a = axes[j, 0]
+                a.plot(r.t_data, meas, lw=0.8, label="measured")
+                a.plot(r.t_data, sim[c], lw=0.8, ls="--", label="simulated")
+                a.set_ylabel(f"{c} [{CHANNELS[c]}]")
+                a.legend(loc="best", fontsize=8)
+                b = axes[j, 1]
+                b.plot(r.t_data, meas - sim[c], lw=0.6, color="C3")
+                b.set_ylabel(f"residual {c} [{CHANNELS[c]}]")
+            axes[-1, 0].set_xlabel("t [s]")
+            axes[-1, 1].set_xlabel("t [s]")
+            fig.suptitle(f"{kind}: {r.exp.name}")
+            stem = f"{kind}-{i}"
+            fig.savefig(directory / f"{stem}.png", dpi=120, bbox_inches="tight")
+            plt.close(fig)
+            names.append(f"figures/{stem}.png")
+    # autocorrelation of the estimation residuals, per channel
+    fig, ax = plt.subplots(figsize=(7, 3))
+    lags = 200
+    for c in FITTED:
+        res = [r.exp.channels[c][r.keep] - s[c] for r, s in fit.estimation
+               if c in r.exp.channels and s is not None]
+        if not res:
+            continue
+        e = np.concatenate(res)
+        e = e - e.mean()
+        acf = np.correlate(e, e, mode="full")[len(e) - 1:len(e) + lags] / max(float(e @ e),
+                                                                          1e-300)
+        ax.plot(np.arange(len(acf)), acf, lw=0.9, label=c)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("lag [samples]")
+    ax.set_ylabel("autocorrelation of the residual")
+    ax.legend(fontsize=8)
+    fig.savefig(directory / "residual-autocorrelation.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    names.append("figures/residual-autocorrelation.png")
+    return names
+
+
+def _report(fit: Fit, command: str, figs: list[str]) -> str:
+    lines = ["# Identification", "", f"Command: `{command}`", "",
+             f"{fit.evaluations} simulations in {fit.seconds:.1f} s; cost ½‖r‖² = "
+             f"{fit.cost:.6g}; residual variance s² = {fit.residual_variance:.4g} (≈ 1 when "
+             "the model and the noise levels are right).", "",
+             "Noise levels that weight the channels: " + ", ".join(
+                 f"{c} {v:.4g} {CHANNELS[c]}" for c, v in fit.sigma.items()) + ".", "",
+             "| parameter | initial | estimate | 95 % interval | identifiable |",
+             "|---|---|---|---|---|"]
+    for p in fit.parameters:
+        lo, hi = fit.ci95[p.key]
+        ok = "yes" if fit.identifiable[p.key] else f"no: {fit.reasons[p.key]}"
+        if p.key in INTEGER_KEYS:
+            ok = f"yes ({fit.reasons[p.key]})"
+        lines.append(f"| `{p.key}` | {p.initial:.6g} | {fit.values[p.key]:.6g} | "
+                     f"[{lo:.6g}, {hi:.6g}] | {ok} |")
+    lines += ["", "NRMSE fit, % (100·(1 − ‖meas − sim‖/‖meas − mean(meas)‖)):", "",
+              "| channel | estimation | validation |", "|---|---|---|"]
+    for c, v in fit.fit.items():
+        vv = fit.validation_fit.get(c) if fit.validation_fit else None
+        lines.append(f"| {c} | {v:.3f} | {'' if vv is None else f'{vv:.3f}'} |")
+    keys = list(fit.correlation)
+    if len(keys) > 1:
+        lines += ["", "Correlation of the estimates:", "",
+                  "| | " + " | ".join(f"`{k}`" for k in keys) + " |",
+                  "|---" * (len(keys) + 1) + "|"]
+        for k in keys:
+            row = [("1" if q == k else f"{fit.correlation[k][q]:.3f}") for q in keys]
+            lines.append(f"| `{k}` | " + " | ".join(row) + " |")
+    dropped = [(r.exp.name, r.exp.dropped) for r, _ in fit.estimation if r.exp.dropped]
+    if dropped:
+        lines += ["", "Rows dropped for a missing sample (--drop-nan): " + ", ".join(
+            f"{n}: {k}" for n, k in dropped) + "."]
+    lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figs]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- the experiment
+
+#: the multisine's band: from DESIGN_F_LOW (Hz) up to DESIGN_F_FRACTION of the hydraulic
+#: natural frequency at the stroke's centre (at most DESIGN_F_MAX)
+DESIGN_F_LOW = 0.1
+DESIGN_F_FRACTION = 0.2
+DESIGN_F_MAX = 20.0
+DESIGN_COMPONENTS = 8
+#: the stroke kept free at each end, as a fraction of the stroke
+DESIGN_MARGIN = 0.1
+#: the largest |u| the experiment may use, as a fraction of u_max (the valve stays unsaturated)
+DESIGN_U_FRACTION = 0.9
+#: the period the experiment is run and logged at (every sample logged: identify replays the
+#: held u exactly), s
+DESIGN_PERIOD = 1e-3
+EXPERIMENT_CONTROLLER_TYPES = ("pi", "pid_ff")
+
+
+def design_reference(sc: Scenario, amplitude: float | None) -> tuple[str, float, dict[str, Any]]:
+    """The excitation reference: a multisine about the stroke's centre, faded in over 1 s.
+
+    Returns the expression (of t, m), the centre (m) and what the design used (band, stroke,
+    margins).  Components log-spaced from DESIGN_F_LOW to the band's top, amplitudes ∝ 1/f
+    (equal velocity per component), Schroeder phases (a low crest factor); their sum never
+    exceeds ``amplitude``.
+    """
+    plant = sc.simulated_plant
+    lo, hi = ((sc.end_stops.lower, sc.end_stops.upper) if sc.end_stops is not None
+              else plant.stroke_limits())
+    span = hi - lo
+    centre = 0.5 * (lo + hi)
+    room = 0.5 * span - DESIGN_MARGIN * span
+    a = 0.5 * room if amplitude is None else amplitude
+    if not (a > 0 and a <= room):
+        raise IdentifyError(f"--amplitude {a:g}: must be in (0, {room:.4g}] m, so that the "
+                            f"reference stays {DESIGN_MARGIN:.0%} of the stroke ({span:.4g} m) "
+                            "away from each end")
+    fh = plant.hydraulic_natural_frequency(centre) / (2 * math.pi)
+    f_top = min(DESIGN_F_FRACTION * fh, DESIGN_F_MAX)
+    freqs = np.geomspace(DESIGN_F_LOW, f_top, DESIGN_COMPONENTS)
+    w = 1.0 / freqs
+    amps = a * w / w.sum()
+    k = np.arange(1, DESIGN_COMPONENTS + 1)
+    phases = -np.pi * k * (k - 1) / DESIGN_COMPONENTS  # Schroeder
+    terms = " + ".join(f"{ai:.6g}*sin({2 * math.pi * fi:.6g}*t + {ph % (2 * math.pi):.6g})"
+                       for ai, fi, ph in zip(amps, freqs, phases, strict=True))
+    expr = f"{centre:.6g} + (1 - exp(-t**3))*({terms})"
+    info = {"band_hz": [float(freqs[0]), float(freqs[-1])], "hydraulic_frequency_hz": fh,
+            "amplitude_m": a, "stroke_m": [lo, hi], "centre_m": centre,
+            "components_hz": [float(f) for f in freqs],
+            "amplitudes_m": [float(x) for x in amps]}
+    return expr, centre, info
+
+
+def design(sc: Scenario, out: Path, *, duration: float = 20.0, amplitude: float | None = None,
+           command: str = "") -> list[Path]:
+    """Write ``out/design.toml``: the closed-loop excitation experiment of ``sc``.
+
+    The experiment is ``sc`` with the multisine reference of :func:`design_reference`, run by
+    the scenario's first PI or PID-FF controller at DESIGN_PERIOD, every sample logged.  Before
+    anything is written it is simulated on the scenario's model and refused (one line) if the
+    valve saturates (|u| > DESIGN_U_FRACTION·u_max), the position leaves the stroke less its
+    margins, or the run fails.
+    """
+    import tomli_w
+
+    from ..files._io import write_text
+    from ..files._scenario import scenario_from_dict
+    from ..sim._simulate import simulate
+    from ._campaign_report import _strip_none
+
+    if not (duration > 0 and math.isfinite(duration)):
+        raise IdentifyError(f"--duration {duration}: must be a positive number of seconds")
+    ctrl = next((n for n, c in sc.controllers.items()
+                 if getattr(c, "type", "") in EXPERIMENT_CONTROLLER_TYPES), None)
+    if ctrl is None:
+        raise IdentifyError(f"scenario {sc.name!r} has no PI or PID-FF controller to run the "
+                            "experiment: add one, e.g. [controllers.C3] type = \"pi\"")
+    expr, centre, info = design_reference(sc, amplitude)
+    data = _strip_none(sc.to_dict())
+    s = sc.simulation
+    period = DESIGN_PERIOD if s.control_period <= DESIGN_PERIOD else s.control_period
+    n = round(duration / period)
+    data.update(name=f"{sc.name}-identification-experiment",
+                description=(f"excitation for ehss identify: multisine {info['band_hz'][0]:g}–"
+                             f"{info['band_hz'][1]:.3g} Hz about y = {centre:.4g} m, run by "
+                             f"{ctrl}"),
+                reference={"expr": expr},
+                controllers={ctrl: data["controllers"][ctrl]})
+    data["simulation"] = {"duration": n * period, "control_period": period,
+                          "plant_step": s.plant_step, "output_period": period}
+    data["initial"] = {"y": centre, "v": 0.0}
+    try:
+        exp = scenario_from_dict(data)
+    except ScenarioError as exc:
+        raise IdentifyError(f"the experiment is not a valid scenario: {exc}") from None
+    res = simulate(exp, ctrl)
+    if res.status != "ok":
+        raise IdentifyError(f"the experiment fails on the scenario's model: {res.message}")
+    u_max = exp.plant.u_max
+    lo, hi = info["stroke_m"]
+    margin = DESIGN_MARGIN * (hi - lo)
+    umax = float(np.max(np.abs(res.input)))
+    if umax > DESIGN_U_FRACTION * u_max:
+        raise IdentifyError(f"the experiment needs |u| up to {umax:.3g} V, beyond "
+                            f"{DESIGN_U_FRACTION:.0%} of u_max = {u_max:g} V: lower --amplitude")
+    y = res.position
+    if float(np.min(y)) < lo + margin or float(np.max(y)) > hi - margin:
+        raise IdentifyError(f"the experiment moves y over {np.min(y):.4g} … {np.max(y):.4g} m, "
+                            f"inside the {margin:.3g} m margins of the stroke [{lo:g}, {hi:g}] "
+                            "m: lower --amplitude")
+    info.update(controller=ctrl, u_max_abs_v=umax, y_range_m=[float(np.min(y)),
+                                                                float(np.max(y))])
+    header = [f"written by: {command}" if command else "written by ehss identify design",
+              f"multisine band {info['band_hz'][0]:g} … {info['band_hz'][1]:.4g} Hz "
+              f"(hydraulic natural frequency {info['hydraulic_frequency_hz']:.4g} Hz), "
+              f"amplitude {info['amplitude_m']:.4g} m",
+              f"on the model: |u| <= {umax:.3g} V, y in [{info['y_range_m'][0]:.4g}, "
+              f"{info['y_range_m'][1]:.4g}] m",
+              f"run it: ehss run design.toml -c {ctrl} --out run; then: ehss identify "
+              f"run/{ctrl}.csv --columns y=y_meas,P1=P1_meas,P2=P2_meas ..."]
+    out.mkdir(parents=True, exist_ok=True)
+    path = write_text("".join(f"# {h}\n" for h in header) + tomli_w.dumps(data),
+                      out / "design.toml")
+    return [path]

@@ -1,0 +1,205 @@
+"""ehss identify: recovery of known parameters from records that ehss itself generates, the
+outputs, the excitation design and bad inputs (one line, exit 2, nothing written)."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from ehss._cli import app
+from ehss.apps._campaign import load_campaign
+from ehss.apps._identify import design_reference, identify
+from ehss.files._io import write_csv
+from ehss.files._scenario import load_scenario, scenario_from_dict
+from ehss.sim._simulate import simulate
+
+#: the true values the records are generated with (the base has the rig's: 1e-8, 7e8, 150 N)
+TRUTH = {"plant.kt": 1.15e-8, "plant.beta_e": 8.0e8, "friction.coulomb": 120.0}
+KEYS = ",".join(TRUTH)
+SENSORS = {"seed": 1, "position_noise": 0.0, "position_resolution": 1e-6,
+           "pressure_noise": 1e4, "pressure_resolution": 6.1e3}
+
+
+def _base_dict():
+    d = load_scenario("rig").to_dict()
+    d["simulation"] = {"duration": 1.5, "control_period": 1e-3, "plant_step": 1e-4,
+                       "output_period": 1e-3}
+    d["reference"] = {"expr": "0.1 + 0.02*sin(2*pi*0.7*t) + 0.006*sin(2*pi*3.1*t) "
+                              "+ 0.002*sin(2*pi*11*t)"}
+    d["disturbance"] = {"delta1": "0", "delta2": "0"}
+    d["initial"] = {"y": 0.1, "v": 0.0}
+    d.pop("sensors")
+    d["controllers"] = {"C3": {"type": "pi", "kp": 100.0, "ki": 20.0}}
+    return d
+
+
+def _record(path, sensors=None):
+    """A closed-loop record of the rig with TRUTH's values (ehss run's CSV)."""
+    d = _base_dict()
+    d["true_plant"] = {**{k: v for k, v in d["plant"].items() if v is not None},
+                       "kt": TRUTH["plant.kt"], "beta_e": TRUTH["plant.beta_e"]}
+    d["friction"] = {**d["friction"], "coulomb": TRUTH["friction.coulomb"]}
+    if sensors is not None:
+        d["sensors"] = sensors
+    res = simulate(scenario_from_dict(d), "C3")
+    assert res.status == "ok"
+    write_csv(res, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    d = tmp_path_factory.mktemp("identify")
+    base = d / "base.toml"
+    import tomli_w
+
+    from ehss.apps._campaign_report import _strip_none
+    base.write_text(tomli_w.dumps(_strip_none(scenario_from_dict(_base_dict()).to_dict())))
+    return {"dir": d, "base": base, "clean": _record(d / "clean.csv"),
+            "noisy": _record(d / "noisy.csv", SENSORS),
+            "noisy2": _record(d / "noisy2.csv", {**SENSORS, "seed": 2})}
+
+
+def test_noiseless_recovery_to_1e6(records):
+    base = load_scenario(records["base"])
+    fit = identify([records["clean"]], base, KEYS, columns="y=x1,v=x2",
+                   noise={"y": 1e-6, "P1": 1e4, "P2": 1e4})
+    for k, v in TRUTH.items():
+        assert fit.values[k] == pytest.approx(v, rel=1e-6), k
+        assert fit.identifiable[k]
+    assert fit.fit["y"] > 99.9999 and fit.fit["P1"] > 99.999
+
+
+@pytest.mark.parametrize("name", ["noisy", "noisy2"])
+def test_noisy_truth_within_the_intervals(records, name):
+    """Quantized position, noisy and quantized pressures (the rig's sensors): the noise levels
+    come from the base's [sensors]; every truth inside its 95 % interval."""
+    d = _base_dict()
+    d["sensors"] = SENSORS
+    base = scenario_from_dict(d)
+    fit = identify([records[name]], base, KEYS, columns="y=y_meas,P1=P1_meas,P2=P2_meas")
+    assert fit.sigma["y"] == pytest.approx(1e-6 / np.sqrt(12))
+    assert 0.5 < fit.residual_variance < 2.0
+    for k, v in TRUTH.items():
+        lo, hi = fit.ci95[k]
+        assert lo <= v <= hi, (k, lo, v, hi)
+        assert fit.values[k] == pytest.approx(v, rel=2e-3)
+
+
+def _cli(args):
+    r = CliRunner().invoke(app, args)
+    return r.exit_code, r.output
+
+
+def test_outputs(records, tmp_path):
+    out = tmp_path / "id"
+    code, text = _cli(["identify", str(records["clean"]), "--scenario", str(records["base"]),
+                       "--estimate", KEYS, "--columns", "y=x1,v=x2", "--noise",
+                       "y=1e-6,P1=1e4,P2=1e4", "--validate", str(records["clean"]),
+                       "--out", str(out)])
+    assert code == 0, text
+    doc = json.loads((out / "estimates.json").read_text())
+    assert set(doc) >= {"parameters", "fit", "validation_fit", "correlation", "cost",
+                        "evaluations"}
+    for k, v in TRUTH.items():
+        p = doc["parameters"][k]
+        assert p["value"] == pytest.approx(v, rel=1e-6) and p["identifiable"] is True
+        assert p["ci95"][0] <= p["value"] <= p["ci95"][1]
+        assert p["initial"] == load_scenario(records["base"]).simulated_plant.kt \
+            if k == "plant.kt" else True
+    assert doc["validation_fit"]["y"] > 99.9999
+    assert set(doc["correlation"]["plant.kt"]) == {"plant.beta_e", "friction.coulomb"}
+    ident = load_scenario(out / "identified.toml")
+    assert ident.plant.kt == pytest.approx(TRUTH["plant.kt"], rel=1e-6)
+    assert ident.plant.beta_e == pytest.approx(TRUTH["plant.beta_e"], rel=1e-6)
+    assert ident.friction.coulomb == pytest.approx(TRUTH["friction.coulomb"], rel=1e-6)
+    camp, sc = load_campaign(out / "uncertainty.toml")
+    assert [u.param for u in camp.uncertain] == list(TRUTH)
+    assert sc.plant.kt == ident.plant.kt
+    for u in camp.uncertain:
+        assert [u.low, u.high] == pytest.approx(doc["parameters"][u.param]["ci95"], rel=1e-12)
+    report = (out / "report.md").read_text()
+    assert "| `plant.kt` |" in report and "figures/estimation-0.png" in report
+    assert (out / "figures" / "validation-0.png").exists()
+    assert not [p for p in out.rglob("*.tmp")]
+
+
+def _bad_csv(records, tmp_path, change):
+    df = pd.read_csv(records["clean"])
+    df = change(df)
+    f = tmp_path / "bad.csv"
+    df.to_csv(f, index=False)
+    return f
+
+
+def _nan_row(df):
+    df.loc[100, "x1 [m]"] = np.nan
+    return df
+
+
+def _reverse(df):
+    df.loc[50, "t [s]"] = df.loc[49, "t [s]"]
+    return df
+
+
+BAD = [
+    (lambda df: df.drop(columns=["u [V]"]), [], "no column 'u' for u"),
+    (_reverse, [], "column t is not strictly increasing: t = 0.049 s at row 51"),
+    (_nan_row, [], "1 row(s) with a missing sample (y), the first at t = 0.1 s; fix the "
+                   "record or pass --drop-nan"),
+    (lambda df: df.rename(columns={"x1 [m]": "x1 [mm]"}), [], "unit 'mm'; ehss reads SI"),
+    (lambda df: df.assign(**{"x1 [m]": df["x1 [m]"] * 1000}), [], "far beyond the cylinder's "
+                                                                   "stroke"),
+    (lambda df: df.assign(**{"P1 [Pa]": df["P1 [Pa]"] / 1e5}), [], "bar or MPa rather"),
+    (lambda df: df, ["--estimate", "plant.mass"], "--estimate plant.mass: the plant has no "
+                                                  "parameter 'mass'"),
+    (lambda df: df, ["--estimate", "valve.model"], "--estimate valve.model: valve.model is not "
+                                                   "a number"),
+    (lambda df: df, ["--estimate", "sensors.pressure_noise"], "not a parameter of the plant's "
+                                                              "model"),
+    (lambda df: df, ["--bounds", "plant.kt=2e-8:5e-8"], "does not contain the start 1e-08"),
+    (lambda df: df, ["--columns", "y=nope"], "no column 'nope' for y"),
+]
+
+
+@pytest.mark.parametrize(("change", "extra", "expected"), BAD)
+def test_bad_inputs(records, tmp_path, change, extra, expected):
+    f = _bad_csv(records, tmp_path, change)
+    args = ["identify", str(f), "--scenario", str(records["base"]), "--estimate", KEYS,
+            "--columns", "y=x1", "--out", str(tmp_path / "o"), *extra]
+    code, text = _cli(args)
+    assert code == 2, text
+    assert expected in text and text.startswith("error: ") and text.count("\n") == 1, text
+    assert not (tmp_path / "o").exists()
+
+
+def test_drop_nan_drops_and_says_so(records, tmp_path):
+    f = _bad_csv(records, tmp_path, _nan_row)
+    base = load_scenario(records["base"])
+    fit = identify([f], base, "plant.kt", columns="y=x1,v=x2", drop_nan=True,
+                   noise={"y": 1e-6, "P1": 1e4, "P2": 1e4})
+    assert fit.estimation[0][0].exp.dropped == 1
+    assert fit.values["plant.kt"] == pytest.approx(TRUTH["plant.kt"], rel=1e-2)
+
+
+def test_design_writes_a_checked_experiment(tmp_path):
+    code, text = _cli(["identify", "design", "rig", "--out", str(tmp_path / "d"),
+                       "--duration", "3"])
+    assert code == 0, text
+    exp = load_scenario(tmp_path / "d" / "design.toml")
+    assert list(exp.controllers) == ["C3"] and exp.simulation.duration == 3.0
+    assert exp.simulation.output_period == exp.simulation.control_period
+    res = simulate(exp, "C3")
+    assert res.status == "ok" and np.max(np.abs(res.input)) < 0.9 * exp.plant.u_max
+    # the reference stays 10 % of the stroke away from the end stops
+    x1d = res.data["x1d"]
+    assert x1d.min() >= 0.025 and x1d.max() <= 0.225
+    expr, centre, info = design_reference(load_scenario("rig"), None)
+    assert centre == 0.125 and info["band_hz"][0] == 0.1
+    assert sum(info["amplitudes_m"]) == pytest.approx(info["amplitude_m"], rel=1e-12)
+    code, text = _cli(["identify", "design", "rig", "--out", str(tmp_path / "e"),
+                       "--amplitude", "0.2"])
+    assert code == 2 and "--amplitude 0.2: must be in (0, 0.1] m" in text
+    assert not (tmp_path / "e").exists()
