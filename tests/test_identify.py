@@ -203,3 +203,29 @@ def test_design_writes_a_checked_experiment(tmp_path):
                        "--amplitude", "0.2"])
     assert code == 2 and "--amplitude 0.2: must be in (0, 0.1] m" in text
     assert not (tmp_path / "e").exists()
+
+
+def test_delay_is_scanned(records):
+    """computation.delay (the rig's 1 sample) found by the scan from a start of 0 samples."""
+    d = _base_dict()
+    d["computation"] = {"delay": 0}
+    base = scenario_from_dict(d)
+    fit = identify([records["clean"]], base, KEYS + ",computation.delay",
+                   bounds="computation.delay=0:2", columns="y=x1,v=x2",
+                   noise={"y": 1e-6, "P1": 1e4, "P2": 1e4})
+    assert fit.values["computation.delay"] == 1.0 and fit.scenario.computation.delay == 1
+    for k, v in TRUTH.items():
+        assert fit.values[k] == pytest.approx(v, rel=1e-6), k
+
+
+def test_position_only(records):
+    """Without pressures: y alone, noiseless; the parameters it carries are still recovered."""
+    df = pd.read_csv(records["clean"])[["t [s]", "u [V]", "x1 [m]", "x2 [m/s]", "P1 [Pa]",
+                                        "P2 [Pa]"]]
+    f = records["dir"] / "position-only.csv"
+    df[["t [s]", "u [V]", "x1 [m]", "x2 [m/s]"]].to_csv(f, index=False)
+    base = load_scenario(records["base"])
+    fit = identify([f], base, KEYS, columns="y=x1,v=x2", noise={"y": 1e-6})
+    assert set(fit.fit) == {"y"}
+    for k, v in TRUTH.items():
+        assert fit.values[k] == pytest.approx(v, rel=1e-4), k

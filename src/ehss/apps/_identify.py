@@ -319,6 +319,24 @@ def parse_estimate(text: str, bounds_text: str | None, sc: Scenario) -> list[Par
     return out
 
 
+#: weight of the residual that keeps static friction at or above Coulomb friction
+ORDER_WEIGHT = 1e3
+
+
+def _repair(sc: Scenario, values: dict[str, float]) -> tuple[dict[str, float], float]:
+    """A candidate whose static friction fell below its Coulomb friction (a LuGre model needs
+    Fs ≥ Fc): simulated with Fs = Fc, and a residual ``ORDER_WEIGHT·(Fc − Fs)/Fc`` that grows
+    smoothly with the violation (0 for a valid candidate), so the search is steered back
+    instead of stalling on a flat penalty."""
+    if sc.friction is None or not {"friction.static", "friction.coulomb"} & set(values):
+        return values, 0.0
+    fc = values.get("friction.coulomb", sc.friction.coulomb)
+    fs = values.get("friction.static", sc.friction.static)
+    if fs >= fc or fc <= 0.0:
+        return values, 0.0
+    return {**values, "friction.static": fc}, ORDER_WEIGHT * (fc - fs) / fc
+
+
 def apply(sc: Scenario, values: dict[str, float]) -> Scenario:
     """``sc`` with ``values`` written in: ``plant.KEY`` into the nominal ``[plant]`` and into
     ``[true_plant]`` when the scenario has one, rig keys into their sections.  Validated as a
@@ -606,20 +624,21 @@ def identify(
         count[0] += 1
         if progress is not None:
             progress(count[0])
+        values, order = _repair(base, values_of(x, fixed))
         try:
-            sc = apply(base, values_of(x, fixed))
+            sc = apply(base, values)
         except (ValueError, ScenarioError):
             sc = None
         r = _stack(replays, sc, sigma, x[npar:]) if sc is not None else None
         if r is None:  # an invalid or diverging candidate: far worse than any real one
             return penalty[0]
-        return r
+        return np.append(r, order)
 
     r0 = _stack(replays, base, sigma)
     if r0 is None:
         raise IdentifyError("the base scenario's model diverges when it replays the record: "
                             "check the record's units and the scenario")
-    penalty.append(np.full(r0.shape, 1e3 * max(1.0, float(np.sqrt(np.mean(r0**2))))))
+    penalty.append(np.full(r0.size + 1, 1e3 * max(1.0, float(np.sqrt(np.mean(r0**2))))))
     # the parameters, then each record's initial v, P1, P2 corrections (unbounded)
     n_start = 3 * len(replays)
     lows = np.array([p.to_x(p.lower) for p in conts] + [-np.inf] * n_start)
@@ -635,7 +654,7 @@ def identify(
         if best is None or cost < best[1]:
             best = (x, cost, jac, fun, fixed)
     x, cost, jac, fun, fixed = best
-    values = values_of(x, fixed)
+    values = _repair(base, values_of(x, fixed))[0]
     final = apply(base, values)
     n_res, n_par = len(fun), len(conts)
     # degrees of freedom: the residuals less the parameters, the initial states and the
