@@ -227,5 +227,9 @@ def test_position_only(records):
     base = load_scenario(records["base"])
     fit = identify([f], base, KEYS, columns="y=x1,v=x2", noise={"y": 1e-6})
     assert set(fit.fit) == {"y"}
+    # the same from the full record, its pressure columns left unread
+    fit2 = identify([records["clean"]], base, "plant.kt", columns="y=x1,v=x2,P1=,P2=",
+                    noise={"y": 1e-6})
+    assert set(fit2.fit) == {"y"}
     for k, v in TRUTH.items():
         assert fit.values[k] == pytest.approx(v, rel=1e-4), k

@@ -580,7 +580,8 @@ def identify(
     bounds: Annotated[str | None, typer.Option(
         help="KEY=LOW:HIGH,... (default: start/10 … start·10)")] = None,
     columns: Annotated[str | None, typer.Option(
-        help="CHANNEL=COLUMN,... e.g. y=y_meas,P1=P1_meas,P2=P2_meas")] = None,
+        help="CHANNEL=COLUMN,... e.g. y=y_meas,P1=P1_meas,P2=P2_meas; P1= leaves a "
+        "channel unread")] = None,
     validate: Annotated[list[str] | None, typer.Option(
         help="a record held out for validation (repeatable)")] = None,
     noise: Annotated[str | None, typer.Option(

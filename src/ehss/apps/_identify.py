@@ -99,7 +99,8 @@ _HEADER = re.compile(r"^\s*([^\[\]]+?)\s*(?:\[([^\[\]]*)\])?\s*$")
 
 
 def parse_columns(text: str | None) -> dict[str, str]:
-    """``--columns y=y_meas,P1=P1_meas`` as {channel: CSV column}."""
+    """``--columns y=y_meas,P1=P1_meas`` as {channel: CSV column}; ``P1=`` (empty) leaves an
+    optional channel unread even if the record has a column of that name."""
     out: dict[str, str] = {}
     for item in (text or "").split(","):
         if not item.strip():
@@ -109,6 +110,8 @@ def parse_columns(text: str | None) -> dict[str, str]:
         key, col = (s.strip() for s in item.split("=", 1))
         if key not in UNITS:
             raise IdentifyError(f"--columns {key}: not a channel (one of: {', '.join(UNITS)})")
+        if not col and key in ("t", "u", "y"):
+            raise IdentifyError(f"--columns {key}=: the record must have {key}")
         out[key] = col
     return out
 
@@ -154,6 +157,8 @@ def read_experiment(path: str | Path, sc: Scenario, columns: dict[str, str] | No
     mapping = {**{c: c for c in UNITS}, **(columns or {})}
     found: dict[str, FloatArray] = {}
     for channel, col in mapping.items():
+        if not col:  # left unread (--columns P1=)
+            continue
         if col not in names:
             if channel in ("t", "u", "y"):
                 hint = (" (an ehss run CSV: --columns y=y_meas,P1=P1_meas,P2=P2_meas)"
