@@ -126,6 +126,26 @@ def test_outputs(records, tmp_path):
     assert not [p for p in out.rglob("*.tmp")]
 
 
+def test_apply_to(records, tmp_path):
+    """--apply-to: the estimates written into another scenario (the bundled rig)."""
+    out = tmp_path / "id"
+    code, text = _cli(["identify", str(records["clean"]), "--scenario", str(records["base"]),
+                       "--estimate", "plant.kt", "--columns", "y=x1,v=x2", "--noise",
+                       "y=1e-6,P1=1e4,P2=1e4", "--apply-to", "rig", "--out", str(out)])
+    assert code == 0, text
+    ident, rig = load_scenario(out / "identified.toml"), load_scenario("rig")
+    assert ident.reference == rig.reference and list(ident.controllers) == list(rig.controllers)
+    kt = json.loads((out / "estimates.json").read_text())["parameters"]["plant.kt"]["value"]
+    assert ident.plant.kt == kt != rig.plant.kt
+    camp, _ = load_campaign(out / "uncertainty.toml")
+    assert camp.controllers == list(rig.controllers)
+    code, text = _cli(["identify", str(records["clean"]), "--scenario", str(records["base"]),
+                       "--estimate", "valve.omega", "--columns", "y=x1", "--apply-to", "paper",
+                       "--out", str(tmp_path / "o")])
+    assert code == 2 and "--apply-to paper: valve.omega: the scenario has no [valve]" in text
+    assert not (tmp_path / "o").exists()
+
+
 def _bad_csv(records, tmp_path, change):
     df = pd.read_csv(records["clean"])
     df = change(df)

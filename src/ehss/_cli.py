@@ -592,6 +592,10 @@ def identify(
     drop_nan: Annotated[bool, typer.Option(
         "--drop-nan", help="drop rows with a missing sample instead of refusing them")
     ] = False,
+    apply_to: Annotated[str | None, typer.Option(
+        help="write the estimates into this scenario for identified.toml (default: "
+        "--scenario), e.g. the benchmark's when --scenario is the designed experiment")
+    ] = None,
     duration: Annotated[float, typer.Option(help="design: the experiment's length, s")] = 20.0,
     amplitude: Annotated[float | None, typer.Option(
         help="design: the reference's peak excursion from the stroke's centre, m")] = None,
@@ -622,6 +626,7 @@ def identify(
     if estimate is None:
         raise _fail("identify: give --estimate KEYS, e.g. --estimate plant.kt,plant.beta_e")
     sc = _load(scenario)
+    target = _load(apply_to) if apply_to is not None else None
     given: dict[str, float] = {}
     for item in (noise or "").split(","):
         if item.strip():
@@ -638,7 +643,8 @@ def identify(
         try:
             fit = identify(files, sc, estimate, bounds=bounds, columns=columns,
                            drop_nan=drop_nan, validate=validate or (), noise=given or None,
-                           window=window, progress=lambda n: bar.update(task, n=n))
+                           window=window, apply_to=target,
+                           progress=lambda n: bar.update(task, n=n))
         except IdentifyError as exc:
             bar.stop()
             raise _fail(str(exc)) from None

@@ -530,6 +530,7 @@ class Fit:
     sigma: dict[str, float]
     residual_variance: float
     scenario: Scenario
+    target: Scenario
     estimation: list[tuple[Replay, dict[str, FloatArray] | None]]
     validation: list[tuple[Replay, dict[str, FloatArray] | None]]
     seconds: float
@@ -562,6 +563,7 @@ def identify(
     validate: Sequence[str | Path] = (),
     noise: dict[str, float] | None = None,
     window: float = 0.25,
+    apply_to: Scenario | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> Fit:
     """Estimate ``estimate``'s keys of ``base`` from the records ``files``.
@@ -588,6 +590,9 @@ def identify(
         :func:`noise_levels`.
     window : float
         Replay window, s (the position is re-set to the measured one at each start).
+    apply_to : Scenario, optional
+        The scenario the estimates are written into for ``identified.toml`` (default:
+        ``base``), e.g. the benchmark scenario when ``base`` is the designed experiment.
     progress : callable, optional
         Called with the number of simulations so far.
 
@@ -605,6 +610,11 @@ def identify(
         raise IdentifyError(f"--window {window}: must be a positive number of seconds")
     cols = parse_columns(columns)
     params = parse_estimate(estimate, bounds, base)
+    if apply_to is not None:
+        for p in params:
+            missing = _check_param(p.key, apply_to)
+            if missing:
+                raise IdentifyError(f"--apply-to {apply_to.name}: {p.key}: {missing}")
     exps = [read_experiment(f, base, cols, drop_nan) for f in files]
     vexps = [read_experiment(f, base, cols, drop_nan) for f in validate]
     for c, v in (noise or {}).items():
@@ -700,8 +710,9 @@ def identify(
     est = [(r, r.run(final, x[npar + 3 * i:npar + 3 * i + 3])) for i, r in enumerate(replays)]
     # the validation records start from their measured state (nothing of them is fitted)
     vres = [(r, r.run(final)) for r in (Replay(e, base, window) for e in vexps)]
+    target = apply(apply_to, values) if apply_to is not None else final
     return Fit(params, values, ci95, ident, reasons, corr, _fits(est), _fits(vres) if vres
-               else None, cost, count[0], sigma, s2, final, est, vres,
+               else None, cost, count[0], sigma, s2, final, target, est, vres,
                time.perf_counter() - t0)
 
 
@@ -740,6 +751,7 @@ def _fits(pairs: Sequence[tuple[Replay, dict[str, FloatArray] | None]]) -> dict[
 
 def estimates_document(fit: Fit) -> dict[str, Any]:
     """The content of estimates.json (docs/identification.md)."""
+    # the keys of the issue first, then what else helps to read them
     params = {}
     for p in fit.parameters:
         params[p.key] = {"value": fit.values[p.key], "initial": p.initial,
@@ -771,8 +783,8 @@ def uncertainty_campaign(fit: Fit, scenario_file: str = "identified.toml",
             lo, hi = fit.values[p.key] * (1 - 1e-9), fit.values[p.key] * (1 + 1e-9)
             lo, hi = min(lo, hi), max(lo, hi)
         unc.append({"param": p.key, "dist": "uniform", "low": float(lo), "high": float(hi)})
-    return {"name": f"{fit.scenario.name}-uncertainty", "scenario": scenario_file,
-            "controllers": list(fit.scenario.controllers), "samples": samples, "seed": 0,
+    return {"name": f"{fit.target.name}-uncertainty", "scenario": scenario_file,
+            "controllers": list(fit.target.controllers), "samples": samples, "seed": 0,
             "description": "the identified parameters drawn from their 95 % intervals "
                            "(ehss identify)",
             "uncertain": unc}
@@ -795,7 +807,7 @@ def write_outputs(fit: Fit, out: Path, command: str) -> list[Path]:
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "figures").mkdir(parents=True)
     try:
-        sc = fit.scenario
+        sc = fit.target
         data = _strip_none(sc.to_dict())
         data["name"] = f"{sc.name}-identified"
         data["description"] = f"{sc.description} (identified: {', '.join(fit.values)})".strip()
