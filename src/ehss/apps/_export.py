@@ -620,6 +620,10 @@ def plant_sources(scenario: Scenario) -> PlantExport:
     from ..model import _plant as pl
     from ..model import _rig as rg
 
+    if scenario.disturbance_state_gains is not None:
+        raise ExportError(f"the plant of {scenario.name} cannot be exported: its disturbance "
+                          "reads the plant's state (y, v); the exported plant takes "
+                          "disturbances of t only")
     prefix = f"ehss_{re.sub(r'[^0-9a-zA-Z_]', '_', scenario.name).lower()}_plant"
     P = prefix.upper()
     sim = scenario.simulation
