@@ -122,10 +122,12 @@ def test_adrc_chain_poles_on_the_plant_of_its_design():
     Ad, Bd, *_ = cont2discrete((A, np.array([[0.0], [0.0], [b0]]), np.eye(3), np.zeros((3, 1))),
                                Ts, "zoh")
     diag = np.zeros(len(spec.signals))
+    cs0 = np.zeros(spec.n_state)  # the first sample sets b0 and the gains
+    spec.step(cp, cs0, pm, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Ts, diag)
 
     def G(X: np.ndarray) -> np.ndarray:
-        cs = np.zeros(spec.n_state)
-        cs[0], cs[5], cs[1:5] = 1.0, b0, X[3:]
+        cs = cs0.copy()
+        cs[1:5] = X[3:]
         u, _ = spec.step(cp, cs, pm, 0.0, X[0], X[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Ts,
                          diag)
         return np.concatenate([Ad @ X[:3] + Bd[:, 0] * u, cs[1:5]])
@@ -156,6 +158,176 @@ def test_adrc_model_assisted_poles_on_the_hydraulic_plant():
     assert_poles(with_leakage, design, rtol=0.1)
 
 
+def assert_every_pole(s: np.ndarray, design: list[float], rtol: float) -> None:
+    """Every pole against its design pole (both sorted by modulus), not a cluster's centroid."""
+    assert len(s) == len(design)
+    got = s[np.argsort(np.abs(s))]
+    want = np.sort(np.abs(design))
+    for g, w in zip(got, want, strict=True):
+        assert abs(g + w) <= rtol * w, f"pole {g:.5g} vs design {-w:g}: all {got}"
+
+
+def _leso_error_matrix(cfg: ehss.AdrcController, plant: ehss.PlantParameters,
+                       Ts: float, sign: float) -> np.ndarray:
+    """(Φ − I)/Ts of the compiled step's LESO update, Φ = ∂z[k+1]/∂z[k] at a fixed y.
+
+    The valve limit is set to 1e-9 V so that the applied u is the saturated constant ±u_max
+    (the sign of the law's numerator, ``sign``): the LESO update is then affine in z and its
+    Jacobian is the Euler map I + Ts·(A − l·c) of the gains the step uses, whatever the code
+    stores them in.
+    """
+    spec = controller_spec(cfg)
+    cp, pm = cfg.pack(), dataclasses.replace(plant, u_max=1e-9).pack()
+    diag = np.zeros(len(spec.signals))
+    y, xd = Y0, Y0 + sign * 1e-3
+    cs0 = np.zeros(spec.n_state)
+    spec.step(cp, cs0, pm, 0.0, y, 0.0, 0.0, 0.0, xd, 0.0, 0.0, 0.0, 0.0, Ts, diag)  # init
+
+    def G(z: np.ndarray) -> np.ndarray:
+        cs = cs0.copy()
+        cs[1:5] = z
+        spec.step(cp, cs, pm, 0.0, y, 0.0, 0.0, 0.0, xd, 0.0, 0.0, 0.0, 0.0, Ts, diag)
+        return cs[1:5]
+
+    z0 = cs0[1:5].copy()
+    h = np.array([1e-3, 1.0, 1e3, 1e6])  # the map is affine: any step is exact but rounding
+    Phi = np.column_stack([(G(z0 + hi * e) - G(z0 - hi * e)) / (2 * hi)
+                           for hi, e in zip(h, np.eye(4), strict=True)])
+    return (Phi - np.eye(4)) / Ts
+
+
+@pytest.mark.parametrize("model", ["hydraulic", "chain"])
+@pytest.mark.parametrize("plant", [ehss.PlantParameters(), PLANT], ids=["single_rod", "A2=A1"])
+@pytest.mark.parametrize("sign", [1.0, -1.0], ids=["u>0", "u<0"])
+def test_adrc_leso_every_error_pole_at_minus_wo(model, plant, sign):
+    """Every eigenvalue of the LESO's error matrix is −ωo (continuous time), both signs of u.
+
+    The matrix is read from the compiled step (its Euler map, above), compared with the roots
+    of (s + ωo)⁴ one by one and by the coefficients of its characteristic polynomial; the
+    discrete map's eigenvalues are then 1 − ωo·Ts.  Gao's chain gains (4ωo, 6ωo², 4ωo³, ωo⁴)
+    with the model-assisted known part give −237, −694 ± 783j, −1576 (single rod) instead.
+    """
+    wo, Ts = 800.0, 1e-4
+    M = _leso_error_matrix(ehss.AdrcController(wo=wo, model=model), plant, Ts, sign)
+    want = np.roots(np.poly([-wo] * 4))
+    got = np.linalg.eigvals(M)
+    assert np.allclose(np.poly(got), np.poly(want), rtol=1e-7, atol=0), np.poly(got)
+    for g in got:  # a quadruple root splits by the 4th root of the rounding in the step's
+        assert abs(g + wo) < 5e-3 * wo, got  # arithmetic (≈ 4e-11 here): ±2 rad/s
+    lam = np.linalg.eigvals(np.eye(4) + Ts * M)
+    assert np.allclose(lam, 1.0 - wo * Ts, rtol=0, atol=5e-3 * wo * Ts)
+
+
+def _branch_poles(cfg: ehss.AdrcController, plant: ehss.PlantParameters, Ts: float,
+                  sign: float) -> np.ndarray:
+    """Closed-loop poles of the step + RK4 plant at rest on the side u > 0 or u < 0 of the valve.
+
+    The single-rod valve has no Jacobian at u = 0; on each side the plant is linear in u with
+    that side's flow gain and the step is affine in its inputs (the LESO and the law, the b0 of
+    that side).  So: the plant's state Jacobian at u = 0 (central differences), its input
+    derivative one-sided (u = ±1e-6 V), the step's Jacobian at a reference 1 mm to that side
+    (its numerator, hence u, of that sign), composed.
+    """
+    spec = controller_spec(cfg)
+    cp, pm = cfg.pack(), plant.pack()
+    diag = np.zeros(len(spec.signals))
+    P1, P2 = pl.static_pressures(0.0, pm)
+    x0 = np.array([Y0, 0.0, P1, P2])
+    xd = Y0 + sign * 1e-3
+    cs0 = np.zeros(spec.n_state)
+    spec.step(cp, cs0, pm, 0.0, *x0, xd, 0.0, 0.0, 0.0, 0.0, Ts, diag)
+    cs0[1:5] = (Y0, 0.0, 0.0, 0.0)
+
+    def ctrl(X: np.ndarray) -> np.ndarray:
+        cs = cs0.copy()
+        cs[1:5] = X[4:]
+        u, _ = spec.step(cp, cs, pm, 0.0, *X[:4], xd, 0.0, 0.0, 0.0, 0.0, Ts, diag)
+        assert np.sign(u) == sign
+        return np.concatenate([[u], cs[1:5]])
+
+    def plant_step(x: np.ndarray, u: float) -> np.ndarray:
+        return np.array(pl.rk4_step(*x, u, Ts, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, pm))
+
+    X0 = np.concatenate([x0, cs0[1:5]])
+    h = np.array([1e-7, 1e-7, 1.0, 1.0, 1e-7, 1e-7, 1e-5, 1e-3])
+    C = np.column_stack([(ctrl(X0 + hi * e) - ctrl(X0 - hi * e)) / (2 * hi)
+                         for hi, e in zip(h, np.eye(8), strict=True)])  # rows: u, z
+    Ax = np.column_stack([(plant_step(x0 + hi * e, 0.0) - plant_step(x0 - hi * e, 0.0)) / (2 * hi)
+                          for hi, e in zip(h[:4], np.eye(4), strict=True)])
+    du = sign * 1e-6
+    Bu = (plant_step(x0, du) - plant_step(x0, 0.0)) / du
+    J = np.zeros((8, 8))
+    J[:4, :4] = Ax
+    J[:4] += np.outer(Bu, C[0])
+    J[4:] = C[1:]
+    return np.log(np.linalg.eigvals(J).astype(complex)) / Ts
+
+
+def _independent_adrc_loop(plant: ehss.PlantParameters, wc: float, wo: float,
+                           sign: float, Ts: float | None) -> np.ndarray:
+    """The model-assisted ADRC closed with the linearised single-rod cylinder, built here from
+    the equations (not from ehss's kernels): the plant (1), (2), (7) at rest, Ct = 0, with the
+    flow gain of the valve side ``sign``; LESO gains by Ackermann's formula for (s + ωo)⁴;
+    b0 = f1/m of that side.  Continuous time (``Ts`` None) or the ZOH plant (scipy) with the
+    Euler LESO of period Ts.  Returns the poles (continuous equivalents ln(λ)/Ts)."""
+    p = plant
+    V1, V2 = p.volumes(Y0)
+    P1, P2 = p.static_pressures(0.0)
+    R1, R2 = ((math.sqrt(p.Ps - P1), math.sqrt(P2 - p.Pr)) if sign > 0
+              else (math.sqrt(P1 - p.Pr), math.sqrt(p.Ps - P2)))
+    A = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [0.0, -p.B / p.m, p.A1 / p.m, -p.A2 / p.m],
+                  [0.0, -p.beta_e * p.A1 / V1, 0.0, 0.0],
+                  [0.0, p.beta_e * p.A2 / V2, 0.0, 0.0]])
+    B = np.array([0.0, 0.0, p.beta_e * p.kt * R1 / V1, -p.beta_e * p.kt * R2 / V2])
+    b0 = (p.A1 * B[2] - p.A2 * B[3]) / p.m  # f1/m of that side
+    a1, a2 = p.beta_e * (p.A1 ** 2 / V1 + p.A2 ** 2 / V2) / p.m, p.B / p.m
+    Ao = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -a1, -a2, 1.0],
+                   [0.0, 0.0, 0.0, 0.0]])
+    c = np.array([1.0, 0.0, 0.0, 0.0])
+    Obs = np.vstack([c @ np.linalg.matrix_power(Ao, k) for k in range(4)])
+    phi = np.linalg.matrix_power(Ao + wo * np.eye(4), 4)
+    L = phi @ np.linalg.solve(Obs, np.eye(4)[:, 3])  # Ackermann
+    # u = K·z: (s + ωc)³ on −ẑ, minus f̂, plus the known part, over b0
+    K = np.array([-wc ** 3, -3 * wc ** 2 + a1, -3 * wc + a2, -1.0]) / b0
+    e3 = np.eye(4)[:, 2]
+    if Ts is None:
+        J = np.block([[A, np.outer(B, K)],
+                      [np.outer(L, c), Ao - np.outer(L, c) + b0 * np.outer(e3, K)]])
+        return np.linalg.eigvals(J).astype(complex)
+    Ad, Bd, *_ = cont2discrete((A, B[:, None], np.eye(4), np.zeros((4, 1))), Ts, "zoh")
+    J = np.block([[Ad, np.outer(Bd[:, 0], K)],
+                  [Ts * np.outer(L, c),
+                   np.eye(4) + Ts * (Ao - np.outer(L, c) + b0 * np.outer(e3, K))]])
+    return np.log(np.linalg.eigvals(J).astype(complex)) / Ts
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0], ids=["u>0", "u<0"])
+def test_adrc_every_closed_loop_pole_on_the_single_rod_cylinder(sign):
+    """Model-assisted ADRC on the single-rod cylinder, each side of the valve, every pole.
+
+    Without the leakage Ct (not in the LESO's model).  (1) The loop built here from the
+    equations has every pole at −ωc (3) and −ωo (4) in continuous time (and the level mode at
+    0).  (2) The compiled step and plant have, pole by pole, the poles of that loop sampled
+    (ZOH plant, Euler LESO) at the paper's Ts = 0.1 ms: the sampling splits the quadruple −ωo
+    to −429 … −1315 rad/s (a root of multiplicity 4 moves by the 4th root of a perturbation of
+    order Ts) and the two agree there, pole by pole, to 1 %.  (At Ts = 10 µs the eigenvalues
+    near 1 of the discrete map resolve a triple root only to eps^(1/3)/Ts ≈ 0.6 rad/s.)  With
+    b0 for u > 0 only, the side u < 0 had its dominant poles at −5.2 ± 10.4j; with Gao's chain
+    gains in the model-assisted LESO the continuous observer poles were −237, −694 ± 783j,
+    −1576.
+    """
+    wc, wo, Ts = 40.0, 800.0, 1e-4
+    plant = dataclasses.replace(ehss.PlantParameters(), Ct=0.0)
+    cont = without_level_mode(_independent_adrc_loop(plant, wc, wo, sign, None))
+    assert_every_pole(cont, [-wc] * 3 + [-wo] * 4, rtol=5e-3)
+    want = without_level_mode(_independent_adrc_loop(plant, wc, wo, sign, Ts))
+    got = without_level_mode(_branch_poles(ehss.AdrcController(wc=wc, wo=wo), plant, Ts, sign))
+    got, want = got[np.argsort(np.abs(got))], want[np.argsort(np.abs(want))]
+    for g, w in zip(got, want, strict=True):
+        assert abs(g - w) <= 1e-2 * abs(w), f"compiled {got} vs independent {want}"
+
+
 def test_adrc_chain_is_far_from_its_design_on_the_hydraulic_plant():
     """What docs/controllers.md reports: the chain form's dominant poles are slow and light."""
     s = without_level_mode(closed_loop_poles(ehss.AdrcController(model="chain"), [1, 2, 3, 4],
@@ -171,7 +343,10 @@ def test_adrc_b0_is_f1_over_m_at_mid_stroke():
     P1, P2 = p.static_pressures(0.0)
     f1 = p.beta_e * p.kt * (p.A1 * math.sqrt(p.Ps - P1) / V1 + p.A2 * math.sqrt(P2 - p.Pr) / V2)
     assert adrc_b0(0.125, p.pack()) == pytest.approx(f1 / p.m, rel=1e-12)
-    assert f1 / p.m == pytest.approx(2.95e3, rel=5e-3)  # the value in the docstring
+    assert f1 / p.m == pytest.approx(2.94e3, rel=5e-3)  # the value in the docstring
+    f1n = p.beta_e * p.kt * (p.A1 * math.sqrt(P1 - p.Pr) / V1 + p.A2 * math.sqrt(p.Ps - P2) / V2)
+    assert adrc_b0(0.125, p.pack(), False) == pytest.approx(f1n / p.m, rel=1e-12)
+    assert f1n / p.m == pytest.approx(2.10e3, rel=5e-3)
 
 
 def test_smc_poles():

@@ -13,13 +13,17 @@ f being the "total disturbance" (everything but b0·u, including the hydraulic s
 and the model error (b − b0)·u).  ADRC therefore uses a **fourth-order** linear extended state
 observer (LESO) of (y, ẏ, ÿ, f) from the position alone, and a third-order state feedback.
 
-Input gain b0 = f1/m of the nominal model at mid-stroke, u > 0, at the static pressures of a
-centred load (A1·P1 = A2·P2, equal valve headroom Ps − P1 = P2 − Pr, :func:`static_pressures`
-with Δ1 = 0):
+Input gain b0 = f1/m of the nominal model at mid-stroke, at the static pressures of a centred
+load (A1·P1 = A2·P2, equal valve headroom Ps − P1 = P2 − Pr, :func:`static_pressures` with
+Δ1 = 0), **one for each sign of u** (the valve's roots (8) differ: a single-rod cylinder's f1
+is not the same on the two sides of u = 0):
 
-    b0 = βe·kt·(A1·√(Ps − P1)/V1 + A2·√(P2 − Pr)/V2)/m,   V1, V2 at y = ``y_nominal``,
+    b0+ = βe·kt·(A1·√(Ps − P1)/V1 + A2·√(P2 − Pr)/V2)/m   (u > 0),
+    b0− = βe·kt·(A1·√(P1 − Pr)/V1 + A2·√(Ps − P2)/V2)/m   (u < 0),   V1, V2 at ``y_nominal``,
 
-2.95e3 m/(s³·V) for ehss's default plant at y = 0.125 m (P1 = 2.36 MPa, P2 = 4.64 MPa).
+2.94e3 and 2.10e3 m/(s³·V) for ehss's default plant at y = 0.125 m (P1 = 2.36 MPa,
+P2 = 4.64 MPa).  The law divides by the b0 of the sign its command takes (b0± > 0, so the sign
+of u is the sign of the numerator), and the LESO uses the same b0·u.
 
 Law (sample k, period Ts):
 
@@ -27,9 +31,10 @@ Law (sample k, period Ts):
     u  = sat((u0 − f̂)/b0)
 
 which places the tracking-error poles at −ωc (triple) for the plant y⃛ = b0·u.  The LESO has
-its four error poles at −ωo, gains l = (4ωo, 6ωo², 4ωo³, ωo⁴), advanced by one explicit Euler
-step per sample with the applied (saturated) u: the estimated f absorbs the saturation, so the
-law needs no separate anti-windup.
+its four error poles at −ωo (continuous time), advanced by one explicit Euler step per sample
+with the applied (saturated) u: the estimated f absorbs the saturation, so the law needs no
+separate anti-windup.  Explicit Euler maps a continuous error matrix with every eigenvalue at
+−ωo to a discrete one with every eigenvalue at 1 − ωo·Ts.
 
 Model assistance (default, ``model = "hydraulic"``).  With the chain of integrators the LESO
 must estimate the hydraulic stiffness term −ωh²·ẏ of f (ωh ≈ 370 rad/s, ωh² ≈ 1.4e5 s⁻²), a
@@ -40,6 +45,23 @@ model-assisted form puts the known linear part of the nominal plant at ``y_nomin
 observer and the law, y⃛ = −a1·ẏ − a2·ÿ + b0·u + f (a1 = ωh², a2 = B/m), and its poles are
 where the bandwidth parameterisation puts them (Zheng and Gao's model-assisted ESO; the
 bandwidth tuning is unchanged).
+
+Observer gains.  The LESO's error e = (y − ŷ, ẏ − ŷ', ÿ − ŷ'', f − f̂) obeys
+ė = (A − l·c)·e with c = (1, 0, 0, 0) and A the model's chain with the known part in its third
+row, (0, −a1, −a2, 1); its characteristic polynomial is
+
+    s⁴ + (a2 + l1)·s³ + (a1 + a2·l1 + l2)·s² + (a1·l1 + a2·l2 + l3)·s + l4,
+
+so every error pole is at −ωo, (s + ωo)⁴ = s⁴ + 4ωo·s³ + 6ωo²·s² + 4ωo³·s + ωo⁴, for
+
+    l1 = 4ωo − a2,  l2 = 6ωo² − a1 − a2·l1,  l3 = 4ωo³ − a1·l1 − a2·l2,  l4 = ωo⁴
+
+(Gao's (4ωo, 6ωo², 4ωo³, ωo⁴) when a1 = a2 = 0, the chain).  Keeping Gao's gains with the
+known part in the model, as ehss did before, gives s⁴ + 3202 s³ + 3.987e6 s² + 2.504e9 s +
+4.096e11 for the default plant at ωo = 800 rad/s (poles −237, −694 ± 783j, −1576 rad/s;
+−171, −647 ± 981j, −1737 for its A2 = A1 variant of docs/controllers.md): the sum of the poles
+is unchanged, every pole is not (docs/controllers.md).  The gains are computed once, at the
+first sample, and kept in the controller state (``L1`` … ``L4``).
 """
 
 
@@ -56,14 +78,15 @@ from .._params import CONFIG, Finite, NonNegative, Positive, record
 from ..model import _plant as pl
 from ._registry import STEP_OK, register_controller
 
-__all__ = ["AdrcController", "adrc_b0"]
+__all__ = ["AdrcController", "adrc_b0", "leso_gains"]
 
 ADRC_DTYPE = np.dtype([("wc", np.float64), ("wo", np.float64), ("b0", np.float64),
                        ("y_nominal", np.float64), ("model", np.float64)])
 
-# controller state
-INIT, Z1, Z2, Z3, Z4, B0, A1N, A2N = range(8)
-N_STATE = 8
+# controller state: flag, the LESO's estimates, b0 for u > 0, the known part a1, a2, the
+# observer gains l1..l4, b0 for u < 0
+INIT, Z1, Z2, Z3, Z4, B0, A1N, A2N, L1, L2, L3, L4, B0N = range(13)
+N_STATE = 13
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -84,8 +107,8 @@ class AdrcController:
     wo : float
         Observer bandwidth ωo, rad/s: LESO error poles at −ωo (quadruple).
     b0 : float
-        Input gain, m/(s³·V); 0 (default) derives it from the nominal model at ``y_nominal``
-        (:func:`adrc_b0`).
+        Input gain, m/(s³·V), used for both signs of u; 0 (default) derives one for each sign
+        of u from the nominal model at ``y_nominal`` (:func:`adrc_b0`).
     y_nominal : float
         Position of the nominal model for b0, m (default mid-stroke of a 0.25 m stroke).
     model : {"chain", "hydraulic"}
@@ -110,10 +133,26 @@ class AdrcController:
 
 
 @kernel
-def adrc_b0(y: float, pm: npt.NDArray[np.float64]) -> float:
-    """b0 = f1/m (11) at position ``y`` (m), u > 0, static pressures of a centred load."""
+def adrc_b0(y: float, pm: npt.NDArray[np.float64], u_positive: bool = True) -> float:
+    """b0 = f1/m (11) at position ``y`` (m) for the sign of u, static pressures of a centred load.
+
+    m/(s³·V).
+    """
     P1, P2 = pl.static_pressures(0.0, pm)
-    return pl.force_term_f1(y, P1, P2, True, pm) / pm[0].m  # (11)
+    return pl.force_term_f1(y, P1, P2, u_positive, pm) / pm[0].m  # (11)
+
+
+@kernel
+def leso_gains(wo: float, a1: float, a2: float) -> tuple[float, float, float, float]:
+    """LESO gains that put every error pole at −``wo`` (rad/s) with the known part a1, a2.
+
+    The error polynomial s⁴ + (a2 + l1)s³ + (a1 + a2·l1 + l2)s² + (a1·l1 + a2·l2 + l3)s + l4
+    equated with (s + ωo)⁴.  Units: 1/s, 1/s², 1/s³, 1/s⁴.
+    """
+    l1 = 4.0 * wo - a2
+    l2 = 6.0 * wo * wo - a1 - a2 * l1
+    l3 = 4.0 * wo * wo * wo - a1 * l1 - a2 * l2
+    return l1, l2, l3, wo * wo * wo * wo
 
 
 @kernel
@@ -122,27 +161,34 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     p = cp[0]
     if cs[INIT] == 0.0:  # the plant starts at rest: ŷ = y, ŷ' = ŷ'' = f̂ = 0
         cs[Z1] = y
-        cs[B0] = p.b0 if p.b0 > 0.0 else adrc_b0(p.y_nominal, pm)
+        if p.b0 > 0.0:
+            cs[B0] = cs[B0N] = p.b0
+        else:
+            cs[B0] = adrc_b0(p.y_nominal, pm, True)
+            cs[B0N] = adrc_b0(p.y_nominal, pm, False)
         if p.model > 0.5:  # the linear part of the nominal plant at y_nominal, (1), (11)
             V1, V2 = pl.volumes(p.y_nominal, pm)
             cs[A1N] = pm[0].beta_e * (pm[0].A1 ** 2 / V1 + pm[0].A2 ** 2 / V2) / pm[0].m
             cs[A2N] = pm[0].B / pm[0].m
+        cs[L1], cs[L2], cs[L3], cs[L4] = leso_gains(p.wo, cs[A1N], cs[A2N])
         cs[INIT] = 1.0
-    wc, wo, b0 = p.wc, p.wo, cs[B0]
+    wc = p.wc
     a1, a2 = cs[A1N], cs[A2N]
     z1, z2, z3, z4 = cs[Z1], cs[Z2], cs[Z3], cs[Z4]
     u0 = (wc * wc * wc * (xd - z1) + 3.0 * wc * wc * (xd1 - z2) + 3.0 * wc * (xd2 - z3)
           + xd3)  # (s + ωc)³ on the tracking error
     known = -a1 * z2 - a2 * z3  # 0 for the chain of integrators
-    u = (u0 - z4 - known) / b0
+    num = u0 - z4 - known
+    b0 = cs[B0] if num >= 0.0 else cs[B0N]  # the b0 of the sign u takes (both > 0)
+    u = num / b0
     um = pm[0].u_max
     u = min(max(u, -um), um)
-    # LESO, error poles at −ωo: l = (4ωo, 6ωo², 4ωo³, ωo⁴), with the applied u
+    # LESO, every error pole at −ωo (leso_gains), with the applied u
     e = y - z1
-    cs[Z1] = z1 + Ts * (z2 + 4.0 * wo * e)
-    cs[Z2] = z2 + Ts * (z3 + 6.0 * wo * wo * e)
-    cs[Z3] = z3 + Ts * (z4 + known + b0 * u + 4.0 * wo * wo * wo * e)
-    cs[Z4] = z4 + Ts * (wo * wo * wo * wo * e)
+    cs[Z1] = z1 + Ts * (z2 + cs[L1] * e)
+    cs[Z2] = z2 + Ts * (z3 + cs[L2] * e)
+    cs[Z3] = z3 + Ts * (z4 + known + b0 * u + cs[L3] * e)
+    cs[Z4] = z4 + Ts * (cs[L4] * e)
     diag[0] = z2
     diag[1] = pm[0].m * z3
     diag[2] = z4
