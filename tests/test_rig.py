@@ -67,7 +67,8 @@ def _reference_rhs(ui, valve=None, friction=None, stops=None, d1=lambda t: 0.0,
             sigma0 = Fs / 5e-5  # docs/rig.md: presliding displacement 50 µm at breakaway
             sigma1 = Fs / vs  # docs/rig.md: damping force Fs at the Stribeck velocity
             dz = v - sigma0 * abs(v) * z / g
-            force -= sigma0 * z + sigma1 * math.exp(-((v / vs) ** 2)) * dz
+            weak = 1.0 if friction.get("damping") == "constant" else math.exp(-((v / vs) ** 2))
+            force -= sigma0 * z + sigma1 * weak * dz
         if stops is not None:
             k, c = stops["stiffness"], stops["damping"]
             if y < stops["lower"]:
@@ -171,20 +172,42 @@ def test_first_order_valve_with_dead_band_and_bias_matches_solve_ivp():
     _compare(sc, _reference_rhs(-0.9 + 0.05 + 0.2, valve=valve))
 
 
-def test_lugre_friction_plant_with_stick_and_slip_matches_solve_ivp():
+@pytest.mark.parametrize("damping", [None, "velocity_weakened", "constant"])
+def test_lugre_friction_plant_with_stick_and_slip_matches_solve_ivp(damping):
+    """Both bristle dampings: σ1·exp(−(v/vs)²) (default, Åström & Canudas de Wit 2008) and
+    the constant σ1 of Canudas de Wit et al. 1995 (``damping = "constant"``)."""
     fr = {"coulomb": 150.0, "static": 300.0, "stribeck_velocity": 0.005}
+    if damping is not None:
+        fr["damping"] = damping
     # a slow push (~1 mm/s, below the Stribeck velocity) against the oil's compliance: the
     # classic stick-slip limit cycle of the falling Stribeck curve
     sc = _scenario(u="0.05", duration=1.5, friction=fr)
-    r, sol = _compare(sc, _reference_rhs(0.05, friction=fr), method="Radau")
+    rhs = _reference_rhs(0.05, friction=fr)
+    # with the constant σ1 the slip onset near 1.4 s is so sensitive that the reference itself
+    # moves by 4e-7 m between rtol 1e-10 and 1e-12 there: compared up to 1 s (9e-9 m)
+    mask = None if damping != "constant" else (lambda r: r.data["t"] <= 1.0)
+    r, sol = _compare(sc, rhs, method="Radau", mask=mask)
     v = r.data["x2"]
     stuck = np.abs(v) < 1e-4
-    assert stuck.mean() > 0.03 and (~stuck).mean() > 0.5  # both phases occur
+    # both phases occur (the constant σ1 damps the slip: stuck 0.6 % of the time, not 3 %+)
+    assert stuck.mean() > (0.03 if damping != "constant" else 0.003) and (~stuck).mean() > 0.5
     # no chattering in the stick phases: the velocity changes sign no more often than the
     # reference solution's
     flips = np.count_nonzero(np.diff(np.sign(v[stuck])) != 0)
     flips_ref = np.count_nonzero(np.diff(np.sign(sol.y[1][stuck])) != 0)
     assert flips <= flips_ref + 2
+
+
+def test_lugre_damping_forms_differ_and_the_default_is_the_weakened_one():
+    fr = {"coulomb": 150.0, "static": 300.0, "stribeck_velocity": 0.005}
+    runs = {d: _run(_scenario(u="0.05", duration=0.5, friction={**fr, "damping": d}))
+            for d in ("velocity_weakened", "constant")}
+    default = _run(_scenario(u="0.05", duration=0.5, friction=fr))
+    assert np.array_equal(default.data["x1"], runs["velocity_weakened"].data["x1"])
+    dy = np.max(np.abs(runs["constant"].data["x1"] - runs["velocity_weakened"].data["x1"]))
+    assert dy > 1e-7, dy
+    with pytest.raises(ehss.ScenarioError, match="friction.damping"):
+        _scenario(u="0.05", duration=0.5, friction={**fr, "damping": "viscous"})
 
 
 def test_end_stop_plant_matches_solve_ivp_away_from_contact_and_settles_by_force_balance():

@@ -13,12 +13,14 @@ The compiled functions of this module are the one implementation of each effect:
   and the ±u_max amplifier limit, and the flows (7) use ``xv`` limited to ±u_max (spool stroke);
 * friction, the LuGre model (Canudas de Wit, Olsson, Åström, Lischinsky, IEEE TAC 40(3), 1995)
   with the Stribeck curve ``g(v) = Fc + (Fs − Fc) exp(−(v/vs)²)``:
-  ``ż = v − σ0 |v| z / g(v)``, ``F = σ0 z + σ1 exp(−(v/vs)²) ż``, σ0 and σ1 from
-  :func:`lugre_sigmas`; the viscous part is ``[plant].B``.  It has
-  a true stick phase (below the breakaway force the bristle deflection z settles and v → 0: no
-  creep) and is smooth enough for the fixed-step RK4;
-* end stops, a one-sided spring–damper contact ``F = max(k·p − c·ṗ, 0)`` on the penetration p
-  (it never pulls the piston back into the stop);
+  ``ż = v − σ0 |v| z / g(v)``, ``F = σ0 z + σ1 exp(−(v/vs)²) ż`` (default: the velocity-weakened
+  bristle damping of Åström & Canudas de Wit 2008) or ``F = σ0 z + σ1 ż`` (``damping =
+  "constant"``: the 1995 form), σ0 and σ1 from :func:`lugre_sigmas`; the viscous part σ2·v is
+  ``[plant].B``.  It has a true stick phase (below the breakaway force the bristle deflection z
+  settles and v → 0: no creep) and is smooth enough for the fixed-step RK4;
+* end stops, a one-sided spring–damper contact ``F = max(k·p + c·ṗ, 0)`` on the penetration p
+  (p = lower − y below the lower stop, y − upper above the upper one; it never pulls the piston
+  back into the stop);
 * cavitation: with any plant effect enabled, a chamber pressure below ``P_CAVITATION`` (0 Pa
   absolute, with ``Pr``/``Ps`` read as gauge pressures) is set back to it after each plant step,
   and the steps where that acted are counted in the metrics (``cavitation_steps``);
@@ -116,11 +118,17 @@ class Friction:
         Breakaway (static) friction Fs ≥ Fc, N.
     stribeck_velocity : float
         Stribeck velocity vs, m/s.
+    damping : {"velocity_weakened", "constant"}
+        The bristle damping of the force F = σ0·z + σ1·w(v)·ż: ``"velocity_weakened"``
+        (default), w(v) = exp(−(v/vs)²) (Åström & Canudas de Wit, IEEE Control Systems
+        Magazine 28(6), 2008); ``"constant"``, w = 1 (the LuGre model of Canudas de Wit et al.,
+        IEEE TAC 40(3), 1995).
     """
 
     coulomb: NonNegative = 0.0
     static: NonNegative = 0.0
     stribeck_velocity: Positive = 0.01
+    damping: Literal["velocity_weakened", "constant"] = "velocity_weakened"
 
     @model_validator(mode="after")
     def _check(self) -> Friction:
@@ -252,7 +260,7 @@ RIG_DTYPE = np.dtype([
     ("plant_effects", np.int64), ("valve_model", np.int64), ("omega", np.float64),
     ("zeta", np.float64), ("tau", np.float64), ("dead_band", np.float64), ("bias", np.float64),
     ("friction", np.int64), ("Fc", np.float64), ("Fs", np.float64), ("vs", np.float64),
-    ("sigma0", np.float64), ("sigma1", np.float64),
+    ("sigma0", np.float64), ("sigma1", np.float64), ("sigma1_constant", np.int64),
     ("end_stops", np.int64), ("lower", np.float64), ("upper", np.float64),
     ("k_stop", np.float64), ("c_stop", np.float64), ("p_cav", np.float64),
     ("sensors", np.int64), ("sy", np.float64), ("qy", np.float64), ("sp", np.float64),
@@ -279,6 +287,7 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
         r["friction"] = 1
         r["Fc"], r["Fs"], r["vs"] = friction.coulomb, friction.static, friction.stribeck_velocity
         r["sigma0"], r["sigma1"] = lugre_sigmas(friction.static, friction.stribeck_velocity)
+        r["sigma1_constant"] = int(friction.damping == "constant")
     if end_stops is not None:
         r["end_stops"] = 1
         r["lower"], r["upper"] = end_stops.lower, end_stops.upper
@@ -322,13 +331,15 @@ def stribeck(v, r):
 @kernel
 def lugre(v, z, r):
     """LuGre: ``(ż, F)`` for the velocity v (m/s) and bristle deflection z (m); F in N, acting
-    against the motion.  The bristle damping σ1 fades with speed, σ1 exp(−(v/vs)²), so that it
-    damps the presliding mode without adding σ1·ż forces far above g(v) while z catches up
-    in a fast transient (Åström & Canudas de Wit, "Revisiting the LuGre friction model", IEEE
-    Control Systems Magazine 28(6), 2008)."""
+    against the motion.  By default the bristle damping σ1 fades with speed, σ1 exp(−(v/vs)²),
+    so that it damps the presliding mode without adding σ1·ż forces far above g(v) while z
+    catches up in a fast transient (Åström & Canudas de Wit, "Revisiting the LuGre friction
+    model", IEEE Control Systems Magazine 28(6), 2008); with ``damping = "constant"`` it is
+    the 1995 model's constant σ1."""
     w = v / r.vs
     dz = v - r.sigma0 * abs(v) * z / stribeck(v, r)
-    return dz, r.sigma0 * z + r.sigma1 * math.exp(-w * w) * dz
+    weak = 1.0 if r.sigma1_constant != 0 else math.exp(-w * w)
+    return dz, r.sigma0 * z + r.sigma1 * weak * dz
 
 
 @kernel
