@@ -204,8 +204,14 @@ def test_tuned_column_is_paper_robust_and_a_bad_reference_is_one_line(tmp_path):
     spec = load_benchmark()
     sc = _scenario(spec, "paper", 1.0)
     robust = ehss.load_scenario("paper-robust")
+    from ehss.control._registry import information
+
     for name in ("C1", "C2", "C3"):
-        assert sc.controllers[f"{name}-tuned"] == robust.controllers[name]
+        want = robust.controllers[name]
+        start = information(want).start  # the benchmark's equal start replaces the tuned one's
+        if start is not None:
+            want = dataclasses.replace(want, **{start: spec.initialise})
+        assert sc.controllers[f"{name}-tuned"] == want
         assert sc.controllers[f"{name}-tuned"] != sc.controllers[name]
     text = (Path(ehss.__file__).parent / "benchmark" / "benchmark.toml").read_text()
     bad = tmp_path / "b.toml"

@@ -426,6 +426,9 @@ def benchmark(
     ] = False,
     workers: Annotated[int, typer.Option(
         "--workers", "-w", help="worker processes (the results do not depend on it)")] = 1,
+    initialise: Annotated[str | None, typer.Option(
+        "--initialise", help="every controller's start, rest | zero (default: the file's, "
+        "docs/benchmark.md)")] = None,
 ) -> None:
     """Every registered controller on every benchmark scenario: OUT/results.parquet,
     leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
@@ -446,7 +449,8 @@ def benchmark(
             print(f"\r{done}/{total} runs", end="", file=sys.stderr, flush=True)
 
     try:
-        res = run_benchmark(out_path, quick=quick, workers=workers, progress=progress)
+        res = run_benchmark(out_path, quick=quick, workers=workers, progress=progress,
+                            initialise=initialise)
     except BenchmarkError as exc:
         raise _fail(str(exc)) from None
     if sys.stderr.isatty():

@@ -23,14 +23,14 @@ import tomllib
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field, Strict, TypeAdapter, ValidationError
 from pydantic.dataclasses import dataclass
 
 from .._params import CONFIG, Positive
-from ..control._registry import registered_controllers
+from ..control._registry import information, registered_controllers
 from ..files._scenario import Scenario, ScenarioError, _format_error, scenario_from_dict
 from ._campaign import Campaign, Distribution, case_scenario, case_values
 
@@ -41,6 +41,9 @@ Text = Annotated[str, Strict()]
 #: the metric columns of results.parquet, in order (names of metrics.json where they exist)
 METRICS = ("std_e1", "std_e1_after_transient", "max_abs_e1_after_transient", "mean_abs_e1",
            "rms_u", "tv_u", "funnel_exits", "funnel_exit_time", "saturation_time", "t_end")
+
+#: how the benchmark's starts map on each controller's own start option
+START_CHOICES = ("rest", "zero")
 
 
 class BenchmarkError(ValueError):
@@ -71,10 +74,18 @@ class UncertaintySet:
 
 @dataclass(frozen=True, config=CONFIG)
 class BenchmarkSpec:
-    """The validated benchmark file (docs/benchmark.md)."""
+    """The validated benchmark file (docs/benchmark.md).
+
+    ``initialise`` is every ranked controller's start (set on the field its
+    :class:`~ehss.control._registry.Information` names); ``sensors`` is the measurement chain
+    (a ``[sensors]`` section) of every scenario whose base has none: a ranked run never hands a
+    controller the true state.
+    """
 
     transient: Positive
     quick_factor: Annotated[float, Strict(), Field(gt=0, le=1)]
+    initialise: Literal["rest", "zero"]
+    sensors: dict[str, Any]
     controllers: dict[str, dict[str, Any]]
     scenarios: dict[str, BenchmarkScenario]
     uncertainty: UncertaintySet | None = None
@@ -83,8 +94,10 @@ class BenchmarkSpec:
 _ADAPTER = TypeAdapter(BenchmarkSpec)
 
 
-def load_benchmark(path: str | Path | None = None) -> BenchmarkSpec:
-    """Read and validate a benchmark file (default: the bundled one)."""
+def load_benchmark(path: str | Path | None = None,
+                   initialise: str | None = None) -> BenchmarkSpec:
+    """Read and validate a benchmark file (default: the bundled one); ``initialise``
+    overrides the file's start ("rest" or "zero")."""
     if path is None:
         text = (resources.files("ehss") / "benchmark" / "benchmark.toml").read_text("utf-8")
         source = "benchmark.toml (bundled)"
@@ -95,7 +108,12 @@ def load_benchmark(path: str | Path | None = None) -> BenchmarkSpec:
             raise BenchmarkError(f"{path}: cannot read ({exc.strerror})") from None
         source = str(path)
     try:
-        spec = _ADAPTER.validate_python(tomllib.loads(text))
+        data = tomllib.loads(text)
+        if initialise is not None:
+            if initialise not in START_CHOICES:
+                raise BenchmarkError(f"--initialise: expected rest or zero (got {initialise!r})")
+            data["initialise"] = initialise
+        spec = _ADAPTER.validate_python(data)
     except tomllib.TOMLDecodeError as exc:
         raise BenchmarkError(f"{source}: TOML syntax error: {exc}") from None
     except ValidationError as exc:
@@ -124,7 +142,43 @@ def controller_set(spec: BenchmarkSpec) -> dict[str, dict[str, Any]]:
     for tag, reg in registered_controllers().items():
         if tag not in have and not hasattr(reg.config, "prescribed_input"):
             ctrls[tag] = {"type": tag}
+    regs = registered_controllers()
+    for entry in ctrls.values():  # equal starts: every controller's start option the same
+        spec_of = regs.get(str(entry.get("type")))
+        field = information(spec_of.config()).start if spec_of is not None else None
+        if field is not None:
+            entry[field] = spec.initialise
     return ctrls
+
+
+def tuned_from(spec: BenchmarkSpec) -> dict[str, str]:
+    """The controllers given as ``from = "SCENARIO:NAME"``, by name: the source."""
+    return {n: str(c["from"]) for n, c in spec.controllers.items() if "from" in c}
+
+
+def information_text(sc: Scenario, name: str, tuned: str | None = None) -> tuple[str, str]:
+    """The leaderboard's information cell of controller ``name`` on scenario ``sc``: what the
+    law read (through the scenario's sensor chain) and what it was told of the disturbance."""
+    info = information(sc.controllers[name])
+    s = sc.sensors
+    parts = []
+    for sig in info.reads:
+        if sig == "v":
+            assert s is not None
+            model = [f"lag {s.velocity_lag * 1e3:g} ms" if s.velocity_lag > 0 else "no lag",
+                     f"σ {s.velocity_noise:g} m/s"]
+            if s.velocity_resolution > 0:
+                model.append(f"q {s.velocity_resolution:g} m/s")
+            parts.append(f"v sensor ({', '.join(model)})")
+        else:
+            parts.append(sig)
+    read = ", ".join(parts) if parts else "nothing"
+    if "v" not in info.reads and info.velocity != "none":
+        read += f"; v̂: {info.velocity}"
+    prior = info.prior if tuned is None else (
+        f"gains tuned by ehss tune on {tuned.split(':')[0]} (disturbance (58), ±20 % plant); "
+        f"defaults: {info.prior}")
+    return read, prior
 
 
 def _bundled_controller(ref: Any, name: str) -> dict[str, Any]:
@@ -164,6 +218,8 @@ def _scenario(spec: BenchmarkSpec, name: str, factor: float) -> Scenario:
             data[section].update(keys)
         desc = bs.description
     data["name"], data["description"] = name, desc
+    if not isinstance(data.get("sensors"), dict):  # the benchmark's measurement chain
+        data["sensors"] = dict(spec.sensors)
     data["controllers"] = controller_set(spec)
     data["simulation"]["duration"] = data["simulation"]["duration"] * factor
     return scenario_from_dict(data, f"benchmark scenario {name}")
@@ -229,8 +285,10 @@ def run_task(spec: BenchmarkSpec, task: tuple[str, str, int], factor: float,
 
     scen, ctrl, case = task
     sc, inputs = _prepared(spec, scen, factor)
+    read, prior = information_text(sc, ctrl, tuned_from(spec).get(ctrl))
     base: dict[str, Any] = {"scenario": scen, "controller": ctrl,
-                            "type": sc.controllers[ctrl].type, "case": case}
+                            "type": sc.controllers[ctrl].type, "case": case,
+                            "information": read, "prior": prior}
     if case < 0:
         r = simulate(sc, ctrl, inputs=inputs, log=True)
         row = {**base, **_row(r.metrics, spec.transient, sc.simulation.duration)}
@@ -248,8 +306,8 @@ def run_task(spec: BenchmarkSpec, task: tuple[str, str, int], factor: float,
         return {**base, "status": "invalid_parameters",
                 "message": " ".join(str(exc).split())[:300], **nan, "completed": False,
                 **params}, None
-    noise = (np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))
-             if csc.sensors is not None else None)
+    assert csc.sensors is not None  # every benchmark scenario has its measurement chain
+    noise = np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))
     m = simulate(csc, ctrl, inputs=inputs, log=False, sensor_seed=noise).metrics
     return {**base, **_row(m, spec.transient, sc.simulation.duration), **params}, None
 
@@ -271,7 +329,7 @@ def tasks_of(spec: BenchmarkSpec, samples: int) -> list[tuple[str, str, int]]:
 
 
 def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
-                  spec: BenchmarkSpec | None = None,
+                  spec: BenchmarkSpec | None = None, initialise: str | None = None,
                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Run the benchmark and write its outputs into ``out``.
 
@@ -285,6 +343,8 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
         Worker processes (1: in this process).  The results do not depend on it.
     spec : BenchmarkSpec, optional
         Default: the bundled benchmark file.
+    initialise : {"rest", "zero"}, optional
+        Overrides the file's start of every controller.
 
     Returns
     -------
@@ -296,6 +356,10 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
     from ._leaderboard import write_outputs
 
     spec = spec or load_benchmark()
+    if initialise is not None:
+        if initialise not in START_CHOICES:
+            raise BenchmarkError(f"--initialise: expected rest or zero (got {initialise!r})")
+        spec = dataclasses.replace(spec, initialise=initialise)  # type: ignore[arg-type]
     if workers < 1:
         raise BenchmarkError(f"--workers must be >= 1 (got {workers})")
     factor = spec.quick_factor if quick else 1.0
@@ -336,7 +400,9 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
     table = pd.DataFrame(rows)
     out.mkdir(parents=True, exist_ok=True)
     meta = {
-        "command": "ehss benchmark" + (" --quick" if quick else ""),
+        "command": "ehss benchmark" + (" --quick" if quick else "")
+                   + (f" --initialise {initialise}" if initialise is not None else ""),
+        "initialise": spec.initialise, "sensors": spec.sensors,
         "quick": quick, "duration_factor": factor, "samples": samples,
         "controllers": controller_set(spec),
         "scenarios": {n: dataclasses.asdict(s) for n, s in spec.scenarios.items()},

@@ -162,8 +162,25 @@ def _status(r: Any) -> str:
     return str(r["status"])
 
 
+def _uses_velocity_sensor(r: Any) -> bool:
+    return "v sensor" in str(r.get("information", ""))
+
+
+def _rule(meta: dict[str, Any]) -> str:
+    s = meta.get("sensors") or {}
+    chain = ", ".join(f"{k} = {v}" for k, v in sorted(s.items()))
+    return ("**Equal information.**  Every controller of a scenario reads the same measured "
+            "signals, through the scenario's sensor chain, never the true state: the rig's "
+            f"own [sensors], elsewhere the benchmark's ({chain}; position and pressures exact). "
+            "The information column says what each law used of them (a law designed around a "
+            "velocity sensor has a second row with its own velocity estimate) and what its "
+            "design constants were told of the disturbance (table at the end).  Every "
+            f"controller starts `{meta.get('initialise', '?')}` (its own start option set "
+            "alike; docs/benchmark.md).")
+
+
 def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
-    lines = ["# ehss benchmark leaderboard", "",
+    lines = ["# ehss benchmark leaderboard", "", _rule(meta), "",
              f"Command: `{meta['command']} --out DIR`"
              + (" (durations × {:g}, {} uncertain plants)".format(meta["duration_factor"],
                                                                    meta["samples"])
@@ -178,29 +195,36 @@ def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
              "The funnel is C1's prescribed funnel, the same for every controller.  Scenarios: "
              "docs/benchmark.md.", ""]
     lines += ["## Winners", "",
-              "| scenario | best σ(e1) after transient | best max \\|e1\\| after transient |",
-              "|---|---|---|"]
+              "Under the equal-information rule (every row reads the scenario's sensor chain).",
+              "",
+              "| scenario | best σ(e1) after transient | best without the velocity sensor "
+              "| best max \\|e1\\| after transient |",
+              "|---|---|---|---|"]
     for scen in scenarios:
         t = ranked(table, scen)
         ok = t[t["completed"]]
         if not len(ok):
-            lines.append(f"| {scen} | — | — |")
+            lines.append(f"| {scen} | — | — | — |")
             continue
         b1 = ok.iloc[0]
+        nov = ok[[not _uses_velocity_sensor(r) for _, r in ok.iterrows()]]
+        b3 = (f"{nov.iloc[0]['controller']} "
+              f"({nov.iloc[0]['std_e1_after_transient'] * 1e6:.4g} µm)") if len(nov) else "—"
         b2 = ok.sort_values("max_abs_e1_after_transient").iloc[0]
         lines.append(f"| {scen} | {b1['controller']} "
-                     f"({b1['std_e1_after_transient'] * 1e6:.4g} µm) | "
+                     f"({b1['std_e1_after_transient'] * 1e6:.4g} µm) | {b3} | "
                      f"{b2['controller']} ({b2['max_abs_e1_after_transient'] * 1e6:.4g} µm) |")
     lines.append("")
     for scen in scenarios:
         desc = meta["scenarios"].get(scen, {}).get("description", "")
         lines += [f"## {scen}", "", desc, "",
-                  "| # | controller | type | status | "
+                  "| # | controller | type | information | status | "
                   + " | ".join(h.replace("|", "\\|") for _, h, _, _ in COLUMNS)
-                  + " |", "|---" * (4 + len(COLUMNS)) + "|"]
+                  + " |", "|---" * (5 + len(COLUMNS)) + "|"]
         for i, (_, r) in enumerate(ranked(table, scen).iterrows(), 1):
             cells = [_fmt(r[c], s, f) for c, _, s, f in COLUMNS]
-            lines.append(f"| {i} | {r['controller']} | {r['type']} | {_status(r)} | "
+            lines.append(f"| {i} | {r['controller']} | {r['type']} | "
+                         f"{r.get('information', '—')} | {_status(r)} | "
                          + " | ".join(cells) + " |")
         lines += ["", f"![{scen}](figures/{scen}.png)", ""]
     if meta["uncertainty"] is not None:
@@ -217,6 +241,17 @@ def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
                      for c, _, s, f in UNC_COLUMNS]
             lines.append(f"| {i} | {r['controller']} | " + " | ".join(cells) + " |")
         lines += ["", "![uncertainty](figures/uncertainty.png)", ""]
+    if "prior" in table:
+        lines += ["## Prior knowledge of the disturbance", "",
+                  "Which design constants of each controller were sized from which disturbance "
+                  "bound (the scenarios paper-e0-sin3, paper-e0-slow, inertia and spring-force "
+                  "break these assumptions).", "",
+                  "| controller | design constants and the disturbance they were sized for |",
+                  "|---|---|"]
+        first = table.drop_duplicates("controller").sort_values("controller")
+        for _, r in first.iterrows():
+            lines.append(f"| {r['controller']} | {r['prior']} |")
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -298,19 +333,24 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
              "docs/tuning.md); ranked by σ(e1) after the transient among the runs that "
              "completed (click "
              f"a header to sort by it).  After transient: t ≥ {meta['transient']:g} s.  "
-             "The funnel is C1's, the same for every controller.</p>"]
+             "The funnel is C1's, the same for every controller.</p>",
+             "<p>" + e(_rule(meta).replace("**", "").replace("`", "")) + "</p>"]
     for scen in scenarios:
         desc = meta["scenarios"].get(scen, {}).get("description", "")
         parts.append(f"<h2 id=\"{e(scen)}\">{e(scen)}</h2><p>{e(desc)}</p>")
         parts.append(f"<table class=\"sortable\" data-scenario=\"{e(scen)}\"><thead><tr>"
-                     "<th>#</th><th>controller</th><th>type</th><th>status</th>"
+                     "<th>#</th><th>controller</th><th>type</th><th>information</th>"
+                     "<th>status</th>"
                      + "".join(f"<th>{e(h)}</th>" for _, h, _, _ in COLUMNS)
                      + "</tr></thead><tbody>")
         for i, (_, r) in enumerate(ranked(table, scen).iterrows(), 1):
             cls = "" if r["completed"] else " class=\"failed\""
             parts.append(f"<tr{cls}>" + _cell(str(i), i)
                          + _cell(r["controller"], r["controller"], True)
-                         + _cell(r["type"], r["type"], True) + _cell(_status(r), _status(r), True)
+                         + _cell(r["type"], r["type"], True)
+                         + _cell(str(r.get("information", "—")),
+                                 str(r.get("information", "—")), True)
+                         + _cell(_status(r), _status(r), True)
                          + "".join(_cell(_fmt(r[c], s, f), float(r[c]) * s)
                                    for c, _, s, f in COLUMNS) + "</tr>")
         parts.append("</tbody></table>")

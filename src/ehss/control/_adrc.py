@@ -76,7 +76,7 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive, record
 from ..model import _plant as pl
-from ._registry import STEP_OK, register_controller
+from ._registry import STEP_OK, Information, register_controller
 
 __all__ = ["AdrcController", "adrc_b0", "leso_gains"]
 
@@ -130,6 +130,11 @@ class AdrcController:
     def pack(self) -> npt.NDArray[Any]:
         return record(ADRC_DTYPE, self.wc, self.wo, self.b0, self.y_nominal,
                       float(self.model == "hydraulic"))
+
+    def information(self) -> Information:
+        """y only; ŷ = y, ŷ' = ŷ'' = f̂ = 0 is the state of rest whatever the load: one start."""
+        return Information(reads=("y",), velocity="LESO (ŷ')", start=None,
+                           prior="none: ωc, ωo from the plant's ωh; f is estimated, unbounded")
 
 
 @kernel

@@ -10,8 +10,10 @@ Simplified, and documented in docs/controllers.md: the parameters adapted are
     θ = (m, B, d1, d2):  m·ẍ = x3 − B·ẋ + d1 + Δ̃1,   ẋ3 = f1·u − f2 − f3 + d2 + Δ̃2,
 
 (mass, viscous coefficient, the constant parts of Δ1 and Δ2); the valve and chamber model
-(f1, f2, f3 of (11)) is the nominal one; the velocity is measured (Yao et al. differentiate
-the encoder; ehss's sensors section can add noise to it).
+(f1, f2, f3 of (11)) is the nominal one; the velocity is the velocity sensor's reading
+(``velocity = "measured"``, default) or, as Yao et al. do, the encoder differentiated: a
+first-order filtered difference of y (``velocity = "filtered_difference"``, τ =
+``velocity_tau``, C2's option of the same name).
 
 Step 1.  z1 = e1 = y − x1d, z2 = ż1 + k1·z1 = ẋ − x2eq, x2eq = ẋ1d − k1·z1.
 Step 2.  m·ż2 = x3 + φ2ᵀθ + Δ̃1, φ2 = (−ẋ2eq, −ẋ, 1); the desired force
@@ -45,7 +47,7 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive, record
 from ..model._plant import force_term_f1, force_terms_f2_f3
-from ._registry import STEP_OK, register_controller
+from ._registry import STEP_OK, Information, register_controller
 
 __all__ = ["AdaptiveRobustController"]
 
@@ -55,12 +57,13 @@ ARC_DTYPE = np.dtype([
     ("g_m", np.float64), ("g_B", np.float64), ("g_d1", np.float64), ("g_d2", np.float64),
     ("m_lo", np.float64), ("m_hi", np.float64), ("B_lo", np.float64), ("B_hi", np.float64),
     ("d1_lo", np.float64), ("d1_hi", np.float64), ("d2_lo", np.float64), ("d2_hi", np.float64),
-    ("rest", np.float64),
+    ("rest", np.float64), ("vsrc", np.float64), ("vtau", np.float64),
 ])
 
-# controller state: the estimates and a first-sample flag
-INIT, TH_M, TH_B, TH_D1, TH_D2 = range(5)
-N_STATE = 5
+# controller state: the estimates and a first-sample flag, the previous y and the velocity
+# filter's state
+INIT, TH_M, TH_B, TH_D1, TH_D2, YPREV, VF = range(7)
+N_STATE = 7
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -100,6 +103,11 @@ class AdaptiveRobustController:
         ``"rest"``: d̂1(0) = −x3(0), the constant force that holds the plant at rest (the
         knowledge C1 gets from ``observer_init = "rest"``); ``"zero"``: d̂1(0) = 0.
         m̂, B̂ start at the nominal values, d̂2 at 0.
+    velocity : {"measured", "filtered_difference"}
+        The velocity ẋ of the law: the velocity sensor's reading (default) or a first-order
+        filtered difference of y (an axis without a velocity sensor).
+    velocity_tau : float
+        Time constant of the velocity filter, s.
     """
 
     type: Literal["arc"] = "arc"
@@ -119,6 +127,8 @@ class AdaptiveRobustController:
     d1_range: tuple[Finite, Finite] = (-2000.0, 2000.0)
     d2_range: tuple[Finite, Finite] = (-5.0e4, 5.0e4)
     initial: Literal["rest", "zero"] = "rest"
+    velocity: Literal["measured", "filtered_difference"] = "measured"
+    velocity_tau: Positive = 1.0e-3
 
     @model_validator(mode="after")
     def _check_ranges(self) -> AdaptiveRobustController:
@@ -143,7 +153,21 @@ class AdaptiveRobustController:
             self.gamma_m, self.gamma_B, self.gamma_d1, self.gamma_d2,
             self.mass_range[0], self.mass_range[1], self.damping_range[0],
             self.damping_range[1], self.d1_range[0], self.d1_range[1], self.d2_range[0],
-            self.d2_range[1], float(self.initial == "rest"))
+            self.d2_range[1], float(self.initial == "rest"),
+            float(self.velocity == "filtered_difference"), self.velocity_tau)
+
+    def information(self) -> Information:
+        fd = self.velocity == "filtered_difference"
+        return Information(
+            reads=("y", "P1", "P2") if fd else ("y", "v", "P1", "P2"),
+            velocity=(f"filtered difference of y (τ = {self.velocity_tau:g} s)" if fd
+                      else "sensor"),
+            start="initial",
+            prior=(f"δ1 = {self.delta1:g} N and δ2 = {self.delta2:g} N/s (twice the paper's "
+                   "constant Δ1 = 50 N and its |Δ2| = 5e3 N/s, (58)); d1 in "
+                   f"[{self.d1_range[0]:g}, {self.d1_range[1]:g}] N, d2 in "
+                   f"[{self.d2_range[0]:g}, {self.d2_range[1]:g}] N/s; Γ sized at the "
+                   "paper run's errors; the adapted constant d1, d2 is the structure of (58)"))
 
 
 @kernel
@@ -168,7 +192,13 @@ def arc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
         cs[TH_B] = B_n
         cs[TH_D1] = min(max(-x3, p.d1_lo), p.d1_hi) if p.rest > 0.5 else 0.0
         cs[TH_D2] = 0.0
+        cs[YPREV] = y
+        cs[VF] = 0.0
         cs[INIT] = 1.0
+    if p.vsrc > 0.5:  # first-order filtered backward difference of y
+        cs[VF] += Ts / (p.vtau + Ts) * ((y - cs[YPREV]) / Ts - cs[VF])
+        cs[YPREV] = y
+        v = cs[VF]
     mh, Bh, d1h, d2h = cs[TH_M], cs[TH_B], cs[TH_D1], cs[TH_D2]
     k1, k2, k3 = p.k1, p.k2, p.k3
     # step 1

@@ -23,7 +23,7 @@ from pydantic.dataclasses import dataclass
 
 from .._params import CONFIG, Positive
 from . import _controllers as rc
-from ._registry import register_controller
+from ._registry import Information, register_controller
 
 __all__ = ["BacksteppingEsoController"]
 
@@ -75,6 +75,14 @@ class BacksteppingEsoController:
             use_ppf=0, use_eso=1, rest_init=int(self.observer_init == "rest"),
             velocity_source=rc.VELOCITY_SOURCES.index(self.velocity), velocity_tau=1.0,
             anti_windup_mode=0, anti_windup_gain=1.0)
+
+    def information(self) -> Information:
+        measured = self.velocity == "measured"
+        return Information(
+            reads=("y", "v", "P1", "P2") if measured else ("y", "P1", "P2"),
+            velocity="sensor" if measured else "ESO 1 (x̂2)", start="observer_init",
+            prior="C1's paper gains (k1, k2, k3, ωe1, ωe2; no RISE terms): no disturbance "
+                  "bound")
 
 
 register_controller(BacksteppingEsoController, rc.rise_family_step, n_state=rc.N_STATE,

@@ -27,7 +27,7 @@ from .._params import CONFIG, NonNegative, Positive
 from ..model._plant import force_term_f1, force_terms_f2_f3
 from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._ppf import PrescribedPerformance, mu_derivatives, transform
-from ._registry import STEP_FUNNEL, STEP_OK, register_controller
+from ._registry import STEP_FUNNEL, STEP_OK, Information, register_controller
 
 __all__ = [
     "ALPHA2_DOT_METHODS",
@@ -129,6 +129,11 @@ class _RiseGains:
             anti_windup_gain=self.anti_windup_gain)
 
 
+#: what C1's, C2's and BS-ESO's default gains were told of the disturbance
+PAPER_PRIOR = ("the paper's gains, chosen by its authors for its test with disturbance (58) "
+               "(the RISE gains ks, β1, β2 bound Δ and its derivatives; docs/equations.md)")
+
+
 @dataclass(frozen=True, config=CONFIG)
 class PpfDesoRiseController(_RiseGains):
     """C1, PPF-DESOs-RISE, (13)–(43).  Measures y, P1, P2 only (unless ``velocity = "measured"``).
@@ -215,6 +220,13 @@ class PpfDesoRiseController(_RiseGains):
             self.ppf, self.desos, self.we1, self.we2, self.funnel, self.velocity, 1.0,
             self.observer_init == "rest", self.eso1_gains == "printed")
 
+    def information(self) -> Information:
+        measured = self.velocity == "measured"
+        return Information(
+            reads=("y", "v", "P1", "P2") if measured else ("y", "P1", "P2"),
+            velocity="sensor" if measured else "ESO 1 (x̂2)", start="observer_init",
+            prior=PAPER_PRIOR)
+
 
 @dataclass(frozen=True, config=CONFIG)
 class RiseController(_RiseGains):
@@ -262,6 +274,14 @@ class RiseController(_RiseGains):
         return self._pack_rise(
             False, False, 1.0, 1.0, None, self.velocity, self.velocity_tau,
             self.integral_init == "rest", False)
+
+    def information(self) -> Information:
+        fd = self.velocity == "filtered_difference"
+        return Information(
+            reads=("y", "P1", "P2") if fd else ("y", "v", "P1", "P2"),
+            velocity=(f"filtered difference of y (τ = {self.velocity_tau:g} s)" if fd
+                      else "sensor"),
+            start="integral_init", prior=PAPER_PRIOR)
 
 
 @kernel

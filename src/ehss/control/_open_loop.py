@@ -19,7 +19,7 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG
 from ..inputs._expressions import Expression, ExpressionError, parse_expression
-from ._registry import STEP_OK, register_controller
+from ._registry import STEP_OK, Information, register_controller
 
 __all__ = ["OpenLoopInput"]
 
@@ -57,6 +57,9 @@ class OpenLoopInput:
 
     def pack(self) -> npt.NDArray[np.float64]:
         return np.zeros(1)
+
+    def information(self) -> Information:
+        return Information(reads=(), velocity="none", start=None, prior="none")
 
 
 @kernel

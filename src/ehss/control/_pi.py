@@ -15,7 +15,7 @@ from pydantic.dataclasses import dataclass
 
 from .._jit import kernel
 from .._params import CONFIG, NonNegative, record
-from ._registry import STEP_OK, register_controller
+from ._registry import STEP_OK, Information, register_controller
 
 __all__ = ["PIController"]
 
@@ -41,6 +41,11 @@ class PIController:
 
     def pack(self) -> npt.NDArray[Any]:
         return record(PI_DTYPE, self.kp, self.ki)
+
+    def information(self) -> Information:
+        """y only; ∫e1 starts at 0, which holds a plant at rest (u = 0): one start."""
+        return Information(reads=("y",), velocity="none", start=None,
+                           prior="the paper's gains: no disturbance bound")
 
 
 @kernel

@@ -30,7 +30,7 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, NonNegative, Positive, record
 from ..model import _plant as pl
-from ._registry import STEP_OK, register_controller
+from ._registry import STEP_OK, Information, register_controller
 
 __all__ = ["PidFeedforwardController", "velocity_feedforward"]
 
@@ -92,6 +92,13 @@ class PidFeedforwardController:
         return record(PID_DTYPE, self.kp, self.ki, self.kd, self.tau_d, self.Tt, self.kf,
                       self.tau_f, float(self.feedforward),
                       float(self.feedforward_pressure == "nominal"))
+
+    def information(self) -> Information:
+        """y, P1, P2; the integral starts at 0 (u = 0 holds a plant at rest) and the force
+        filter at the first sample's measured force: one start."""
+        return Information(reads=("y", "P1", "P2"),
+                           velocity="a filtered derivative of e1 (its D term)", start=None,
+                           prior="none: gains from the plant's flow gain, ωh and ζh")
 
 
 @kernel

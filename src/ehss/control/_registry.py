@@ -8,7 +8,11 @@ The contract (docs/architecture.md, "Contracts"), in the spirit of scipy's ``Ode
    ``pack() -> ndarray`` (float64 array or a one-element numpy structured array that the step
    reads by name, ``cp[0].kp``); optionally ``funnel`` (a :class:`PrescribedPerformance` that the
    run's metrics check and whose edge stops the run) and ``prescribed_input(t) -> ndarray``
-   (an input u(t) in V on the sample times, read by the step as ``u_ol``).
+   (an input u(t) in V on the sample times, read by the step as ``u_ol``) and
+   ``information() -> Information``: which measured signals the law reads, where its velocity
+   comes from, which field chooses its initial state, and what its design constants were told
+   of the disturbance (the benchmark's equal-information rule, docs/benchmark.md; without it a
+   law is taken to read y, v, P1 and P2 with a velocity sensor).
 2. **Step.**  One ``numba.njit`` function with the signature
    ``step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag) -> (u, status)``:
    the measurements of one sample (m, m/s, Pa, Pa; what the sensors deliver, never the true
@@ -43,6 +47,8 @@ __all__ = [
     "STEP_FUNNEL",
     "STEP_OK",
     "ControllerSpec",
+    "Information",
+    "information",
     "config_union",
     "controller_spec",
     "register_controller",
@@ -164,6 +170,38 @@ def unregister_controller(tag: str) -> None:
 def on_change(listener: Callable[[], None]) -> None:
     """Call ``listener`` after every (un)registration (the scenario loader rebuilds its union)."""
     _LISTENERS.append(listener)
+
+
+@dataclass(frozen=True)
+class Information:
+    """What a controller's law knows (contract 1's optional ``information()``).
+
+    Attributes
+    ----------
+    reads : tuple of str
+        The measured signals the step uses, of ``("y", "v", "P1", "P2")``; ``"v"`` means the
+        velocity sensor's reading.
+    velocity : str
+        Where the velocity in the law comes from: ``"sensor"`` (it reads ``v``), a short
+        description of its own estimate (e.g. ``"ESO 1 (x̂2)"``), or ``"none"`` (no velocity).
+    start : str or None
+        The configuration field that selects its initial state, ``"rest"`` (consistent with a
+        plant at rest under its static load, from the measurements of the first sample) or
+        ``"zero"``; None: the law has one start (its docs say which).
+    prior : str
+        Its design constants that were sized from a disturbance bound, and from which.
+    """
+
+    reads: tuple[str, ...] = ("y", "v", "P1", "P2")
+    velocity: str = "sensor"
+    start: str | None = None
+    prior: str = "not stated"
+
+
+def information(config: Any) -> Information:
+    """The :class:`Information` of a configuration (the default when it gives none)."""
+    fn = getattr(config, "information", None)
+    return fn() if callable(fn) else Information()
 
 
 def registered_controllers() -> dict[str, ControllerSpec]:

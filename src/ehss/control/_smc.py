@@ -21,6 +21,13 @@ holds for K > |d|; inside the boundary layer |s| < φ the loop is linear with �
 Closed-loop poles on the nominal plant: −λ (triple), −K/φ, and the cylinder's stable zero
 dynamics.  The integral ∫e is frozen while the valve saturates and integrating would push u
 further into the limit (conditional integration).
+
+Velocity.  ``velocity = "measured"`` (default): ẏ is the velocity sensor's reading;
+``"filtered_difference"``: ẏ is (y[k] − y[k−1])/Ts through a first-order low-pass of time
+constant ``velocity_tau`` (C2's option of the same name), for an axis without a velocity
+sensor.  Start.  ``initial = "zero"`` (default): ∫e(0) = 0; ``"rest"``: λ³·∫e(0) =
+−x3(0)/m, so that the surface does not count the static load's model acceleration of the
+first sample, the same knowledge as ARC's d̂1(0) = −x3(0).
 """
 
 from __future__ import annotations
@@ -35,13 +42,15 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, Positive, record
 from ..model._plant import force_term_f1, force_terms_f2_f3
-from ._registry import STEP_OK, register_controller
+from ._registry import STEP_OK, Information, register_controller
 
 __all__ = ["SlidingModeController"]
 
-SMC_DTYPE = np.dtype([("lam", np.float64), ("K", np.float64), ("phi", np.float64)])
-INTEGRAL = 0
-N_STATE = 1
+SMC_DTYPE = np.dtype([("lam", np.float64), ("K", np.float64), ("phi", np.float64),
+                      ("vsrc", np.float64), ("vtau", np.float64), ("rest", np.float64)])
+# controller state: ∫e, a first-sample flag, the previous y and the velocity filter's state
+INTEGRAL, INIT, YPREV, VF = range(4)
+N_STATE = 4
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -61,15 +70,38 @@ class SlidingModeController:
         Switching gain, m/s³ (a bound of the unknown part of e⃛).
     phi : float
         Boundary-layer thickness φ, m/s² (the unit of s).
+    velocity : {"measured", "filtered_difference"}
+        The velocity ẏ of the law: the velocity sensor's reading (default) or a first-order
+        filtered difference of y (an axis without a velocity sensor).
+    velocity_tau : float
+        Time constant of the velocity filter, s.
+    initial : {"zero", "rest"}
+        ``"zero"`` (default): ∫e(0) = 0; ``"rest"``: λ³·∫e(0) = −x3(0)/m (the static load of
+        the first sample's measured force).
     """
 
     type: Literal["smc"] = "smc"
     lam: Positive = 40.0
     K: Positive = 400.0
     phi: Positive = 2.0
+    velocity: Literal["measured", "filtered_difference"] = "measured"
+    velocity_tau: Positive = 1.0e-3
+    initial: Literal["zero", "rest"] = "zero"
 
     def pack(self) -> npt.NDArray[Any]:
-        return record(SMC_DTYPE, self.lam, self.K, self.phi)
+        return record(SMC_DTYPE, self.lam, self.K, self.phi,
+                      float(self.velocity == "filtered_difference"), self.velocity_tau,
+                      float(self.initial == "rest"))
+
+    def information(self) -> Information:
+        fd = self.velocity == "filtered_difference"
+        return Information(
+            reads=("y", "P1", "P2") if fd else ("y", "v", "P1", "P2"),
+            velocity=(f"filtered difference of y (τ = {self.velocity_tau:g} s)" if fd
+                      else "sensor"),
+            start="initial",
+            prior=(f"K = {self.K:g} m/s³ sized above the paper's |Δ2|/m = 125 m/s³ plus "
+                   "the 3λ·Δ1/m of its Δ1 = 50 N (disturbance (58))"))
 
 
 @kernel
@@ -78,6 +110,16 @@ def smc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     p = cp[0]
     lam, m, B = p.lam, pm[0].m, pm[0].B
     x3 = pm[0].A1 * P1 - pm[0].A2 * P2  # (9)
+    if cs[INIT] == 0.0:
+        cs[YPREV] = y
+        cs[VF] = 0.0
+        if p.rest > 0.5:
+            cs[INTEGRAL] = -x3 / (m * lam * lam * lam)
+        cs[INIT] = 1.0
+    if p.vsrc > 0.5:  # first-order filtered backward difference of y
+        cs[VF] += Ts / (p.vtau + Ts) * ((y - cs[YPREV]) / Ts - cs[VF])
+        cs[YPREV] = y
+        v = cs[VF]
     acc = (x3 - B * v) / m  # (1) without Δ1
     e = y - xd
     ed = v - xd1

@@ -34,6 +34,7 @@ from pydantic.dataclasses import dataclass
 from .._params import CONFIG, Finite, NonNegative, Positive
 from ..control import _registry
 from ..control._ppf import PrescribedPerformance
+from ..control._registry import information
 from ..inputs._expressions import (
     Expression,
     ExpressionError,
@@ -295,6 +296,12 @@ class Scenario:
                     raise ValueError(
                         f"[controllers.{cname}] initial error e1(0) = {e1_0:g} m is outside the "
                         f"prescribed funnel ({lo:g}, {hi:g}) m of (15)")
+            if (self.sensors is not None and self.sensors.velocity == "none"
+                    and "v" in information(ctrl).reads):
+                raise ValueError(
+                    f"[controllers.{cname}] reads a measured velocity, but the axis has no "
+                    "velocity sensor ([sensors] velocity = \"none\"): choose its velocity "
+                    "estimate (docs/controllers.md)")
         return self
 
     @cached_property

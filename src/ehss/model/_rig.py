@@ -188,8 +188,20 @@ class Sensors:
         Standard deviation of the noise on P1 and P2 per sample, Pa.
     pressure_resolution : float
         Quantization step of P1 and P2, Pa; 0 = none.
+    velocity : {"sensor", "none"}
+        ``"sensor"`` (default): the axis has a velocity sensor, whose reading is the true
+        velocity through a first-order lag (``velocity_lag``), then noise
+        (``velocity_noise``), then quantization (``velocity_resolution``); ``"none"``: it has
+        none, and a controller that reads a measured velocity is refused at load time (the
+        step receives NaN).
     velocity_noise : float
         Standard deviation of the noise on the velocity, m/s (for controllers that read one).
+    velocity_resolution : float
+        Quantization step of the velocity, m/s; 0 = none.
+    velocity_lag : float
+        Time constant of the velocity sensor's first-order lag, s (bandwidth 1/τ rad/s); 0 =
+        none.  Discretised exactly per control period, v_s ← v_s + (1 − e^{−Ts/τ})(v − v_s),
+        started at the initial velocity.
     """
 
     seed: NonNegInt = 1
@@ -197,7 +209,10 @@ class Sensors:
     position_resolution: NonNegative = 0.0
     pressure_noise: NonNegative = 0.0
     pressure_resolution: NonNegative = 0.0
+    velocity: Literal["sensor", "none"] = "sensor"
     velocity_noise: NonNegative = 0.0
+    velocity_resolution: NonNegative = 0.0
+    velocity_lag: NonNegative = 0.0
 
     def noise(self, n: int, seed: int | np.random.SeedSequence | None = None
               ) -> npt.NDArray[np.float64]:
@@ -264,7 +279,8 @@ RIG_DTYPE = np.dtype([
     ("end_stops", np.int64), ("lower", np.float64), ("upper", np.float64),
     ("k_stop", np.float64), ("c_stop", np.float64), ("p_cav", np.float64),
     ("sensors", np.int64), ("sy", np.float64), ("qy", np.float64), ("sp", np.float64),
-    ("qp", np.float64), ("sv", np.float64), ("meas_limits", np.float64, (4,)),
+    ("qp", np.float64), ("sv", np.float64), ("qv", np.float64), ("v_lag", np.float64),
+    ("v_sensor", np.int64), ("meas_limits", np.float64, (4,)),
     ("delay", np.int64),
 ], align=True)
 
@@ -298,6 +314,8 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
         r["sy"], r["qy"] = sensors.position_noise, sensors.position_resolution
         r["sp"], r["qp"] = sensors.pressure_noise, sensors.pressure_resolution
         r["sv"] = sensors.velocity_noise
+        r["qv"], r["v_lag"] = sensors.velocity_resolution, sensors.velocity_lag
+        r["v_sensor"] = int(sensors.velocity == "sensor")
         if measurement_limits is None:
             raise ValueError("pack_rig: sensors need measurement_limits")
         r["meas_limits"][0] = measurement_limits
@@ -423,7 +441,9 @@ def quantize(x, q):
 @kernel
 def measure(y, v, P1, P2, k, noise, r):
     """The measurements at sample ``k``: noise (``noise``: unit draws, (4, n) or (4, 0)) then
-    quantization; the true values when the scenario has no [sensors]."""
+    quantization; the true values when the scenario has no [sensors].  ``v`` is the velocity
+    sensor's input, already through its lag (the loop keeps the lag's state); NaN without a
+    velocity sensor."""
     if r.sensors == 0:
         return y, v, P1, P2
     if noise.shape[1] > 0:
@@ -431,4 +451,5 @@ def measure(y, v, P1, P2, k, noise, r):
         P1 = P1 + r.sp * noise[1, k]
         P2 = P2 + r.sp * noise[2, k]
         v = v + r.sv * noise[3, k]
-    return quantize(y, r.qy), v, quantize(P1, r.qp), quantize(P2, r.qp)
+    vm = quantize(v, r.qv) if r.v_sensor != 0 else math.nan
+    return quantize(y, r.qy), vm, quantize(P1, r.qp), quantize(P2, r.qp)

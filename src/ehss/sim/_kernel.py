@@ -75,7 +75,7 @@ LOOP_DTYPE = np.dtype([
     ("y", np.float64), ("v", np.float64), ("P1", np.float64), ("P2", np.float64),
     ("xv", np.float64), ("xvd", np.float64), ("zf", np.float64), ("u_prev", np.float64),
     ("status", np.int64), ("k_end", np.int64), ("t_event", np.float64),
-    ("value_event", np.float64), ("n_logged", np.int64),
+    ("value_event", np.float64), ("n_logged", np.int64), ("v_sens", np.float64),
 ])
 
 
@@ -98,6 +98,7 @@ def new_run(x0: npt.ArrayLike) -> tuple[npt.NDArray[np.void], npt.NDArray[np.flo
     st = np.zeros(1, LOOP_DTYPE)
     y, v, P1, P2 = (float(x) for x in np.asarray(x0, dtype=np.float64))
     st[0]["y"], st[0]["v"], st[0]["P1"], st[0]["P2"] = y, v, P1, P2
+    st[0]["v_sens"] = v  # the velocity sensor's lag starts at the initial velocity
     st[0]["status"], st[0]["k_end"] = STATUS_OK, -1
     st[0]["t_event"] = st[0]["value_event"] = math.nan
     met = np.zeros(N_METRICS)
@@ -208,11 +209,17 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
     effects = False
     delay = 0
     p_cav = -math.inf
+    v_a = 0.0  # the velocity sensor's lag per sample, 1 − exp(−Ts/τ); 0: no lag
+    need_v = True
     if rig is not None:  # a compile-time branch: pruned when rig is None
         r = rig[0]
         effects = r.plant_effects != 0
         delay = r.delay
         p_cav = r.p_cav
+        if r.sensors != 0 and r.v_lag > 0.0:
+            v_a = -math.expm1(-Ts / r.v_lag)
+        need_v = r.v_sensor != 0
+    v_sens = st[0].v_sens
     # spool state and LuGre bristle deflection of the true plant
     xv, xvd, zf = st[0].xv, st[0].xvd, st[0].zf
     n_cav = met[MT_NCAV]
@@ -226,9 +233,13 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
         xd = ref[0, kk]
         fault = 0
         if rig is not None:
-            ym, vm, P1m, P2m = rg.measure(y, v, P1, P2, kk, noise, r)
+            if v_a > 0.0:
+                v_sens += v_a * (v - v_sens)
+            else:
+                v_sens = v
+            ym, vm, P1m, P2m = rg.measure(y, v_sens, P1, P2, kk, noise, r)
             if r.sensors != 0:  # what a sensor delivers is checked as RealTimeController does
-                fault = measurement_fault(ym, vm, P1m, P2m, True, r.meas_limits)
+                fault = measurement_fault(ym, vm, P1m, P2m, need_v, r.meas_limits)
         else:
             ym, vm, P1m, P2m = y, v, P1, P2
         if fault == 0:
@@ -392,6 +403,7 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
     s0.y, s0.v, s0.P1, s0.P2 = y, v, P1, P2
     s0.xv, s0.xvd, s0.zf = xv, xvd, zf
     s0.u_prev = u_prev
+    s0.v_sens = v_sens
     s0.status, s0.k_end, s0.t_event, s0.value_event = status, k_end, t_event, value_event
     s0.n_logged = n_logged
     return status
