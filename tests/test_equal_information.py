@@ -202,3 +202,18 @@ def test_information_is_given_by_every_registered_feedback_controller():
         info = spec.config.information(spec.config()) if tag != "open_loop" else None
         if info is not None:
             assert isinstance(info, Information) and info.prior != "not stated", tag
+
+
+@pytest.mark.parametrize("check", [True, False])
+def test_fault_check_of_the_readings_is_an_option_of_the_chain(probe, check):
+    """A reading outside RealTimeController's ranges stops the run unless fault_check = false
+    (the benchmark's chain on the ideal plant)."""
+    sc = ehss.scenario_from_dict({
+        "name": "fault", "simulation": {"duration": 0.05},
+        "initial": {"y": 0.1}, "reference": {"expr": "0.1"},
+        "disturbance": {"delta1": "0", "delta2": "0"},
+        "controllers": {"P": {"type": "test_probe"}},
+        "sensors": {"position_noise": 1.0, "fault_check": check},  # 1 m: out of the stroke
+    })
+    r = ehss.simulate(sc, "P", log=False)
+    assert r.status == ("measurement_fault" if check else "ok"), r.message

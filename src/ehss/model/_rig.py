@@ -202,6 +202,13 @@ class Sensors:
         Time constant of the velocity sensor's first-order lag, s (bandwidth 1/τ rad/s); 0 =
         none.  Discretised exactly per control period, v_s ← v_s + (1 − e^{−Ts/τ})(v − v_s),
         started at the initial velocity.
+    fault_check : bool
+        True (default): a reading outside the ranges :class:`ehss.RealTimeController` accepts
+        (not finite, the stroke widened by 5 %, [Pr, Ps] widened by 10 % of Ps − Pr) stops
+        the run with ``measurement_fault``, as the real-time guard would.  False: the readings
+        reach the controller whatever their value (the benchmark's chain on the paper's ideal
+        plant, which has no cavitation bound and lets a transient take a chamber below the
+        physical −0.1 MPa gauge; docs/benchmark.md).
     """
 
     seed: NonNegInt = 1
@@ -213,6 +220,7 @@ class Sensors:
     velocity_noise: NonNegative = 0.0
     velocity_resolution: NonNegative = 0.0
     velocity_lag: NonNegative = 0.0
+    fault_check: Annotated[bool, Strict()] = True
 
     def noise(self, n: int, seed: int | np.random.SeedSequence | None = None
               ) -> npt.NDArray[np.float64]:
@@ -280,7 +288,7 @@ RIG_DTYPE = np.dtype([
     ("k_stop", np.float64), ("c_stop", np.float64), ("p_cav", np.float64),
     ("sensors", np.int64), ("sy", np.float64), ("qy", np.float64), ("sp", np.float64),
     ("qp", np.float64), ("sv", np.float64), ("qv", np.float64), ("v_lag", np.float64),
-    ("v_sensor", np.int64), ("meas_limits", np.float64, (4,)),
+    ("v_sensor", np.int64), ("fault_check", np.int64), ("meas_limits", np.float64, (4,)),
     ("delay", np.int64),
 ], align=True)
 
@@ -316,6 +324,7 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
         r["sv"] = sensors.velocity_noise
         r["qv"], r["v_lag"] = sensors.velocity_resolution, sensors.velocity_lag
         r["v_sensor"] = int(sensors.velocity == "sensor")
+        r["fault_check"] = int(sensors.fault_check)
         if measurement_limits is None:
             raise ValueError("pack_rig: sensors need measurement_limits")
         r["meas_limits"][0] = measurement_limits

@@ -238,7 +238,7 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
             else:
                 v_sens = v
             ym, vm, P1m, P2m = rg.measure(y, v_sens, P1, P2, kk, noise, r)
-            if r.sensors != 0:  # what a sensor delivers is checked as RealTimeController does
+            if r.sensors != 0 and r.fault_check != 0:  # checked as RealTimeController does
                 fault = measurement_fault(ym, vm, P1m, P2m, need_v, r.meas_limits)
         else:
             ym, vm, P1m, P2m = y, v, P1, P2
