@@ -11,6 +11,15 @@ and on ``workers`` only.  Every trial evaluates all metric definitions at once (
 runs gives every metric) and scores the best; the distance to the target is the Euclidean one
 in percentage points.  Each best configuration is written as a scenario file whose
 ``ehss run`` reproduces the stated numbers.
+
+The run length.  The paper gives no run length (paper.toml: 20 s is ehss's choice), and σ over
+the run depends on it.  :func:`duration_scan` therefore scans the initial error on the bundled
+plant with the paper's gains and the fair C2, and for each computes σ(e1) of C1, C2, C3 over
+[0, T] for **every** T on the control grid (one 20 s run each, logged at Ts: the loop is causal,
+so σ over [0, T] of a 20 s run is σ of a run of length T), and on the coarser output grids σ
+might have been computed on (1 ms, 10 ms); its best point is written as a scenario file whose
+``ehss run`` gives the stated numbers.  The Optuna searches also carry the run length as an
+unknown (``duration``).
 """
 
 from __future__ import annotations
@@ -62,6 +71,9 @@ UNKNOWNS: dict[str, tuple[float, float, bool, str]] = {
     "e1_0": (-0.02, 0.0, False,
              "initial error e1(0) = y(0) − x1d(0): the cylinder at the retracted end y = 0 "
              "(−20 mm, the bundled scenario) to starting on the reference (0)"),
+    "duration": (1.5, 20.0, True,
+                 "run length T, s: the paper gives none; from just after the 1 s its figures "
+                 "enlarge to the bundled 20 s (1.6 periods of the 0.5 rad/s sine)"),
 }
 
 #: C2 as the paper may have run it (keys of RiseController)
@@ -96,7 +108,12 @@ def trial_scenario(base: Scenario, params: dict[str, Any]) -> Scenario:
     initial = dataclasses.replace(base.initial, y=x1d0 + params["e1_0"], P1=None, P2=None)
     c1 = dataclasses.replace(base.controllers["C1"], **C1_VARIANTS[params["c1_variant"]])
     c2 = dataclasses.replace(base.controllers["C2"], **C2_VARIANTS[params["c2_variant"]])
+    sim = base.simulation
+    if "duration" in params:  # on the control grid, as a run length must be
+        Ts = sim.control_period
+        sim = dataclasses.replace(sim, duration=round(params["duration"] / Ts) * Ts)
     return dataclasses.replace(base, plant=plant, true_plant=None, initial=initial,
+                               simulation=sim,
                                controllers={"C1": c1, "C2": c2,
                                             "C3": base.controllers["C3"]})
 
@@ -133,6 +150,8 @@ def _trial(base: Scenario, params: dict[str, Any], inputs: SimulationInputs,
     except ValueError as exc:  # a combination the scenario's checks reject (stroke, funnel)
         return {"status": {"scenario": str(exc).splitlines()[0]}, "per_metric": {},
                 "metric": None, "distance": math.inf}
+    if len(inputs.t_samples) != sc.simulation.n_control + 1:
+        inputs = prepare(sc)  # a trial's own run length: its own grids
     return evaluate(sc, inputs, metrics)
 
 
@@ -173,13 +192,22 @@ def _search(base: Scenario, inputs: SimulationInputs, metrics: list[str], trials
     return study, records
 
 
+#: the initial errors of the run-length scan, m: −0.4 mm to 0 in 10 µm steps, then ±10 µm
+#: in 0.5 µm steps around the closest
+E1_SCAN = np.linspace(-4e-4, 0.0, 41)
+E1_FINE = np.delete(np.linspace(-1e-5, 1e-5, 41), 20)  # the coarse point itself left out
+
+
 def run_inverse(out: Path, scenario: str | Scenario = "paper", trials: int = 800, seed: int = 20250,
                 workers: int = 2, grid: int = 9,
-                tick: Callable[[str], None] | None = None) -> dict[str, Any]:
+                tick: Callable[[str], None] | None = None,
+                e1_scan: np.ndarray = E1_SCAN, e1_fine: np.ndarray = E1_FINE) -> dict[str, Any]:
     """The search; writes ``inverse.json``, one scenario file per best configuration, the
     figures and ``inverse.md`` to ``out``.  Returns the document of ``inverse.json``.
 
-    ``trials`` is split between the two searches of :data:`SEARCHES`.
+    ``trials`` is split between the two searches of :data:`SEARCHES`; ``e1_scan`` (m) and
+    ``e1_fine`` (m, offsets around the closest of the first) are the run-length scan's
+    initial errors.
     """
     import optuna
     import tomli_w
@@ -228,6 +256,13 @@ def run_inverse(out: Path, scenario: str | Scenario = "paper", trials: int = 800
             })
     best.sort(key=lambda b: b["distance_pp"])
     tick("inverse: best configurations written and replayed")
+    scan = duration_scan(base, e1_scan, tick=tick)
+    if len(e1_fine):  # the knife edge: ~1.2 pp per 10 µm of e1(0), so refine around the best
+        coarse = min(scan["closest"], key=lambda r: r["distance_pp"])["e1_0"]
+        scan = _merge_scans(scan, duration_scan(base, coarse + e1_fine, tick=tick))
+    scan["replay"] = _replay_scan(out, base, scan, seed)
+    grids = scan.pop("grids")
+    figs_scan = _scan_figure(out, grids, scan)
     importances = {label: _importances(st) for label, st in studies.items()}
     paper_best = [b for b in best if b["search"] == "paper-metric"]
     figs = _figures(out, base, inputs, ok, paper_best, importances["paper-metric"], grid, tick)
@@ -247,11 +282,158 @@ def run_inverse(out: Path, scenario: str | Scenario = "paper", trials: int = 800
         "importance": importances,
         "binding": {label: _binding([r for r in ok if r["search"] == label])
                     for label in SEARCHES},
-        "figures": figs,
+        "figures": figs + figs_scan,
+        "duration_scan": scan,
     }
     write_json(doc, out / "inverse.json")
     (out / "inverse.md").write_text(_table(doc), encoding="utf-8")
     return doc
+
+
+#: the σ samplings of the run-length scan, s: 0 = every control sample (the kernel's σ)
+SIGMA_PERIODS = (0.0, 1e-3, 1e-2)
+
+
+def _running_std(e: np.ndarray) -> np.ndarray:
+    """σ of e[0..N] (population, as the kernel's Welford) for every N; about the shift e[0]
+    to keep the cancellation of Σe²/N − mean² small."""
+    n = np.arange(1, len(e) + 1, dtype=float)
+    d = e - e[0]
+    var = np.cumsum(d * d) / n - (np.cumsum(d) / n) ** 2
+    return np.asarray(np.sqrt(np.maximum(var, 0.0)))
+
+
+def duration_scan(base: Scenario, e1_grid: np.ndarray, t_min: float = 1.5,
+                  tick: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """C1 vs C2 and C1 vs C3 from σ(e1) over [0, T] for every T ≥ ``t_min`` on the grid of
+    each σ sampling, for each initial error of ``e1_grid`` (m); the bundled plant, gains and
+    C2 of ``base``.  One logged run of ``base``'s length per controller and e1(0)."""
+    tick = tick or (lambda _s: None)
+    Ts = base.simulation.control_period
+    sim = dataclasses.replace(base.simulation, output_period=Ts)
+    x1d0 = float(base.reference_expression(np.zeros(1), 0)[0])
+    t2, t3 = TARGET["c1_vs_c2"], TARGET["c1_vs_c3"]
+    rows: list[dict[str, Any]] = []
+    grids: dict[float, dict[float, Any]] = {}
+    matches = 0
+    for j, e0 in enumerate(e1_grid):
+        init = dataclasses.replace(base.initial, y=x1d0 + float(e0), P1=None, P2=None)
+        sc = dataclasses.replace(base, simulation=sim, initial=init)
+        inp = prepare(sc)
+        e = {}
+        for n in ("C1", "C2", "C3"):
+            r = simulate(sc, n, inputs=inp)
+            if not r.ok:
+                break
+            e[n] = np.asarray(r.data["e1"])
+        if len(e) < 3:
+            continue
+        t = np.arange(len(e["C1"])) * Ts
+        for P in SIGMA_PERIODS:
+            step = max(1, round(P / Ts)) if P > 0 else 1
+            tt = t[::step]
+            s = {n: _running_std(v[::step]) for n, v in e.items()}
+            ok = tt >= t_min
+            with np.errstate(invalid="ignore", divide="ignore"):  # σ = 0 at the first sample
+                i2 = (s["C2"] - s["C1"]) / s["C2"] * 100.0
+                i3 = (s["C3"] - s["C1"]) / s["C3"] * 100.0
+            dist = np.hypot(i2 - t2, i3 - t3)
+            dist[~ok] = np.inf
+            k = int(np.argmin(dist))
+            matches += int(np.count_nonzero((np.abs(i2 - t2) <= 0.1) & (np.abs(i3 - t3) <= 0.1)
+                                            & ok))
+            rows.append({"sigma_period": P if P > 0 else Ts, "e1_0": float(e0),
+                         "duration": float(tt[k]), "c1_vs_c2": float(i2[k]),
+                         "c1_vs_c3": float(i3[k]), "distance_pp": float(dist[k])})
+            grids.setdefault(P, {})[float(e0)] = (tt, i2, i3)
+        tick(f"inverse: run-length scan {j + 1}/{len(e1_grid)}")
+    closest = []
+    for P in SIGMA_PERIODS:
+        cand = [r for r in rows if abs(r["sigma_period"] - (P if P > 0 else Ts)) < 1e-15]
+        if cand:
+            closest.append(min(cand, key=lambda r: r["distance_pp"]))
+    return {"rows": rows, "closest": closest, "matches": matches, "grids": grids,
+            "t_min": t_min}
+
+
+def _merge_scans(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    rows = a["rows"] + b["rows"]
+    grids = {P: {**a["grids"].get(P, {}), **b["grids"].get(P, {})}
+             for P in {*a["grids"], *b["grids"]}}
+    closest = []
+    for P in sorted({r["sigma_period"] for r in rows}):
+        closest.append(min((r for r in rows if r["sigma_period"] == P),
+                           key=lambda r: r["distance_pp"]))
+    return {"rows": rows, "closest": closest, "matches": a["matches"] + b["matches"],
+            "grids": grids, "t_min": a["t_min"]}
+
+
+def _replay_scan(out: Path, base: Scenario, scan: dict[str, Any], seed: int) -> dict[str, Any]:
+    """The scan's closest point with the kernel's σ as a scenario file, replayed; the local
+    sensitivities from the scan's grids."""
+    import tomli_w
+
+    from ._campaign_report import _strip_none
+
+    Ts = base.simulation.control_period
+    best = min((r for r in scan["rows"] if abs(r["sigma_period"] - Ts) < 1e-15),
+               key=lambda r: r["distance_pp"])
+    x1d0 = float(base.reference_expression(np.zeros(1), 0)[0])
+    sim = dataclasses.replace(base.simulation, duration=best["duration"])
+    init = dataclasses.replace(base.initial, y=x1d0 + best["e1_0"], P1=None, P2=None)
+    sc = dataclasses.replace(base, simulation=sim, initial=init)
+    data = _strip_none(sc.to_dict())
+    data["name"] = "inverse-duration"
+    data["description"] = (f"ehss study inverse, seed {seed}: the run-length scan's closest point "
+                           "(bundled plant, paper gains, C2 with the measured velocity); compare "
+                           "std_e1 of C1, C2, C3")
+    fname = "best-duration.toml"
+    (out / fname).write_bytes(tomli_w.dumps(data).encode())
+    rsc = load_scenario(out / fname)
+    pm = evaluate(rsc, prepare(rsc), ["std_e1"])["per_metric"]["std_e1"]
+    g = scan["grids"][0.0]
+    e0s = sorted(g)
+    i = e0s.index(best["e1_0"])
+    tt, i2, i3 = g[best["e1_0"]]
+    k = int(round(best["duration"] / Ts))
+    dk = max(1, round(0.01 / Ts))  # ±10 ms
+    lo, hi = max(i - 1, 0), min(i + 1, len(e0s) - 1)
+    d_e0 = (g[e0s[hi]][1][k] - g[e0s[lo]][1][k]) / ((e0s[hi] - e0s[lo]) * 1e3)
+    return {"scenario": fname, "e1_0": best["e1_0"], "duration": best["duration"],
+            "c1_vs_c2": pm["c1_vs_c2"], "c1_vs_c3": pm["c1_vs_c3"],
+            "distance_pp": pm["distance"],
+            "d_c12_d_e1_0_pp_per_mm": float(d_e0),
+            "d_c12_d_T_pp_per_s": float((i2[k + dk] - i2[k - dk]) / (tt[k + dk] - tt[k - dk])),
+            "d_c13_d_T_pp_per_s": float((i3[k + dk] - i3[k - dk]) / (tt[k + dk] - tt[k - dk]))}
+
+
+def _scan_figure(out: Path, grids: dict[float, dict[float, Any]],
+                 scan: dict[str, Any]) -> list[str]:
+    """C1 vs C2 and C1 vs C3 against T for a few initial errors (σ over every sample)."""
+    g = grids.get(0.0)
+    if not g:
+        return []
+    rp = scan["replay"]
+    e0s = sorted(g)
+    show = sorted({e0s[0], e0s[len(e0s) // 2], rp["e1_0"], e0s[-1]})
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), sharex=True)
+    for e0 in show:
+        tt, i2, i3 = g[e0]
+        keep = tt >= scan["t_min"]
+        axes[0].plot(tt[keep], i2[keep], lw=0.9, label=f"e1(0) = {e0 * 1e3:.3f} mm")
+        axes[1].plot(tt[keep], i3[keep], lw=0.9, label=f"e1(0) = {e0 * 1e3:.3f} mm")
+    for ax, key, lvl in ((axes[0], "C1 vs C2", TARGET["c1_vs_c2"]),
+                         (axes[1], "C1 vs C3", TARGET["c1_vs_c3"])):
+        ax.axhline(lvl, color="k", lw=0.8, ls="--", label=f"paper {lvl:.2f} %")
+        ax.axvline(rp["duration"], color="r", lw=0.8, ls=":", label=f"T = {rp['duration']:.4f} s")
+        ax.set_xscale("log")
+        ax.set_xlabel("run length T [s]")
+        ax.set_ylabel(f"{key} [%] (σ(e1) over [0, T])")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("The run length: bundled plant, paper gains, C2 with the measured velocity")
+    fig.tight_layout()
+    return [p.name for p in save(fig, out, "inverse_duration")]
 
 
 def _binding(ok: list[dict[str, Any]]) -> dict[str, Any]:
@@ -326,7 +508,7 @@ def _figures(out: Path, base: Scenario, inputs: SimulationInputs, ok: list[dict[
         for i, xv in enumerate(xs):
             p = {k: b[k] for k in (*UNKNOWNS, "c1_variant", "c2_variant")}
             p[kx], p[ky] = xv, yv
-            res = evaluate(trial_scenario(base, p), inputs)
+            res = _trial(base, p, inputs, metric_keys())
             pm = res["per_metric"].get(metric)
             if pm is not None:
                 g2[j, i], g3[j, i] = pm["c1_vs_c2"], pm["c1_vs_c3"]
@@ -362,7 +544,7 @@ def _figures(out: Path, base: Scenario, inputs: SimulationInputs, ok: list[dict[
 _E1_LINTHRESH = 2.5e-4  # m
 _LABEL = {"e1_0": "e1(0) [mm]", "m": "m [kg]", "kt": "kt [m³/(s·V·√Pa)]", "beta_e": "βe [Pa]",
           "A_scale": "factor on A1, A2", "V0_scale": "factor on V01, V02", "Ps": "Ps [Pa]",
-          "B": "B [N·s/m]"}
+          "B": "B [N·s/m]", "duration": "run length T [s]"}
 
 
 def _tick(key: str, v: float) -> str:
@@ -381,8 +563,8 @@ def _table(doc: dict[str, Any]) -> str:
              "evaluations) -->",
              "| search | C2 variant | C1 variant | metric | C1 vs C2 | C1 vs C3 | distance [pp] | "
              "m [kg] | "
-             "kt | βe [Pa] | A × | V0 × | Ps [Pa] | B [N·s/m] | e1(0) [m] | scenario |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "kt | βe [Pa] | A × | V0 × | Ps [Pa] | B [N·s/m] | e1(0) [m] | T [s] | scenario |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for b in doc["best"]:
         s = b["settings"]
         lines.append(
@@ -391,5 +573,24 @@ def _table(doc: dict[str, Any]) -> str:
             f"{b['c1_vs_c3']:.2f} % | {b['distance_pp']:.2f} | {s['m']:.3g} | {s['kt']:.3g} | "
             f"{s['beta_e']:.3g} | {s['A_scale']:.3g} | {s['V0_scale']:.3g} | {s['Ps']:.3g} | "
             f"{s['B']:.3g} | "
-            f"{s['e1_0']:.4f} | `{b['scenario']}` |")
+            f"{s['e1_0']:.4f} | {s['duration']:.4g} | `{b['scenario']}` |")
+    scan = doc.get("duration_scan")
+    if scan:
+        lines += ["", "Run-length scan (bundled plant, paper gains, C2 = measured velocity, σ(e1) "
+                  "over [0, T]; the closest T for each e1(0) and σ sampling):", "",
+                  "| σ sampled every | e1(0) [mm] | T [s] | C1 vs C2 | C1 vs C3 | distance [pp] |",
+                  "|---|---|---|---|---|---|"]
+        for r in scan["closest"]:
+            lines.append(f"| {r['sigma_period'] * 1e3:g} ms | {r['e1_0'] * 1e3:.3f} | "
+                         f"{r['duration']:.4f} | {r['c1_vs_c2']:.2f} % | {r['c1_vs_c3']:.2f} % | "
+                         f"{r['distance_pp']:.3f} |")
+        rp = scan["replay"]
+        lines += ["", f"Replayed with `ehss run {rp['scenario']}` (σ = `std_e1` of metrics.json): "
+                  f"C1 vs C2 = {rp['c1_vs_c2']:.2f} %, C1 vs C3 = {rp['c1_vs_c3']:.2f} % "
+                  f"(e1(0) = {rp['e1_0'] * 1e3:.3f} mm, T = {rp['duration']:.4f} s).  "
+                  f"Sensitivity there: ∂(C1 vs C2)/∂e1(0) = {rp['d_c12_d_e1_0_pp_per_mm']:.3g} "
+                  f"pp/mm, ∂(C1 vs C2)/∂T = {rp['d_c12_d_T_pp_per_s']:.3g} pp/s, "
+                  f"∂(C1 vs C3)/∂T = {rp['d_c13_d_T_pp_per_s']:.3g} pp/s; "
+                  f"{scan['matches']} of the scanned (e1(0), T, sampling) points have both "
+                  "within 0.1 pp of the paper's."]
     return "\n".join(lines) + "\n"

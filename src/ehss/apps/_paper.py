@@ -7,6 +7,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..files._io import write_json, write_series, write_text
 from ..files._scenario import Scenario, load_scenario
 from ..sim._simulate import SimulationResult, prepare, simulate
@@ -44,6 +46,29 @@ C2_VARIANTS: dict[str, dict[str, Any]] = {
 #: the metric definitions of the comparison table (metrics.json keys)
 COMPARISON_METRICS = ("std_e1", "std_e1_after_0.5s", "std_e1_after_1s", "std_e1_after_5s",
                       "mean_abs_e1", "std_abs_e1", "max_abs_e1_after_1s")
+
+
+#: the unstated run length: a start 0.152 mm behind the reference and a run of 3.9445 s (the
+#: point an independent review found; `ehss study inverse` scans it, docs/reproduction.md §7)
+RUN_LENGTH_POINT = {"e1_0": -0.152e-3, "duration": 3.9445}
+
+
+def _run_length_point(sc: Scenario) -> dict[str, Any]:
+    """C1 vs C2 and C1 vs C3 (σ over the run) at RUN_LENGTH_POINT and 0.01 mm either side."""
+    x1d0 = float(sc.reference_expression(np.zeros(1), 0)[0])
+    out: dict[str, Any] = dict(RUN_LENGTH_POINT)
+    for key, de in (("", 0.0), ("_e1_0_minus_0.01mm", -1e-5), ("_e1_0_plus_0.01mm", 1e-5)):
+        v = dataclasses.replace(
+            sc, simulation=dataclasses.replace(sc.simulation,
+                                               duration=RUN_LENGTH_POINT["duration"]),
+            initial=dataclasses.replace(sc.initial, y=x1d0 + RUN_LENGTH_POINT["e1_0"] + de,
+                                        P1=None, P2=None))
+        inp = prepare(v)
+        m = {n: simulate(v, n, inputs=inp, log=False).metrics["std_e1"]
+             for n in ("C1", "C2", "C3")}
+        out[f"c1_vs_c2{key}"] = improvement(m["C2"], m["C1"])
+        out[f"c1_vs_c3{key}"] = improvement(m["C3"], m["C1"])
+    return out
 
 
 def run_paper(
@@ -86,6 +111,8 @@ def run_paper(
     tinputs = prepare(tsc)
     tuned_res = {n: simulate(tsc, n, inputs=tinputs, log=False) for n in ("C1", "C2")}
     tick("simulated the tuned configuration")
+    run_length = _run_length_point(sc)
+    tick("simulated the run-length point")
     sig = {n: r.metrics["std_e1"] for n, r in results.items()}
     sig1 = {n: r.metrics["std_e1_after_1s"] for n, r in results.items()}
     doc: dict[str, Any] = {
@@ -108,6 +135,7 @@ def run_paper(
         "tuned_scenario": tsc.name,
         "zero_init_min_delta2_hat": float(min(zero.delta2_estimate, default=0.0)),
         "pi_crossover_rad_s": _pi_crossover(sc),
+        "run_length_point": run_length,
     }
     write_json(doc, out / "metrics.json")
     figs = paper_figures(results, out / "figures")
@@ -205,6 +233,8 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path,
     zero = doc["variants"]["C1_observers_zero_init"]
     tuned = doc["variants"]["C1_tuned"]
     s = doc["settings"]
+    rl = doc["run_length_point"]
+    rl_gap = max(abs(rl["c1_vs_c2"] - paper["C1_vs_C2"]), abs(rl["c1_vs_c3"] - paper["C1_vs_C3"]))
     p = s["plant"]
     c1 = sc.controllers["C1"]
     pngs = [f.relative_to(out).as_posix() for f in figs if f.suffix == ".png"]
@@ -261,7 +291,19 @@ def report(doc: dict[str, Any], sc: Scenario, figs: list[Path], out: Path,
         "table above gives C1 against each C2 variant and metric: with the analytic α̇2 that "
         f"ehss 0.1.0 gave C2 (biased by Δ1/m) it is {_pct(comp_biased)}, with C2 started like "
         f"C1 {_pct(comp_rest)}.  `docs/reproduction.md` shows under which unknowns (initial "
-        "error, metric, plant) the paper's numbers are reached.",
+        "error, metric, plant, run length) the paper's numbers are reached.",
+        f"- **The run length is not stated, and it matters.**  The same plant, gains and C2, "
+        f"started {-1e3 * rl['e1_0']:.3f} mm behind the reference and run for "
+        f"{rl['duration']:g} s instead of {s['simulation']['duration']:g} s, give C1 vs C2 = "
+        f"{_pct(rl['c1_vs_c2'])} and C1 vs C3 = {_pct(rl['c1_vs_c3'])}: both of the paper's "
+        f"numbers ({paper['C1_vs_C2']:.2f} %, {paper['C1_vs_C3']:.2f} %) to within "
+        f"{rl_gap:.2f} points.  On a knife edge: 0.01 mm more or less initial error gives "
+        "C1 vs C2 = "
+        f"{_pct(rl['c1_vs_c2_e1_0_minus_0.01mm'])} / {_pct(rl['c1_vs_c2_e1_0_plus_0.01mm'])}.  "
+        "So a configuration reproducing both numbers exists on the bundled plant: a start within "
+        "a fraction of a millimetre of the reference and σ over about the first 4 s, where C2's "
+        "RISE integrals, started at zero, are still learning the static load that C1's observers "
+        "were told (docs/reproduction.md §7).",
         f"- **C1 vs C3 is {_pct(imp['C1_vs_C3'])}, above the paper's {paper['C1_vs_C3']:.2f} %.** "
         "With kp = 10 V/m the PI loop on our plant crosses over near kp·kv = "
         f"{doc['pi_crossover_rad_s']:.2g} "

@@ -439,12 +439,8 @@ def inverse(sc: Scenario, out: Path, tick: Progress, trials: int | None = None,
     ``seed``, default 20250); writes its own inverse.json."""
     from ._inverse import run_inverse
 
-    kw: dict[str, int] = {}
-    if trials is not None:
-        kw["trials"] = trials
-    if seed is not None:
-        kw["seed"] = seed
-    doc = run_inverse(out, sc, tick=tick, **kw)
+    doc = run_inverse(out, sc, tick=tick, trials=800 if trials is None else trials,
+                      seed=20250 if seed is None else seed)
     return {**doc, "table": (out / "inverse.md").read_text(encoding="utf-8")}
 
 
