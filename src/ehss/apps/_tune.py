@@ -165,8 +165,11 @@ DELIBERATELY_FIXED: dict[type, dict[str, str]] = {
     AdaptiveRobustController: {
         "delta1": "a bound of the uncertainty; the robust gain is searched through ε2",
         "delta2": "a bound of the uncertainty; the robust gain is searched through ε3",
+        "velocity_tau": "filter constant of the velocity estimate",
     },
-    SlidingModeController: {},
+    SlidingModeController: {
+        "velocity_tau": "filter constant of the velocity estimate",
+    },
     PidFeedforwardController: {
         "tau_d": "filter constant of the derivative",
         "Tt": "tracking time of the anti-windup",
