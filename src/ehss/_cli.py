@@ -468,6 +468,9 @@ def benchmark(
     workers: Annotated[int, typer.Option(
         "--workers", "-w", help="worker processes (0 or 1: in this process; the results do "
         "not depend on it)")] = 1,
+    initialise: Annotated[str | None, typer.Option(
+        "--initialise", help="every controller's start, rest | zero (default: the file's, "
+        "docs/benchmark.md)")] = None,
 ) -> None:
     """Every registered controller on every benchmark scenario: OUT/results.parquet,
     leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
@@ -488,7 +491,8 @@ def benchmark(
             print(f"\r{done}/{total} runs", end="", file=sys.stderr, flush=True)
 
     try:
-        res = run_benchmark(out_path, quick=quick, workers=workers, progress=progress)
+        res = run_benchmark(out_path, quick=quick, workers=workers, progress=progress,
+                            initialise=initialise)
     except BenchmarkError as exc:
         raise _fail(str(exc)) from None
     if sys.stderr.isatty():

@@ -13,12 +13,14 @@ The compiled functions of this module are the one implementation of each effect:
   and the ±u_max amplifier limit, and the flows (7) use ``xv`` limited to ±u_max (spool stroke);
 * friction, the LuGre model (Canudas de Wit, Olsson, Åström, Lischinsky, IEEE TAC 40(3), 1995)
   with the Stribeck curve ``g(v) = Fc + (Fs − Fc) exp(−(v/vs)²)``:
-  ``ż = v − σ0 |v| z / g(v)``, ``F = σ0 z + σ1 exp(−(v/vs)²) ż``, σ0 and σ1 from
-  :func:`lugre_sigmas`; the viscous part is ``[plant].B``.  It has
-  a true stick phase (below the breakaway force the bristle deflection z settles and v → 0: no
-  creep) and is smooth enough for the fixed-step RK4;
-* end stops, a one-sided spring–damper contact ``F = max(k·p − c·ṗ, 0)`` on the penetration p
-  (it never pulls the piston back into the stop);
+  ``ż = v − σ0 |v| z / g(v)``, ``F = σ0 z + σ1 exp(−(v/vs)²) ż`` (default: the velocity-weakened
+  bristle damping of Åström & Canudas de Wit 2008) or ``F = σ0 z + σ1 ż`` (``damping =
+  "constant"``: the 1995 form), σ0 and σ1 from :func:`lugre_sigmas`; the viscous part σ2·v is
+  ``[plant].B``.  It has a true stick phase (below the breakaway force the bristle deflection z
+  settles and v → 0: no creep) and is smooth enough for the fixed-step RK4;
+* end stops, a one-sided spring–damper contact ``F = max(k·p + c·ṗ, 0)`` on the penetration p
+  (p = lower − y below the lower stop, y − upper above the upper one; it never pulls the piston
+  back into the stop);
 * cavitation: with any plant effect enabled, a chamber pressure below ``P_CAVITATION`` (0 Pa
   absolute, with ``Pr``/``Ps`` read as gauge pressures) is set back to it after each plant step,
   and the steps where that acted are counted in the metrics (``cavitation_steps``);
@@ -191,11 +193,17 @@ class Friction:
         Breakaway (static) friction Fs ≥ Fc, N.
     stribeck_velocity : float
         Stribeck velocity vs, m/s.
+    damping : {"velocity_weakened", "constant"}
+        The bristle damping of the force F = σ0·z + σ1·w(v)·ż: ``"velocity_weakened"``
+        (default), w(v) = exp(−(v/vs)²) (Åström & Canudas de Wit, IEEE Control Systems
+        Magazine 28(6), 2008); ``"constant"``, w = 1 (the LuGre model of Canudas de Wit et al.,
+        IEEE TAC 40(3), 1995).
     """
 
     coulomb: NonNegative = 0.0
     static: NonNegative = 0.0
     stribeck_velocity: Positive = 0.01
+    damping: Literal["velocity_weakened", "constant"] = "velocity_weakened"
 
     @model_validator(mode="after")
     def _check(self) -> Friction:
@@ -255,6 +263,12 @@ class Sensors:
         Standard deviation of the noise on P1 and P2 per sample, Pa.
     pressure_resolution : float
         Quantization step of P1 and P2, Pa; 0 = none.
+    velocity : {"sensor", "none"}
+        ``"sensor"`` (default): the axis has a velocity sensor, whose reading is the true
+        velocity through a first-order lag (``velocity_lag``), then noise
+        (``velocity_noise``), then quantization (``velocity_resolution``); ``"none"``: it has
+        none, and a controller that reads a measured velocity is refused at load time (the
+        step receives NaN).
     velocity_noise : float
         Standard deviation of the noise on the velocity, m/s (for controllers that read one).
     position_margin : float, optional
@@ -264,6 +278,20 @@ class Sensors:
     pressure_margin : float, optional
         How far below Pr and above Ps·max(1, A1/A2) (chamber 2 intensified by a chamber 1 at
         Ps) a measured P1, P2 is still accepted, Pa (default: 10 % of Ps − Pr).
+    velocity_resolution : float
+        Quantization step of the velocity, m/s; 0 = none.
+    velocity_lag : float
+        Time constant of the velocity sensor's first-order lag, s (bandwidth 1/τ rad/s); 0 =
+        none.  Discretised exactly per control period, v_s ← v_s + (1 − e^{−Ts/τ})(v − v_s),
+        started at the initial velocity.
+    fault_check : bool
+        True (default): a reading outside the ranges :class:`ehss.RealTimeController` accepts
+        (not finite, the stroke widened by ``position_margin``, [Pr, Ps·max(1, A1/A2)]
+        widened by ``pressure_margin``) stops
+        the run with ``measurement_fault``, as the real-time guard would.  False: the readings
+        reach the controller whatever their value (the benchmark's chain on the paper's ideal
+        plant, which has no cavitation bound and lets a transient take a chamber below the
+        physical −0.1 MPa gauge; docs/benchmark.md).
     """
 
     seed: NonNegInt = 1
@@ -271,9 +299,13 @@ class Sensors:
     position_resolution: NonNegative = 0.0
     pressure_noise: NonNegative = 0.0
     pressure_resolution: NonNegative = 0.0
+    velocity: Literal["sensor", "none"] = "sensor"
     velocity_noise: NonNegative = 0.0
     position_margin: NonNegative | None = None
     pressure_margin: NonNegative | None = None
+    velocity_resolution: NonNegative = 0.0
+    velocity_lag: NonNegative = 0.0
+    fault_check: Annotated[bool, Strict()] = True
 
     def noise(self, n: int, seed: int | np.random.SeedSequence | None = None
               ) -> npt.NDArray[np.float64]:
@@ -336,11 +368,12 @@ RIG_DTYPE = np.dtype([
     ("plant_effects", np.int64), ("valve_model", np.int64), ("omega", np.float64),
     ("zeta", np.float64), ("tau", np.float64), ("dead_band", np.float64), ("bias", np.float64),
     ("friction", np.int64), ("Fc", np.float64), ("Fs", np.float64), ("vs", np.float64),
-    ("sigma0", np.float64), ("sigma1", np.float64),
+    ("sigma0", np.float64), ("sigma1", np.float64), ("sigma1_constant", np.int64),
     ("end_stops", np.int64), ("lower", np.float64), ("upper", np.float64),
     ("k_stop", np.float64), ("c_stop", np.float64), ("p_cav", np.float64),
     ("sensors", np.int64), ("sy", np.float64), ("qy", np.float64), ("sp", np.float64),
-    ("qp", np.float64), ("sv", np.float64), ("meas_limits", np.float64, (4,)),
+    ("qp", np.float64), ("sv", np.float64), ("qv", np.float64), ("v_lag", np.float64),
+    ("v_sensor", np.int64), ("fault_check", np.int64), ("meas_limits", np.float64, (4,)),
     ("delay", np.int64),
 ], align=True)
 
@@ -363,6 +396,7 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
         r["friction"] = 1
         r["Fc"], r["Fs"], r["vs"] = friction.coulomb, friction.static, friction.stribeck_velocity
         r["sigma0"], r["sigma1"] = lugre_sigmas(friction.static, friction.stribeck_velocity)
+        r["sigma1_constant"] = int(friction.damping == "constant")
     if end_stops is not None:
         r["end_stops"] = 1
         r["lower"], r["upper"] = end_stops.lower, end_stops.upper
@@ -373,6 +407,9 @@ def pack_rig(valve: Valve | None, friction: Friction | None, end_stops: EndStops
         r["sy"], r["qy"] = sensors.position_noise, sensors.position_resolution
         r["sp"], r["qp"] = sensors.pressure_noise, sensors.pressure_resolution
         r["sv"] = sensors.velocity_noise
+        r["qv"], r["v_lag"] = sensors.velocity_resolution, sensors.velocity_lag
+        r["v_sensor"] = int(sensors.velocity == "sensor")
+        r["fault_check"] = int(sensors.fault_check)
         if measurement_limits is None:
             raise ValueError("pack_rig: sensors need measurement_limits")
         r["meas_limits"][0] = measurement_limits
@@ -406,13 +443,15 @@ def stribeck(v, r):
 @kernel
 def lugre(v, z, r):
     """LuGre: ``(ż, F)`` for the velocity v (m/s) and bristle deflection z (m); F in N, acting
-    against the motion.  The bristle damping σ1 fades with speed, σ1 exp(−(v/vs)²), so that it
-    damps the presliding mode without adding σ1·ż forces far above g(v) while z catches up
-    in a fast transient (Åström & Canudas de Wit, "Revisiting the LuGre friction model", IEEE
-    Control Systems Magazine 28(6), 2008)."""
+    against the motion.  By default the bristle damping σ1 fades with speed, σ1 exp(−(v/vs)²),
+    so that it damps the presliding mode without adding σ1·ż forces far above g(v) while z
+    catches up in a fast transient (Åström & Canudas de Wit, "Revisiting the LuGre friction
+    model", IEEE Control Systems Magazine 28(6), 2008); with ``damping = "constant"`` it is
+    the 1995 model's constant σ1."""
     w = v / r.vs
     dz = v - r.sigma0 * abs(v) * z / stribeck(v, r)
-    return dz, r.sigma0 * z + r.sigma1 * math.exp(-w * w) * dz
+    weak = 1.0 if r.sigma1_constant != 0 else math.exp(-w * w)
+    return dz, r.sigma0 * z + r.sigma1 * weak * dz
 
 
 @kernel
@@ -571,7 +610,9 @@ def quantize(x, q):
 @kernel
 def measure(y, v, P1, P2, k, noise, r):
     """The measurements at sample ``k``: noise (``noise``: unit draws, (4, n) or (4, 0)) then
-    quantization; the true values when the scenario has no [sensors]."""
+    quantization; the true values when the scenario has no [sensors].  ``v`` is the velocity
+    sensor's input, already through its lag (the loop keeps the lag's state); NaN without a
+    velocity sensor."""
     if r.sensors == 0:
         return y, v, P1, P2
     if noise.shape[1] > 0:
@@ -579,4 +620,5 @@ def measure(y, v, P1, P2, k, noise, r):
         P1 = P1 + r.sp * noise[1, k]
         P2 = P2 + r.sp * noise[2, k]
         v = v + r.sv * noise[3, k]
-    return quantize(y, r.qy), v, quantize(P1, r.qp), quantize(P2, r.qp)
+    vm = quantize(v, r.qv) if r.v_sensor != 0 else math.nan
+    return quantize(y, r.qy), vm, quantize(P1, r.qp), quantize(P2, r.qp)
