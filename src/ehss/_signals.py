@@ -27,7 +27,7 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["Terminated", "check", "deferred", "handled"]
+__all__ = ["Terminated", "check", "deferred", "handled", "start_resource_tracker"]
 
 
 class Terminated(BaseException):
@@ -107,7 +107,7 @@ def deferred() -> Iterator[None]:
     thread, so that the processes and threads it starts inherit the block and never receive
     a terminal's Ctrl-C, and recorded rather than raised if another thread of this process
     takes it; a SIGINT held is raised when the section ends."""
-    if not _main_thread():
+    if not _main_thread() or not hasattr(signal, "pthread_sigmask"):  # (Windows has no mask)
         yield
         return
     _deferring[0] += 1
@@ -118,3 +118,15 @@ def deferred() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a held SIGINT is delivered here
         _deferring[0] -= 1
     check()
+
+
+def start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker now, before a :func:`deferred` section that
+    starts worker processes: started by the first spawned process instead, it *unblocks*
+    SIGINT in the spawning thread (Dask's IO loop, a pool's manager), whose later children
+    would take a terminal's Ctrl-C again.  POSIX only (elsewhere there is nothing to start)."""
+    try:
+        from multiprocessing import resource_tracker
+    except ImportError:  # pragma: no cover - Windows
+        return
+    resource_tracker.ensure_running()

@@ -387,10 +387,8 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
             if progress:
                 progress(done, len(tasks))
     else:
-        from multiprocessing import resource_tracker
-
         ctx = multiprocessing.get_context("spawn")
-        resource_tracker.ensure_running()  # see ehss.apps._cluster: it would unblock SIGINT
+        _signals.start_resource_tracker()  # before the section below: it would unblock SIGINT
         pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         try:
             # the workers start with the submissions: inside the section that holds SIGINT,

@@ -23,14 +23,9 @@ __all__ = ["close", "local_cluster", "quiet_dask"]
 def local_cluster(n_workers: int) -> tuple[Any, Any]:
     """A LocalCluster of ``n_workers`` single-threaded worker processes and its client, with
     every worker connected."""
-    from multiprocessing import resource_tracker
-
     from dask.distributed import Client, LocalCluster
 
-    # multiprocessing starts its resource tracker with the first process it spawns, and then
-    # *unblocks* SIGINT in the spawning thread (Dask's IO loop), whose later children would
-    # take Ctrl-C again: started here, before the section, it is already running then
-    resource_tracker.ensure_running()
+    _signals.start_resource_tracker()
     cluster = client = None
     try:
         with _signals.deferred(), warnings.catch_warnings():
