@@ -23,7 +23,7 @@ for k in range(n + 1):
         break
     times = (t, t + Ts / 2, t + Ts)
     state = sc.plant.rk4_step(state, u, Ts, tuple(delta1(times)), tuple(delta2(times)))
-xd = float(sc.reference_expression(n * Ts)[0])
+xd = sc.reference_expression(n * Ts)
 print(f"after {n * Ts:g} s: y = {state[0]:.6f} m, reference {xd:.6f} m, "
       f"e1 = {state[0] - xd:.3e} m, status {ctrl.status}")
 

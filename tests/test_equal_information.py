@@ -210,10 +210,12 @@ def test_fault_check_of_the_readings_is_an_option_of_the_chain(probe, check):
     (the benchmark's chain on the ideal plant)."""
     sc = ehss.scenario_from_dict({
         "name": "fault", "simulation": {"duration": 0.05},
-        "initial": {"y": 0.1}, "reference": {"expr": "0.1"},
+        "initial": {"y": 0.02}, "reference": {"expr": "0.02"},
         "disturbance": {"delta1": "0", "delta2": "0"},
         "controllers": {"P": {"type": "test_probe"}},
-        "sensors": {"position_noise": 1.0, "fault_check": check},  # 1 m: out of the stroke
+        # 5 cm of noise 2 cm from the stroke's end: readings beyond its 2.7 cm margin (a 1 m
+        # noise, 183 % of the stroke, is refused by the plausibility check since issue 20)
+        "sensors": {"position_noise": 0.05, "fault_check": check},
     })
     r = ehss.simulate(sc, "P", log=False)
     assert r.status == ("measurement_fault" if check else "ok"), r.message

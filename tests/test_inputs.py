@@ -46,7 +46,7 @@ def test_min_max_clip_step_values_and_derivatives():
     assert parse_expression("max(t**2, 1)")(tk, 1).tolist() == pytest.approx([0.0, 0.0, 4.4])
     assert parse_expression("step(t - 1)")(tk, 1).tolist() == [0.0, 0.0, 0.0]
     # at the jump itself the derivative of a step is a Dirac: undefined, never 0
-    assert np.isnan(parse_expression("step(t - 1)")(1.0, 1)[0])
+    assert np.isnan(parse_expression("step(t - 1)")(1.0, 1))
 
 
 def _smoothstep(s):
