@@ -342,7 +342,7 @@ def test_adrc_b0_is_f1_over_m_at_mid_stroke():
     V1, V2 = p.volumes(0.125)
     P1, P2 = p.static_pressures(0.0)
     f1 = p.beta_e * p.kt * (p.A1 * math.sqrt(p.Ps - P1) / V1 + p.A2 * math.sqrt(P2 - p.Pr) / V2)
-    assert adrc_b0(0.125, p.pack()) == pytest.approx(f1 / p.m, rel=1e-12)
+    assert adrc_b0(0.125, p.pack(), True) == pytest.approx(f1 / p.m, rel=1e-12)
     assert f1 / p.m == pytest.approx(2.94e3, rel=5e-3)  # the value in the docstring
     f1n = p.beta_e * p.kt * (p.A1 * math.sqrt(P1 - p.Pr) / V1 + p.A2 * math.sqrt(p.Ps - P2) / V2)
     assert adrc_b0(0.125, p.pack(), False) == pytest.approx(f1n / p.m, rel=1e-12)

@@ -138,7 +138,7 @@ class AdrcController:
 
 
 @kernel
-def adrc_b0(y: float, pm: npt.NDArray[np.float64], u_positive: bool = True) -> float:
+def adrc_b0(y: float, pm: npt.NDArray[np.float64], u_positive: bool) -> float:
     """b0 = f1/m (11) at position ``y`` (m) for the sign of u, static pressures of a centred load.
 
     m/(s³·V).
@@ -167,7 +167,8 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
     if cs[INIT] == 0.0:  # the plant starts at rest: ŷ = y, ŷ' = ŷ'' = f̂ = 0
         cs[Z1] = y
         if p.b0 > 0.0:
-            cs[B0] = cs[B0N] = p.b0
+            cs[B0] = p.b0
+            cs[B0N] = p.b0
         else:
             cs[B0] = adrc_b0(p.y_nominal, pm, True)
             cs[B0N] = adrc_b0(p.y_nominal, pm, False)
