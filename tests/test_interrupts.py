@@ -8,7 +8,6 @@ The moment is not a sleep: the command runs in a child process in which one func
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -188,32 +187,40 @@ def test_a_signal_swallowed_where_it_was_raised_is_raised_by_check():
     """The handler raises in a gc callback (where Python drops the exception): it records
     instead, and check() raises it."""
     import gc
+    import threading
 
     seen = []
+    escaped = []
 
     def callback(phase, info):
         if phase == "start" and not seen:
             seen.append(1)
-            os.kill(os.getpid(), signal.SIGINT)
-            sum(range(1000))  # bytecode, so the handler runs here, inside the callback
+            # to this thread (a process-directed signal may be taken by another thread, and
+            # its handler then run after the callback): the handler runs inside the callback
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+            sum(range(1000))
 
     with _signals.handled():
         gc.callbacks.append(callback)
         try:
             gc.collect()
+        except KeyboardInterrupt:  # pragma: no cover - the failure this test looks for
+            escaped.append(1)
         finally:
             gc.callbacks.remove(callback)
-        assert seen
+        assert seen and not escaped
         with pytest.raises(KeyboardInterrupt):
             _signals.check()
 
 
 def test_deferred_holds_sigint_and_raises_it_at_the_end():
+    import threading
+
     with _signals.handled():
         reached = []
         with pytest.raises(KeyboardInterrupt):
             with _signals.deferred():
-                os.kill(os.getpid(), signal.SIGINT)
+                signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
                 sum(range(1000))
                 reached.append(1)  # not raised inside: held
         assert reached == [1]
