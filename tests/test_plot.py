@@ -186,3 +186,20 @@ def test_plot_reports_progress_per_controller(run_dir, tmp_path):
     calls = []
     plot_run_directory(run_dir, tmp_path / "f", lambda *a: calls.append(a))
     assert calls == [("C1", 0, 3), ("C2", 1, 3), ("C3", 2, 3), ("", 3, 3)]
+
+
+def test_e1_panels_scale_to_the_data_not_to_a_far_wider_funnel(paper_results):
+    # issue 20: the funnel is drawn, but the y limits come from e1 when the funnel is much
+    # wider; they cover every sample of e1 drawn in the panel and are not the funnel's
+    import matplotlib.pyplot as plt
+
+    r = paper_results["C1"]
+    fig = _error_figure(r.data, "C1", "C1", r.status)
+    for ax, sl in ((fig.axes[0], np.ones(r.time.size, bool)), (fig.axes[1], r.time <= 1.0)):
+        lo, hi = ax.get_ylim()
+        e = r.error[sl] * 1e3
+        assert lo <= e.min() and e.max() <= hi  # the data inside
+        f_lo, f_hi = (r.funnel_lower[sl] * 1e3).min(), (r.funnel_upper[sl] * 1e3).max()
+        assert (hi - lo) < 0.5 * (f_hi - f_lo)  # not the funnel's range
+        assert (hi - lo) < 1.5 * (e.max() - e.min())  # the data's, with a margin
+    plt.close(fig)

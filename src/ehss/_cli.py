@@ -120,7 +120,9 @@ def run(
     plot: Annotated[bool, typer.Option(
         "--plot", help="also draw the figures of `ehss plot` into OUT/figures")] = False,
 ) -> None:
-    """Simulate a scenario: OUT/metrics.json and OUT/NAME.csv (or .parquet) per controller."""
+    """Simulate a scenario: OUT/metrics.json and OUT/NAME.csv (or .parquet) per controller;
+    with two controllers or more also OUT/ranking.md, ranking.csv (best RMS e1 first) and
+    OUT/comparison.png/.svg (|e1| on a log axis and u, one panel per controller)."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
     from .apps._run import check_controllers, run_scenario
@@ -154,6 +156,12 @@ def run(
     _print_metrics(doc["controllers"])
     files = "" if series is None else f" and {len(names)} {series.upper()} file(s)"
     out_console.print(f"wrote {out_path}/metrics.json{files}", markup=False)
+    if len(names) >= 2:
+        from .apps._compare import write_comparison
+
+        comp = write_comparison(out_path, doc, sc.simulated_plant.u_max)
+        drawn = " and comparison.png/.svg" if len(comp) > 2 else ""
+        out_console.print(f"wrote {out_path}/ranking.md, ranking.csv{drawn}", markup=False)
     if plot:
         from .apps._plots import run_figures
 

@@ -91,6 +91,28 @@ def _finite(x: FloatArray) -> bool:
     return bool(x.size) and bool(np.all(np.isfinite(x)))
 
 
+#: a funnel wider than this many times the span of e1 is drawn off scale: the e1 panel's y
+#: limits then come from e1 alone (issue 20: "scale the e1 panel to the data")
+FUNNEL_WIDER = 3.0
+
+
+def data_limits(e: FloatArray, lower: FloatArray, upper: FloatArray
+                ) -> tuple[float, float] | None:
+    """The y limits (m) of an e1 panel whose funnel ``lower`` … ``upper`` is more than
+    :data:`FUNNEL_WIDER` times wider than the range of ``e``: that range with a 15 % margin
+    each side (about 0 when e1 is one-signed), or None when the funnel is not that much wider
+    (drawn whole, matplotlib's limits)."""
+    fin = e[np.isfinite(e)]
+    if not fin.size:
+        return None
+    lo, hi = float(np.min(fin)), float(np.max(fin))
+    span = max(hi - lo, 1e-12)
+    f_span = float(np.nanmax(upper) - np.nanmin(lower)) if upper.size else 0.0
+    if not f_span > FUNNEL_WIDER * span:
+        return None
+    return lo - 0.15 * span, hi + 0.15 * span
+
+
 def _error_panels(axes: Any, d: Series, name: str, label: str, status: str) -> None:
     """e1 over the run and over the first second with the funnel the metrics check (when the
     run has one); e1 after the transient on its own scale, or a note when it never settles."""
@@ -104,11 +126,11 @@ def _error_panels(axes: Any, d: Series, name: str, label: str, status: str) -> N
             a.plot(t[sl], d["ppf_upper"][sl] * MM, "k--", lw=0.9, label="funnel  ϑ̄·μ(t)")
             a.plot(t[sl], d["ppf_lower"][sl] * MM, "k:", lw=0.9, label="funnel  −ϑ_·μ(t)")
         a.set_ylabel("tracking error e1 [mm]")
-    if funnel:  # the zoom's y range follows e1 when the funnel is far wider
-        sl = t <= tz
-        if np.any(sl):
-            lim = 1.3 * float(np.max(np.abs(e[sl]))) * MM
-            axes[1].set_ylim(-max(lim, 1e-9), max(lim, 1e-9))
+    if funnel:  # each panel's y range follows e1 when the funnel is far wider
+        for a, sl in ((axes[0], np.ones(t.shape, bool)), (axes[1], t <= tz)):
+            lim = data_limits(e[sl], d["ppf_lower"][sl], d["ppf_upper"][sl])
+            if lim is not None:
+                a.set_ylim(lim[0] * MM, lim[1] * MM)
     axes[0].set_title(f"{label}: e1 over the run")
     axes[1].set_title(f"zoom: first {tz:.3g} s")
     t_tr = transient_end(t, e)
@@ -460,7 +482,8 @@ def paper_captions(results: Mapping[str, SimulationResult]) -> dict[str, str]:
         caps[f"fig{num}_error_{name}"] = (
             f"**Fig. {num} counterpart, {TITLES[name]}.** Left: the tracking error e1 over the "
             f"run with {own}, −ϑ_μ(t) … ϑ̄μ(t) (dashed, dotted). Middle: the first "
-            f"{tz:.3g} s, scaled to e1 (the funnel's start is off scale). " + after(name))
+            f"{tz:.3g} s. Both are scaled to e1: the funnel, much wider at the start, runs off "
+            "scale there. " + after(name))
     caps["fig6_deso_estimates"] = (
         "**Fig. 6 counterpart, C1.** Top: the velocity estimate x̂2 of ESO 1 against the plant's "
         "x2. Middle: ESO 1's m·x̂e1 against Δ1. Bottom: ESO 2's x̂e2 against Δ2. Grey, on the "
