@@ -482,8 +482,7 @@ def paper_captions(results: Mapping[str, SimulationResult]) -> dict[str, str]:
         caps[f"fig{num}_error_{name}"] = (
             f"**Fig. {num} counterpart, {TITLES[name]}.** Left: the tracking error e1 over the "
             f"run with {own}, −ϑ_μ(t) … ϑ̄μ(t) (dashed, dotted). Middle: the first "
-            f"{tz:.3g} s. Both are scaled to e1: the funnel, much wider at the start, runs off "
-            "scale there. " + after(name))
+            f"{tz:.3g} s, scaled to e1 (the funnel's start is off scale). " + after(name))
     caps["fig6_deso_estimates"] = (
         "**Fig. 6 counterpart, C1.** Top: the velocity estimate x̂2 of ESO 1 against the plant's "
         "x2. Middle: ESO 1's m·x̂e1 against Δ1. Bottom: ESO 2's x̂e2 against Δ2. Grey, on the "
