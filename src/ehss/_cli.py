@@ -215,6 +215,63 @@ def plot(
                       markup=False)
 
 
+class FreqInput(StrEnum):
+    """What ``ehss freq`` excites."""
+
+    reference = "reference"
+    force = "force"
+
+
+@app.command()
+def freq(
+    scenario: Annotated[str, typer.Argument(help="scenario file (.toml) or bundled name")],
+    controller: Annotated[str, typer.Option("--controller", "-c", help="controller name")],
+    out: Annotated[str, typer.Option("--out", "-o", help="output directory")],
+    amplitude: Annotated[float | None, typer.Option(
+        help="sine amplitude: m of reference (default 2e-4), or N of force (default: the "
+             "force predicted to move the axis 2e-4 m at most)")] = None,
+    frequencies: Annotated[str | None, typer.Option(
+        help="comma-separated frequencies, Hz")] = None,
+    band: Annotated[str | None, typer.Option(
+        help="fmin:fmax:n, n log-spaced frequencies in Hz (default 0.2:min(50, fs/10):12)")
+    ] = None,
+    operating_point: Annotated[float | None, typer.Option(
+        "--operating-point", help="y0, m (default: the middle of the reference's range)")
+    ] = None,
+    input_: Annotated[FreqInput, typer.Option(
+        "--input", help="reference (x1d → y) or force (Δ1 → y)")] = FreqInput.reference,
+    settle: Annotated[float | None, typer.Option(
+        help="s left to settle before each window (default: 5 time constants of the "
+             "linearised loop's slowest mode, 2 … 60 s)")] = None,
+) -> None:
+    """Closed-loop frequency response, measured on the nonlinear sampled-data simulation by
+    small sines around y0 and predicted by the loop linearised there: OUT/freq.csv,
+    OUT/summary.json (−3 dB bandwidth, −90° phase, peak), OUT/bode.png/.svg."""
+    from .apps.freq._report import FreqError, frequency_response
+
+    out_path = _out_dir(out)
+    sc = _load(scenario)
+    try:
+        s = frequency_response(sc, controller, out_path, kind=input_.value,
+                               amplitude=amplitude, frequencies=frequencies, band=band,
+                               y0=operating_point, settle=settle)
+    except FreqError as exc:
+        raise _fail(str(exc)) from None
+    except KeyboardInterrupt:
+        raise _interrupted("interrupted") from None
+
+    def hz(x: float | None) -> str:
+        return "–" if x is None else f"{x:.4g} Hz"
+
+    for key in ("measured", "predicted"):
+        m = s[key]
+        peak = "–" if m["peak_db"] is None else f"{m['peak_db']:.3g} dB at {m['peak_hz']:.4g} Hz"
+        out_console.print(f"{key:9s}  −3 dB: {hz(m['bandwidth_3db_hz'])}  −90°: "
+                          f"{hz(m['phase_90_hz'])}  peak: {peak}", markup=False)
+    out_console.print(f"{s['valid_points']} of {s['points']} points valid; wrote "
+                      f"{out_path}/freq.csv, summary.json, bode.png/.svg", markup=False)
+
+
 #: the exit status of ``ehss run`` when no controller completed the run (docs/scenarios.md)
 EXIT_ALL_STOPPED = 3
 

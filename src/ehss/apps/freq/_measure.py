@@ -1,0 +1,100 @@
+"""The measured frequency response: small sines through the nonlinear sampled-data simulation.
+
+One run per frequency (the runs go over threads, as :func:`ehss.sim._batch.simulate_batch`'s
+do: the compiled loop releases the GIL), each from rest at the operating point y0: the
+reference y0 + a·sin(ωt) (``reference``) or the reference y0 and a force Δ1 = a·sin(ωt) on the
+load (``force``).  The frequency is moved to the nearest one with a whole number of periods in
+a whole number M of samples; after the settling time the response is read over those M
+samples by a single-bin DFT, Y = Σ y_k e^{−jωt_k} and R likewise of the excitation as the loop
+received it (x1d, or Δ1 at the sample), H = Y/R.  ``fundamental_fraction`` is the share of
+the output's variance over the window that the fundamental carries (1: a clean sine; lower:
+harmonics of a nonlinearity, noise, an unsettled transient).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from ...files._scenario import Scenario
+from ...sim._simulate import simulate
+from ._linear import excited
+
+__all__ = ["MIN_FRACTION", "MIN_PERIODS", "MIN_WINDOW", "Measured", "measure", "plan"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: the window of each frequency: at least this many periods and at least ``MIN_WINDOW`` s
+MIN_PERIODS = 4
+MIN_WINDOW = 1.0
+#: a measured point is valid when its run completed and the fundamental carries at least this
+#: share of the output's variance over the window
+MIN_FRACTION = 0.95
+
+
+@dataclass(frozen=True)
+class Measured:
+    """One measured frequency: ``f`` (Hz, as run), ``H`` (m/m or m/N), the window (s), the
+    fundamental's share of the output variance, the run's status."""
+
+    f: float
+    H: complex
+    t0: float
+    t1: float
+    fundamental_fraction: float
+    status: str
+
+    @property
+    def valid(self) -> bool:
+        return self.status == "ok" and self.fundamental_fraction >= MIN_FRACTION
+
+
+def plan(f: float, Ts: float, settle: float) -> tuple[float, int, int]:
+    """(frequency as run, first sample of the window K0, samples M of the window): P whole
+    periods in M whole samples, f' = P/(M Ts) nearest ``f``; the window starts after
+    ``settle`` s and after two periods."""
+    P = max(MIN_PERIODS, math.ceil(MIN_WINDOW * f))
+    M = max(2, round(P / (f * Ts)))
+    f_run = P / (M * Ts)
+    K0 = math.ceil(max(settle, 2.0 / f_run) / Ts - 1e-9)
+    return f_run, K0, M
+
+
+def measure(scenario: Scenario, controller: str, y0: float, freqs: FloatArray,
+            amplitude: float, kind: str, settle: float, workers: int | None = None
+            ) -> list[Measured]:
+    """The measured response at each of ``freqs`` (Hz), in their order (see the module)."""
+    Ts = scenario.simulation.control_period
+
+    def one(f: float) -> Measured:
+        f_run, K0, M = plan(f, Ts, settle)
+        w = repr(2.0 * math.pi * f_run)
+        sine = f"{amplitude!r}*sin({w}*t)"
+        ref, d1 = (f"{float(y0)!r} + {sine}", "0") if kind == "reference" else (
+            repr(float(y0)), sine)
+        sc = excited(scenario, y0, (K0 + M) * Ts, ref, d1)
+        r = simulate(sc, controller, log=True)
+        n = r.time.size
+        if r.status != "ok" or n < K0 + M:
+            return Measured(f_run, complex(math.nan, math.nan), K0 * Ts, (K0 + M) * Ts, 0.0,
+                            r.status)
+        sl = slice(K0, K0 + M)
+        t = r.time[sl]
+        y = r.position[sl]
+        x = r.reference[sl] if kind == "reference" else r.delta1[sl]
+        ph = np.exp(-1j * 2.0 * math.pi * f_run * t)
+        Y, R = complex(np.sum(y * ph)), complex(np.sum(x * ph))
+        var = float(np.var(y))
+        frac = min(1.0, 2.0 * abs(Y) ** 2 / M**2 / var) if var > 0 else 0.0
+        return Measured(f_run, Y / R, float(t[0]), float(t[-1] + Ts), frac, r.status)
+
+    n = workers or os.cpu_count() or 1
+    if n <= 1 or len(freqs) <= 1:
+        return [one(float(f)) for f in freqs]
+    with ThreadPoolExecutor(max_workers=n) as pool:
+        return list(pool.map(one, [float(f) for f in freqs]))
