@@ -471,14 +471,30 @@ def benchmark(
     initialise: Annotated[str | None, typer.Option(
         "--initialise", help="every controller's start, rest | zero (default: the file's, "
         "docs/benchmark.md)")] = None,
+    scenario: Annotated[list[str] | None, typer.Option(
+        "--scenario", "-s", help="a scenario file to run the benchmark's controllers on "
+        "instead of the benchmark's scenarios (repeat for several)")] = None,
+    gains: Annotated[str, typer.Option(
+        "--gains", help="with --scenario: benchmark (the benchmark's controller set) | file "
+        "(the scenario file's controllers) | auto (design = \"auto\" on each)")
+    ] = "benchmark",
 ) -> None:
-    """Every registered controller on every benchmark scenario: OUT/results.parquet,
-    leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
-    from .apps._benchmark import BenchmarkError, run_benchmark
+    """Every registered controller on every benchmark scenario (or on the --scenario files):
+    OUT/results.parquet, leaderboard.md, leaderboard.html, figures/ (docs/benchmark.md)."""
+    from .apps._benchmark import BenchmarkError, load_benchmark, run_benchmark, user_benchmark
 
     out_path = _out_dir(out)
     if workers < 0:
         raise _fail(f"--workers {workers}: must be ≥ 0 (0 or 1 computes in this process)")
+    if gains != "benchmark" and not scenario:
+        raise _fail(f"--gains {gains}: only with --scenario (the benchmark's own scenarios "
+                    "run its controller set)")
+    spec = None
+    if scenario:
+        try:
+            spec = user_benchmark(list(scenario), gains, load_benchmark(initialise=initialise))
+        except BenchmarkError as exc:
+            raise _fail(str(exc)) from None
     try:
         import pandas  # noqa: F401
         import pyarrow  # noqa: F401
@@ -492,7 +508,7 @@ def benchmark(
 
     try:
         res = run_benchmark(out_path, quick=quick, workers=workers, progress=progress,
-                            initialise=initialise)
+                            initialise=initialise, spec=spec)
     except BenchmarkError as exc:
         raise _fail(str(exc)) from None
     if sys.stderr.isatty():
@@ -543,6 +559,9 @@ def tune(
         help="added to a case's σ(e1) when it leaves the funnel, m")] = 0.01,
     fail_penalty: Annotated[float, typer.Option(
         help="score of a run that diverges or cannot run, m")] = 1.0,
+    chatter_penalty: Annotated[float, typer.Option(
+        help="added to a case's score when its valve input chatters (TV(u)/s above the "
+        "limit; full from twice the limit), m; 0: off (docs/tuning.md)")] = 1.0e-3,
 ) -> None:
     """Tune a controller's gains over a seeded campaign with Optuna: best.toml,
     trials.parquet, report.md, figures.
@@ -560,8 +579,8 @@ def tune(
             holdout_samples=holdout_samples, holdout_seed=holdout_seed, objective=objective,
             metric=metric,
             effort=effort, effort_weight=effort_weight, pareto=pareto,
-            funnel_penalty=funnel_penalty, fail_penalty=fail_penalty, sampler=sampler,
-            seed=seed)
+            funnel_penalty=funnel_penalty, fail_penalty=fail_penalty,
+            chatter_penalty=chatter_penalty, sampler=sampler, seed=seed)
     except TuneError as exc:
         raise _fail(str(exc)) from None
     command = "ehss tune " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""

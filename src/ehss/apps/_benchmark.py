@@ -15,6 +15,7 @@ Outputs of :func:`run_benchmark` in ``DIR``: ``results.parquet`` (one row per ta
 from __future__ import annotations
 
 import concurrent.futures as cf
+import copy
 import dataclasses
 import math
 import multiprocessing
@@ -33,18 +34,22 @@ from .. import _signals
 from .._params import CONFIG, Positive
 from ..control._registry import information, registered_controllers
 from ..files._scenario import Scenario, ScenarioError, _format_error, scenario_from_dict
+from ..sim._chatter import CHATTER_COLUMNS, chatter, tv_limit
 from ._campaign import Campaign, Distribution, case_scenario, case_values
 
-__all__ = ["BenchmarkError", "BenchmarkSpec", "load_benchmark", "run_benchmark"]
+__all__ = ["BenchmarkError", "BenchmarkSpec", "load_benchmark", "run_benchmark", "user_benchmark"]
 
 Text = Annotated[str, Strict()]
 
 #: the metric columns of results.parquet, in order (names of metrics.json where they exist)
 METRICS = ("std_e1", "std_e1_after_transient", "max_abs_e1_after_transient", "mean_abs_e1",
-           "rms_u", "tv_u", "funnel_exits", "funnel_exit_time", "saturation_time", "t_end")
+           "rms_u", "tv_u", "funnel_exits", "funnel_exit_time", "saturation_time", "t_end",
+           *CHATTER_COLUMNS)
 
 #: how the benchmark's starts map on each controller's own start option
 START_CHOICES = ("rest", "zero")
+#: where the gains of ``ehss benchmark --scenario`` come from (docs/benchmark.md)
+GAINS_CHOICES = ("benchmark", "file", "auto")
 
 
 class BenchmarkError(ValueError):
@@ -53,10 +58,13 @@ class BenchmarkError(ValueError):
 
 @dataclass(frozen=True, config=CONFIG)
 class BenchmarkScenario:
-    """A bundled scenario with some of its sections' keys replaced (``set``)."""
+    """A bundled scenario (``base``) or a scenario file (``file``, an absolute path: the
+    scenarios of ``ehss benchmark --scenario``) with some of its sections' keys replaced
+    (``set``)."""
 
-    base: Text
     description: Text
+    base: Text | None = None
+    file: Text | None = None
     set: dict[str, dict[str, Any]] = Field(default_factory=dict)
 
 
@@ -90,6 +98,7 @@ class BenchmarkSpec:
     controllers: dict[str, dict[str, Any]]
     scenarios: dict[str, BenchmarkScenario]
     uncertainty: UncertaintySet | None = None
+    gains: Literal["benchmark", "file", "auto"] = "benchmark"
 
 
 _ADAPTER = TypeAdapter(BenchmarkSpec)
@@ -110,6 +119,10 @@ def load_benchmark(path: str | Path | None = None,
         source = str(path)
     try:
         data = tomllib.loads(text)
+        here = Path(path).resolve().parent if path is not None else None
+        for bs in (data.get("scenarios") or {}).values():  # a file relative to this one
+            if isinstance(bs, dict) and isinstance(bs.get("file"), str) and here is not None:
+                bs["file"] = str(here / bs["file"])
         if initialise is not None:
             if initialise not in START_CHOICES:
                 raise BenchmarkError(f"--initialise: expected rest or zero (got {initialise!r})")
@@ -119,6 +132,10 @@ def load_benchmark(path: str | Path | None = None,
         raise BenchmarkError(f"{source}: TOML syntax error: {exc}") from None
     except ValidationError as exc:
         raise BenchmarkError(f"{source}: {_format_error(exc)}") from None
+    for name, bs in spec.scenarios.items():
+        if (bs.base is None) == (bs.file is None):
+            raise BenchmarkError(f"{source}: scenarios.{name}: give one of base (a bundled "
+                                 "scenario) or file")
     for name in spec.scenarios:  # every scenario must build
         try:
             _scenario(spec, name, 1.0)
@@ -127,23 +144,49 @@ def load_benchmark(path: str | Path | None = None,
     return spec
 
 
-def controller_set(spec: BenchmarkSpec) -> dict[str, dict[str, Any]]:
+def controller_set(spec: BenchmarkSpec, scenario: str | None = None
+                   ) -> dict[str, dict[str, Any]]:
     """The file's controllers plus every registered feedback controller type it lacks.
 
     A controller given as ``from = "SCENARIO:NAME"`` is controller NAME of that bundled
     scenario (e.g. the tuned gains of ``paper-robust``), its other keys replacing that one's.
     A type with a prescribed input (the open-loop valve test) is not a controller to rank.
+    ``spec.gains`` = "file": the controllers of ``scenario``'s own file instead (a type with a
+    prescribed input left out); "auto": the set with ``design = "auto"`` on every controller
+    whose configuration has that field.  Every controller's start option is
+    ``spec.initialise`` (the equal-information rule).
     """
-    ctrls = {}
-    for name, c in spec.controllers.items():
-        entry = dict(c)
-        ref = entry.pop("from", None)
-        ctrls[name] = {**_bundled_controller(ref, name), **entry} if ref is not None else entry
-    have = {c.get("type") for c in ctrls.values()}
-    for tag, reg in registered_controllers().items():
-        if tag not in have and not hasattr(reg.config, "prescribed_input"):
-            ctrls[tag] = {"type": tag}
     regs = registered_controllers()
+    ctrls: dict[str, dict[str, Any]] = {}
+    if spec.gains == "file":
+        if scenario is None or scenario == "uncertainty":
+            raise BenchmarkError("--gains file: the controllers of a scenario file need the "
+                                 "scenario")
+        own = _scenario_data(spec, scenario).get("controllers", {})
+        for name, c in own.items():
+            reg = regs.get(str(c.get("type"))) if isinstance(c, dict) else None
+            if reg is None or not hasattr(reg.config, "prescribed_input"):
+                ctrls[name] = dict(c)
+        if not ctrls:
+            raise BenchmarkError(f"--gains file: scenario {scenario} has no feedback "
+                                 "controller")
+    else:
+        for name, c in spec.controllers.items():
+            entry = dict(c)
+            ref = entry.pop("from", None)
+            ctrls[name] = ({**_bundled_controller(ref, name), **entry} if ref is not None
+                           else entry)
+        have = {c.get("type") for c in ctrls.values()}
+        for tag, reg in regs.items():
+            if tag not in have and not hasattr(reg.config, "prescribed_input"):
+                ctrls[tag] = {"type": tag}
+    if spec.gains == "auto":
+        designed = [e for e in ctrls.values() if (r := regs.get(str(e.get("type")))) is not None
+                    and "design" in {f.name for f in dataclasses.fields(r.config)}]
+        if not designed:
+            raise BenchmarkError('--gains auto: design = "auto" is not available in this build')
+        for entry in designed:
+            entry["design"] = "auto"
     for entry in ctrls.values():  # equal starts: every controller's start option the same
         spec_of = regs.get(str(entry.get("type")))
         field = information(spec_of.config()).start if spec_of is not None else None
@@ -205,25 +248,58 @@ def _base_data(name: str) -> dict[str, Any]:
     return tomllib.loads(text)
 
 
+def _file_data(path: str) -> dict[str, Any]:
+    """The TOML data of a scenario file (read once per process)."""
+    if path not in _FILE_CACHE:
+        try:
+            _FILE_CACHE[path] = tomllib.loads(Path(path).read_text("utf-8"))
+        except OSError as exc:
+            raise BenchmarkError(f"{path}: cannot read ({exc.strerror})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise BenchmarkError(f"{path}: TOML syntax error: {exc}") from None
+    return copy.deepcopy(_FILE_CACHE[path])
+
+
+_FILE_CACHE: dict[str, dict[str, Any]] = {}
+
+
+def _scenario_data(spec: BenchmarkSpec, name: str) -> dict[str, Any]:
+    """The data of scenario ``name`` before the benchmark's controllers and sensors."""
+    bs = spec.scenarios[name]
+    data = _file_data(bs.file) if bs.file is not None else _base_data(str(bs.base))
+    for section, keys in bs.set.items():
+        if not isinstance(data.get(section), dict):
+            data[section] = {}
+        data[section].update(keys)
+    return data
+
+
 def _scenario(spec: BenchmarkSpec, name: str, factor: float) -> Scenario:
     """The scenario ``name`` of the benchmark with every controller of the set."""
+    base_dir = None
     if name == "uncertainty" and spec.uncertainty is not None:
         data = _base_data(spec.uncertainty.base)
         desc = spec.uncertainty.description
     else:
         bs = spec.scenarios[name]
-        data = _base_data(bs.base)
-        for section, keys in bs.set.items():
-            if not isinstance(data.get(section), dict):
-                data[section] = {}
-            data[section].update(keys)
+        data = _scenario_data(spec, name)
         desc = bs.description
+        if bs.file is not None:
+            base_dir = Path(bs.file).parent  # its reference.file, disturbance.file
     data["name"], data["description"] = name, desc
     if not isinstance(data.get("sensors"), dict):  # the benchmark's measurement chain
         data["sensors"] = dict(spec.sensors)
-    data["controllers"] = controller_set(spec)
-    data["simulation"]["duration"] = data["simulation"]["duration"] * factor
-    return scenario_from_dict(data, f"benchmark scenario {name}")
+    data["controllers"] = controller_set(spec, name)
+    source = f"benchmark scenario {name}"
+    if factor != 1.0:
+        sim = data.setdefault("simulation", {})
+        if not isinstance(sim, dict):  # the loader below names the bad section
+            return scenario_from_dict(data, source, base_dir)
+        duration = sim.get("duration")
+        if duration is None:  # the scenario's default duration
+            duration = scenario_from_dict(data, source, base_dir).simulation.duration
+        sim["duration"] = duration * factor
+    return scenario_from_dict(data, source, base_dir)
 
 
 def _campaign(spec: BenchmarkSpec, samples: int) -> Campaign:
@@ -235,17 +311,20 @@ def _campaign(spec: BenchmarkSpec, samples: int) -> Campaign:
 
 # ---------------------------------------------------------------- one task
 
-_CACHE: dict[tuple[str, float], tuple[Scenario, Any]] = {}
+_CACHE: dict[tuple[str, float], tuple[Scenario, Any, float]] = {}
 
 
-def _prepared(spec: BenchmarkSpec, name: str, factor: float) -> tuple[Scenario, Any]:
+def _prepared(spec: BenchmarkSpec, name: str, factor: float) -> tuple[Scenario, Any, float]:
+    """The scenario, its input grids (None beyond the input cache: chunks per run) and its
+    chatter limit of TV(u) per second (:func:`ehss.sim._chatter.tv_limit`)."""
     from ..sim._simulate import _cached_inputs
 
     key = (name, factor)
     if key not in _CACHE:
         sc = _scenario(spec, name, factor)
         _CACHE.clear()
-        _CACHE[key] = (sc, _cached_inputs(sc))  # None beyond the cache: chunks per run
+        inputs = _cached_inputs(sc)
+        _CACHE[key] = (sc, inputs, tv_limit(sc, inputs.ref[1] if inputs is not None else None))
     return _CACHE[key]
 
 
@@ -285,15 +364,19 @@ def run_task(spec: BenchmarkSpec, task: tuple[str, str, int], factor: float,
     from ..sim._simulate import simulate
 
     scen, ctrl, case = task
-    sc, inputs = _prepared(spec, scen, factor)
-    read, prior = information_text(sc, ctrl, tuned_from(spec).get(ctrl))
+    sc, inputs, limit = _prepared(spec, scen, factor)
+    tuned = tuned_from(spec).get(ctrl) if spec.gains != "file" else None
+    read, prior = information_text(sc, ctrl, tuned)
     base: dict[str, Any] = {"scenario": scen, "controller": ctrl,
                             "type": sc.controllers[ctrl].type, "case": case,
                             "information": read, "prior": prior}
     if case < 0:
         r = simulate(sc, ctrl, inputs=inputs, log=True)
-        row = {**base, **_row(r.metrics, spec.transient, sc.simulation.duration)}
         d = r.data
+        chat = chatter(sc, r.metrics["tv_u"], float(r.metrics["t_end"]), d["t"], d["u"],
+                       d["e1"], spec.transient, limit)
+        row = {**base, **_row(r.metrics, spec.transient, sc.simulation.duration),
+               **chat.columns()}
         step = max(1, len(d["t"]) // n_plot)
         plot = {k: np.asarray(d[k][::step]) for k in ("t", "e1", "u")}
         return row, plot
@@ -310,7 +393,9 @@ def run_task(spec: BenchmarkSpec, task: tuple[str, str, int], factor: float,
     assert csc.sensors is not None  # every benchmark scenario has its measurement chain
     noise = np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))
     m = simulate(csc, ctrl, inputs=inputs, log=False, sensor_seed=noise).metrics
-    return {**base, **_row(m, spec.transient, sc.simulation.duration), **params}, None
+    chat = chatter(csc, m["tv_u"], float(m["t_end"]), limit=limit)
+    return {**base, **_row(m, spec.transient, sc.simulation.duration), **chat.columns(),
+            **params}, None
 
 
 def _run_chunk(spec: BenchmarkSpec, tasks: list[tuple[str, str, int]], factor: float,
@@ -322,11 +407,54 @@ def _run_chunk(spec: BenchmarkSpec, tasks: list[tuple[str, str, int]], factor: f
 
 
 def tasks_of(spec: BenchmarkSpec, samples: int) -> list[tuple[str, str, int]]:
-    ctrls = list(controller_set(spec))
-    tasks = [(s, c, -1) for s in spec.scenarios for c in ctrls]
+    tasks = [(s, c, -1) for s in spec.scenarios for c in controller_set(spec, s)]
     if spec.uncertainty is not None:
-        tasks += [("uncertainty", c, i) for i in range(samples) for c in ctrls]
+        tasks += [("uncertainty", c, i) for i in range(samples) for c in controller_set(spec)]
     return tasks
+
+
+def user_benchmark(files: list[str], gains: str = "benchmark",
+                   spec: BenchmarkSpec | None = None) -> BenchmarkSpec:
+    """The benchmark on the user's scenario files instead of the bundled scenario list
+    (``ehss benchmark --scenario FILE ...``, docs/benchmark.md): the benchmark's controller
+    set (``gains`` = "benchmark"), the files' own controllers ("file"), or the set with
+    ``design = "auto"`` ("auto"); the benchmark's sensors where a file has no ``[sensors]``;
+    the benchmark's starts; no uncertainty set.  Every file is checked here (one line naming
+    the file and the problem): nothing is computed or written for a bad one."""
+    from ..files._scenario import load_scenario
+
+    spec = spec or load_benchmark()
+    if gains not in GAINS_CHOICES:
+        raise BenchmarkError(f"--gains: expected {', '.join(GAINS_CHOICES)} (got {gains!r})")
+    if not files:
+        raise BenchmarkError("--scenario: give at least one scenario file")
+    scenarios: dict[str, BenchmarkScenario] = {}
+    for f in files:
+        path = Path(f)
+        if not path.is_file():
+            raise BenchmarkError(f"--scenario {f}: no such file")
+        data = _file_data(str(path.resolve()))
+        if "uncertain" in data or "scenario" in data or isinstance(data.get("controllers"),
+                                                                   list):
+            raise BenchmarkError(f"--scenario {f}: a campaign file, not a scenario (run it "
+                                 "with ehss campaign; --scenario takes a scenario file)")
+        try:
+            sc = load_scenario(path)
+        except ScenarioError as exc:
+            raise BenchmarkError(f"--scenario {exc}") from None
+        if sc.name in scenarios or sc.name == "uncertainty":
+            raise BenchmarkError(f"--scenario {f}: a second scenario named {sc.name!r} "
+                                 "(the name key names its rows)")
+        scenarios[sc.name] = BenchmarkScenario(description=sc.description,
+                                               file=str(path.resolve()))
+    user = dataclasses.replace(spec, scenarios=scenarios, uncertainty=None,
+                               gains=gains)  # type: ignore[arg-type]
+    for name in scenarios:  # with the benchmark's controllers and sensors
+        try:
+            _scenario(user, name, 1.0)
+        except ScenarioError as exc:
+            raise BenchmarkError(f"--scenario {scenarios[name].file}: {exc}") from None
+    return user
 
 
 def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
@@ -413,12 +541,19 @@ def run_benchmark(out: Path, *, quick: bool = False, workers: int = 1,
     plots = {(r["scenario"], r["controller"]): p for r, p in results if p is not None}
     table = pd.DataFrame(rows)
     out.mkdir(parents=True, exist_ok=True)
+    user = any(s.file is not None for s in spec.scenarios.values())
+    files = "".join(f" --scenario {s.file}" for s in spec.scenarios.values()
+                    if s.file is not None)
     meta = {
-        "command": "ehss benchmark" + (" --quick" if quick else "")
+        "command": "ehss benchmark" + files
+                   + (f" --gains {spec.gains}" if user and spec.gains != "benchmark" else "")
+                   + (" --quick" if quick else "")
                    + (f" --initialise {initialise}" if initialise is not None else ""),
         "initialise": spec.initialise, "sensors": spec.sensors,
         "quick": quick, "duration_factor": factor, "samples": samples,
-        "controllers": controller_set(spec),
+        "gains": spec.gains,
+        "controllers": (controller_set(spec) if spec.gains != "file" else
+                        {n: controller_set(spec, n) for n in spec.scenarios}),
         "scenarios": {n: dataclasses.asdict(s) for n, s in spec.scenarios.items()},
         "uncertainty": (dataclasses.asdict(spec.uncertainty)
                         if spec.uncertainty is not None else None),

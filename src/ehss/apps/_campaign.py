@@ -401,11 +401,15 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int],
     from the logged input: the scenario must log every sample (``output_period`` equal to
     ``control_period``).
     """
+    from ..sim._chatter import chatter, tv_limit
     from ..sim._simulate import simulate
 
     camp, sc, inputs = _context(spec)
     if tv_u and sc.simulation.log_every != 1:
         raise ValueError("tv_u needs a scenario that logs every control sample")
+    # the chatter limit of TV(u) per second: the scenario's reference on its nominal [plant],
+    # the same for every case (a case draws the true plant)
+    limit = tv_limit(sc, inputs.ref[1] if inputs is not None else None)
     rows = []
     for case in cases:
         values = {**case_values(camp, sc, case), **(overrides or {})}
@@ -433,8 +437,10 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int],
                              **dict.fromkeys(METRIC_COLUMNS)})
                 continue
             m = res.metrics
+            chat = chatter(csc, m["tv_u"], float(m["t_end"]), limit=limit)
             rows.append({**row, "status": m["status"], "message": m["message"],
-                         **{c: m[c] for c in METRIC_COLUMNS}})
+                         **{c: m[c] for c in METRIC_COLUMNS},
+                         "tv_u_per_s": chat.tv_rate, "tv_u_limit": chat.tv_limit})
             if tv_u:
                 u = res.input[np.isfinite(res.input)]
                 rows[-1]["tv_u"] = float(np.abs(np.diff(u)).sum()) if len(u) > 1 else None

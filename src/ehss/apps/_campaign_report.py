@@ -40,6 +40,26 @@ def worst_cases(table: Any, controllers: list[str]) -> list[dict[str, Any]]:
     return rows
 
 
+def chatter_summary(table: Any, controllers: list[str]) -> dict[str, Any]:
+    """Per controller with a run whose TV(u) per second is above the scenario's limit
+    (docs/tuning.md, "Chatter"): the number of such cases, of how many, the largest TV(u)
+    per second and the limit."""
+    out: dict[str, Any] = {}
+    if "tv_u_per_s" not in table or not len(table):
+        return out
+    for name in controllers:
+        g = table[table["controller"] == name]
+        rate = g["tv_u_per_s"].to_numpy(dtype=float)
+        lim = g["tv_u_limit"].to_numpy(dtype=float)
+        with np.errstate(invalid="ignore"):
+            over = rate > lim
+        if over.any():
+            out[name] = {"cases": int(over.sum()), "of": int(len(g)),
+                         "max_tv_u_per_s": float(np.nanmax(rate)),
+                         "limit": float(np.nanmax(lim))}
+    return out
+
+
 def _nan(x: Any) -> bool:
     return x is None or (isinstance(x, float) and math.isnan(x))
 
@@ -69,6 +89,7 @@ def write_outputs(out: Path, camp: Any, sc: Scenario, table: Any, summary: dict[
         w["scenario_file"] = str(f)
         w["replay"] = f"ehss run {f} --out {out / 'replay' / str(w['case'])} -c {w['controller']}"
     summary["worst_cases"] = worst
+    summary["chatter"] = chatter_summary(table, camp.controllers)
     write_json(summary, out / "summary.json")
     figs = _figures(out, camp, table)
     write_text(_report(camp, sc, summary, figs, out, command), out / "report.md")
@@ -161,6 +182,10 @@ def _report(camp: Any, sc: Scenario, summary: dict[str, Any], figs: list[Path], 
                      f"{g(s1.get('p95'))} | {g(s1.get('max'))} | {g(m1.get('p95'))} | "
                      f"{'—' if fv is None else f'{100 * fv:.1f} %'} | "
                      f"{'—' if dv is None else f'{100 * dv:.1f} %'} |")
+    for name, c in summary.get("chatter", {}).items():
+        lines += ["", f"warning: {name} chatters on {c['cases']} of {c['of']} cases: TV(u) up "
+                  f"to {c['max_tv_u_per_s']:.3g} V/s above the limit {c['limit']:.3g} V/s "
+                  "(docs/tuning.md, \"Chatter\")"]
     lines += ["", "## Figures", ""]
     lines += [f"![{f.stem}]({f.relative_to(out).as_posix()})" for f in figs]
     lines += ["", "## Worst cases", "", "| controller | case | status | σ(e1) [m] | replay |",

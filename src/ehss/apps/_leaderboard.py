@@ -30,9 +30,48 @@ COLUMNS = (
     ("mean_abs_e1", "mean |e1| [µm]", 1e6, "{:.4g}"),
     ("rms_u", "RMS u [V]", 1.0, "{:.3f}"),
     ("tv_u", "TV(u) [V]", 1.0, "{:.4g}"),
+    ("tv_u_per_s", "TV(u)/s [V/s]", 1.0, "{:.4g}"),
     ("funnel_exit_time", "funnel exit [s]", 1.0, "{:.3f}"),
     ("saturation_time", "saturated [s]", 1.0, "{:.3f}"),
 )
+
+
+def _columns(table: Any) -> list[tuple[str, str, float, str]]:
+    """The scenario tables' columns the table has (a table written before a column existed
+    renders without it)."""
+    return [c for c in COLUMNS if c[0] in table]
+
+
+def chatter_lines(table: Any, scenarios: list[str]) -> list[str]:
+    """The chatter warnings of a benchmark table (docs/tuning.md, "Chatter"): one line per
+    deterministic run whose TV(u) per second is above its scenario's limit or whose u has a
+    tonal peak, then per controller the share of the uncertain plants above the limit."""
+    from ..sim._chatter import from_columns, warning_line
+
+    if "tv_u_per_s" not in table:
+        return []
+    out = []
+    for scen in scenarios:
+        for _, r in ranked(table, scen).iterrows():
+            line = warning_line(f"{r['controller']} on {scen}", from_columns(r))
+            if line is not None:
+                out.append(line)
+    unc = table[table["scenario"] == "uncertainty"]
+    for ctrl, g in unc.groupby("controller", sort=True):
+        rate = g["tv_u_per_s"].to_numpy(dtype=float)
+        over = rate > g["tv_u_limit"].to_numpy(dtype=float)
+        if over.any():
+            out.append(f"warning: {ctrl} on uncertainty chatters on {int(over.sum())} of "
+                       f"{len(g)} plants: TV(u) up to {np.nanmax(rate):.3g} V/s above the "
+                       f"limit {float(g['tv_u_limit'].iloc[0]):.3g} V/s")
+    return out
+
+
+CHATTER_INTRO = ("Chatter (docs/tuning.md, \"Chatter\"): TV(u) per second above the "
+                 "scenario's limit (5× the TV rate of the reference's own valve input + "
+                 "0.1·u_max/s + two full-scale swings over the run), or a tonal peak of u at "
+                 "≥ 10 Hz (power ≥ 100× the median of [f/2, 2f], amplitude ≥ 0.5 % of u_max) "
+                 "in the logged u after the transient.")
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -206,17 +245,32 @@ def winners(table: Any, scenarios: list[str]) -> list[tuple[str, str, str, str]]
     return rows
 
 
+_GAINS_TEXT = {
+    "benchmark": ("Every controller with its documented gains (docs/controllers.md; C1–C3 with "
+                  "the paper's); C1-tuned, C2-tuned, C3-tuned carry the gains `ehss tune` found "
+                  "on the paper-uncertainty campaign (scenario paper-robust, docs/tuning.md), "
+                  "the same on every scenario."),
+    "file": "The controllers of each scenario file, with the file's gains.",
+    "auto": ("The benchmark's controller set, each with design = \"auto\" (gains from the "
+             "nominal model)."),
+}
+
+
+def _plants(meta: dict[str, Any]) -> str:
+    if meta["uncertainty"] is None:
+        return (" (durations × {:g}; no uncertainty set)".format(meta["duration_factor"])
+                if meta["quick"] else " (no uncertainty set)")
+    return (" (durations × {:g}, {} uncertain plants)".format(meta["duration_factor"],
+                                                              meta["samples"])
+            if meta["quick"] else f" ({meta['samples']} uncertain plants)")
+
+
 def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
     lines = ["# ehss benchmark leaderboard", "", _rule(meta), "",
-             f"Command: `{meta['command']} --out DIR`"
-             + (" (durations × {:g}, {} uncertain plants)".format(meta["duration_factor"],
-                                                                   meta["samples"])
-                if meta["quick"] else f" ({meta['samples']} uncertain plants)"),
+             f"Command: `{meta['command']} --out DIR`" + _plants(meta),
              "",
-             "Every controller with its documented gains (docs/controllers.md; C1–C3 with the "
-             "paper's); C1-tuned, C2-tuned, C3-tuned carry the gains `ehss tune` found on the "
-             "paper-uncertainty campaign (scenario paper-robust, docs/tuning.md), the same on "
-             "every scenario.  Ranked by σ(e1) after the transient among the runs that completed; "
+             _GAINS_TEXT[meta.get("gains", "benchmark")]
+             + "  Ranked by σ(e1) after the transient among the runs that completed; "
              "a run that stopped (funnel exit of C1, divergence) is listed after them with "
              f"the status that stopped it.  \"After transient\": t ≥ {meta['transient']:g} s.  "
              "The funnel is C1's prescribed funnel, the same for every controller.  Scenarios: "
@@ -228,14 +282,19 @@ def _markdown(table: Any, meta: dict[str, Any], scenarios: list[str]) -> str:
               "|---" * len(WINNER_HEADERS) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in winners(table, scenarios)]
     lines.append("")
+    if "tv_u_per_s" in table:
+        warn = chatter_lines(table, scenarios)
+        lines += ["## Chatter", "", CHATTER_INTRO, ""]
+        lines += [f"- {w}" for w in warn] if warn else ["No run chatters."]
+        lines.append("")
     for scen in scenarios:
         desc = meta["scenarios"].get(scen, {}).get("description", "")
         lines += [f"## {scen}", "", desc, "",
                   "| # | controller | type | information | status | "
-                  + " | ".join(h.replace("|", "\\|") for _, h, _, _ in COLUMNS)
-                  + " |", "|---" * (5 + len(COLUMNS)) + "|"]
+                  + " | ".join(h.replace("|", "\\|") for _, h, _, _ in _columns(table))
+                  + " |", "|---" * (5 + len(_columns(table))) + "|"]
         for i, (_, r) in enumerate(ranked(table, scen).iterrows(), 1):
-            cells = [_fmt(r[c], s, f) for c, _, s, f in COLUMNS]
+            cells = [_fmt(r[c], s, f) for c, _, s, f in _columns(table)]
             lines.append(f"| {i} | {r['controller']} | {r['type']} | "
                          f"{r.get('information', '—')} | {_status(r)} | "
                          + " | ".join(cells) + " |")
@@ -353,13 +412,18 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
     parts += ["<tr>" + "".join(f"<td class=\"t\">{e(c)}</td>" for c in row) + "</tr>"
               for row in winners(table, scenarios)]
     parts.append("</tbody></table>")
+    if "tv_u_per_s" in table:
+        warn = chatter_lines(table, scenarios)
+        parts.append(f"<h2 id=\"chatter\">Chatter</h2><p>{e(CHATTER_INTRO)}</p>")
+        parts.append("<ul>" + "".join(f"<li>{e(w)}</li>" for w in warn) + "</ul>" if warn
+                     else "<p>No run chatters.</p>")
     for scen in scenarios:
         desc = meta["scenarios"].get(scen, {}).get("description", "")
         parts.append(f"<h2 id=\"{e(scen)}\">{e(scen)}</h2><p>{e(desc)}</p>")
         parts.append(f"<table class=\"sortable\" data-scenario=\"{e(scen)}\"><thead><tr>"
                      "<th>#</th><th>controller</th><th>type</th><th>information</th>"
                      "<th>status</th>"
-                     + "".join(f"<th>{e(h)}</th>" for _, h, _, _ in COLUMNS)
+                     + "".join(f"<th>{e(h)}</th>" for _, h, _, _ in _columns(table))
                      + "</tr></thead><tbody>")
         for i, (_, r) in enumerate(ranked(table, scen).iterrows(), 1):
             cls = "" if r["completed"] else " class=\"failed\""
@@ -370,7 +434,7 @@ def _html(table: Any, meta: dict[str, Any], scenarios: list[str],
                                  str(r.get("information", "—")), True)
                          + _cell(_status(r), _status(r), True)
                          + "".join(_cell(_fmt(r[c], s, f), float(r[c]) * s)
-                                   for c, _, s, f in COLUMNS) + "</tr>")
+                                   for c, _, s, f in _columns(table)) + "</tr>")
         parts.append("</tbody></table>")
         if scen in pngs:
             b64 = base64.b64encode(pngs[scen]).decode()

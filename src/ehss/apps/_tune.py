@@ -213,6 +213,11 @@ class TuneObjective:
         Added to a case's σ(e1) when its run leaves the prescribed funnel, m.
     fail_penalty : float
         The score of a run that diverged or could not run, m.
+    chatter_penalty : float
+        Added to a completed case's score when its valve input chatters, m: ``chatter_penalty``
+        × min(1, TV/L − 1) for a TV(u) per second TV above the scenario's limit L
+        (:func:`ehss.sim._chatter.tv_limit`; docs/tuning.md, "Chatter"): 0 at the limit, the
+        whole penalty from twice the limit on.  0 turns it off (the objective before it).
     effort : {"rms_u", "tv_u"}, optional
         The valve effort term: the mean over the cases of RMS u (V) or of the total variation of
         u (V).
@@ -228,6 +233,7 @@ class TuneObjective:
     q: Annotated[float, Strict(), Field(gt=0.0, lt=1.0)] | None = None
     funnel_penalty: Annotated[float, Strict(), Field(ge=0.0)] = 0.01
     fail_penalty: Annotated[float, Strict(), Field(gt=0.0)] = 1.0
+    chatter_penalty: Annotated[float, Strict(), Field(ge=0.0)] = 1.0e-3
     effort: Literal["rms_u", "tv_u"] | None = None
     effort_weight: Annotated[float, Strict(), Field(ge=0.0)] = 0.0
     pareto: Annotated[bool, Strict()] = False
@@ -256,15 +262,17 @@ def parse_statistic(text: str) -> tuple[str, float | None]:
 def case_scores(table: Any, objective: TuneObjective) -> np.ndarray:
     """One score per row (case) of ``table``, m: the error metric (σ(e1) by default), plus
     ``funnel_penalty`` when the run left the funnel (or stopped at its edge; the metric then
-    covers the run up to there, 0 if it has no value), or ``fail_penalty`` for a run that
+    covers the run up to there, 0 if it has no value), plus the chatter penalty of a completed
+    run (:func:`chatter_excess` × ``chatter_penalty``), or ``fail_penalty`` for a run that
     diverged or could not run."""
     status = table["status"].astype(str).to_numpy()
     std = table[objective.metric].astype(float).to_numpy()
     left = _left_funnel(table)
+    chat = objective.chatter_penalty * chatter_excess(table)
     out = np.empty(len(table))
     for i in range(len(table)):
         if status[i] == "ok":
-            out[i] = std[i] + (objective.funnel_penalty if left[i] else 0.0)
+            out[i] = std[i] + (objective.funnel_penalty if left[i] else 0.0) + chat[i]
         elif status[i] == "funnel_exit":
             out[i] = (std[i] if math.isfinite(std[i]) else 0.0) + objective.funnel_penalty
         else:
@@ -272,6 +280,19 @@ def case_scores(table: Any, objective: TuneObjective) -> np.ndarray:
         if not math.isfinite(out[i]):
             out[i] = objective.fail_penalty
     return out
+
+
+def chatter_excess(table: Any) -> np.ndarray:
+    """Per row: min(1, max(0, TV/L − 1)) for the run's TV(u) per second TV (``tv_u_per_s``)
+    and its scenario's limit L (``tv_u_limit``); 0 where either is missing (a run without
+    the columns: a table written before them, a run that could not run)."""
+    if "tv_u_per_s" not in table or "tv_u_limit" not in table:
+        return np.zeros(len(table))
+    rate = table["tv_u_per_s"].astype(float).to_numpy()
+    lim = table["tv_u_limit"].astype(float).to_numpy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = np.clip(rate / lim - 1.0, 0.0, 1.0)
+    return np.where(np.isfinite(x), x, 0.0)
 
 
 def _left_funnel(table: Any) -> np.ndarray:
@@ -317,8 +338,9 @@ def robust_objective(table: Any, objective: TuneObjective | None = None,
     -------
     dict
         ``value`` (the single objective, m), ``tracking`` (the robust statistic, m), ``effort``
-        (V, or None), ``cases``, ``funnel_exits``, ``failed``, ``std_e1_mean`` and
-        ``std_e1_median`` (over all cases, m).
+        (V, or None), ``cases``, ``funnel_exits``, ``failed``, ``chattering`` (cases whose
+        TV(u) per second is above the limit), ``std_e1_mean`` and ``std_e1_median`` (over
+        all cases, m).
     """
     objective = objective or TuneObjective()
     if controller is not None:
@@ -341,6 +363,7 @@ def robust_objective(table: Any, objective: TuneObjective | None = None,
     return {"value": value, "tracking": tracking, "effort": effort, "cases": int(len(table)),
             "funnel_exits": int(_left_funnel(table).sum()),
             "failed": int((~status.isin(["ok", "funnel_exit"])).sum()),
+            "chattering": int((chatter_excess(table) > 0).sum()),
             "std_e1_mean": float(std.mean()) if std.notna().any() else None,
             "std_e1_median": float(std.median()) if std.notna().any() else None}
 
@@ -490,6 +513,7 @@ def prepare_tune(
     pareto: bool = False,
     funnel_penalty: float = 0.01,
     fail_penalty: float = 1.0,
+    chatter_penalty: float = 1.0e-3,
     sampler: str = "tpe",
     seed: int = 0,
 ) -> TuneSettings:
@@ -539,13 +563,15 @@ def prepare_tune(
         raise TuneError("--effort-weight: give --effort rms_u or tv_u")
     if effort_weight is not None and not (math.isfinite(effort_weight) and effort_weight >= 0):
         raise TuneError(f"--effort-weight {effort_weight}: must be a finite number ≥ 0")
-    for flag, pen in (("--funnel-penalty", funnel_penalty), ("--fail-penalty", fail_penalty)):
+    for flag, pen in (("--funnel-penalty", funnel_penalty), ("--fail-penalty", fail_penalty),
+                      ("--chatter-penalty", chatter_penalty)):
         if not (math.isfinite(pen) and pen >= 0):
             raise TuneError(f"{flag} {pen}: must be a finite number ≥ 0")
     if fail_penalty == 0:
         raise TuneError("--fail-penalty 0: must be positive")
     obj = TuneObjective(statistic=stat, q=q, metric=metric,  # type: ignore[arg-type]
                         funnel_penalty=float(funnel_penalty),
+                        chatter_penalty=float(chatter_penalty),
                     fail_penalty=float(fail_penalty), effort=effort,  # type: ignore[arg-type]
                     effort_weight=float(effort_weight or 0.0), pareto=pareto)
     if campaign is None:

@@ -80,6 +80,26 @@ def _scenario_with(s: TuneSettings, gains: dict[str, float], name: str,
     return _strip_none(sc.to_dict())
 
 
+def nominal_chatter(s: TuneSettings, gains: dict[str, float]) -> dict[str, Any]:
+    """The chatter diagnostics (:mod:`ehss.sim._chatter`) of ``gains`` on the scenario's
+    nominal plant, one run logged at every control sample: TV(u) per second against the
+    limit and the tonal peaks of u and e1 after 1 s; ``warning`` is the report's line (None
+    for a smooth run)."""
+    from ..sim._chatter import chatter, warning_line
+    from ..sim._simulate import simulate
+
+    cfg = dataclasses.replace(s.config, **gains)
+    sim = dataclasses.replace(s.scenario.simulation,
+                              output_period=s.scenario.simulation.control_period)
+    sc = dataclasses.replace(s.scenario, simulation=sim,
+                             controllers={**s.scenario.controllers, s.controller: cfg})
+    r = simulate(sc, s.controller, log=True)
+    d = r.data
+    c = chatter(sc, r.metrics["tv_u"], float(r.metrics["t_end"]), d["t"], d["u"], d["e1"])
+    return {**c.columns(), "chattering": c.chattering, "limit_cycle": c.limit_cycle,
+            "warning": warning_line(f"{s.controller} on {s.scenario.name}", c)}
+
+
 def _write_toml(path: Path, data: dict[str, Any], header: list[str]) -> None:
     import tomli_w
 
@@ -198,6 +218,8 @@ def write_outputs(s: TuneSettings, out: Path, study: Any, engine: Any, command: 
                          for t in front],
     })
     summary["holdout_details"] = {k: _details(v, s) for k, v in hold.items()}
+    summary["chatter"] = {"start": nominal_chatter(s, start),
+                          "tuned": nominal_chatter(s, best_gains)}
     imp = _importances(study, s)
     summary["importances"] = imp
     figs = _figures(s, out, table, imp, front, hold)
@@ -337,8 +359,9 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
                  not ob.pareto else "") + (
                  f"; second objective mean {ob.effort} (V): Pareto front" if ob.pareto else ""),
              f"- case score: `{ob.metric}` of the run; + {ob.funnel_penalty:g} m when it leaves "
-             f"the prescribed funnel; {ob.fail_penalty:g} m for a run that diverges or cannot "
-             "run",
+             f"the prescribed funnel; + {ob.chatter_penalty:g} m × min(1, TV/L − 1) when its "
+             "TV(u) per second TV is above the chatter limit L; "
+             f"{ob.fail_penalty:g} m for a run that diverges or cannot run",
              f"- training cases: {camp.n_cases} of `{camp.name}` (seed {camp.seed}), the same "
              "for every trial; held-out cases: "
              f"{s.holdout.n_cases} (seed {s.holdout.seed}), never seen by the tuner",
@@ -393,6 +416,22 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
                "**The tuned gains do not improve the held-out objective over the starting "
                "gains.**")
     lines += ["", verdict, ""]
+    ch = summary.get("chatter")
+    if ch:
+        lines += ["### Chatter", "",
+                  "TV(u) per second against the scenario's limit and the tonal peak of u at "
+                  "≥ 10 Hz (docs/tuning.md, \"Chatter\"), on the nominal plant (one run "
+                  "logged at every sample); held-out cases above the limit: "
+                  f"{h['start'].get('chattering', 0)} of {h['start']['cases']} (starting "
+                  f"gains), {h['tuned'].get('chattering', 0)} of {h['tuned']['cases']} "
+                  "(tuned).", ""]
+        for who, c in (("starting gains", ch["start"]), ("tuned gains", ch["tuned"])):
+            peak = (f"u's largest peak ±{c['u_peak_amp']:.3g} V at {c['u_peak_hz']:.3g} Hz"
+                    if math.isfinite(c["u_peak_amp"]) else "no spectrum")
+            lines.append(f"- {who}: TV(u) {c['tv_u_per_s']:.3g} V/s (limit "
+                         f"{c['tv_u_limit']:.3g} V/s); {peak}"
+                         + (f".  **{c['warning']}**" if c["warning"] else ": smooth"))
+        lines.append("")
     d = summary.get("holdout_details")
     if d:
         a, b = d["start"], d["tuned"]
