@@ -44,6 +44,9 @@ def test_spectral_peak_of_a_sinusoid_in_noise():
     # mean, far below the limit-cycle criterion
     _, _, prom_noise = spectral_peak(noise, dt)
     assert prom_noise < PEAK_PROMINENCE / 3
+    # the Nyquist bin: u alternating ±0.5 between samples is a ±0.5 oscillation
+    f_n, amp_n, _ = spectral_peak(0.5 * (-1.0) ** np.arange(n), dt)
+    assert f_n == pytest.approx(0.5 / dt) and amp_n == pytest.approx(0.5, rel=1e-9)
     # below f_min nothing counts: a 5 Hz sine gives a 10 Hz+ peak of its leakage only
     f5, amp5, _ = spectral_peak(np.sin(2 * np.pi * 5.0 * t), dt)
     assert f5 >= 10.0 and amp5 < 1e-3
@@ -66,7 +69,7 @@ def test_reference_tv_rate_is_the_analytic_one():
 def smc_pair():
     """The paper's run started on the reference, 2 s, logged at every sample: SMC with its
     documented gains and SMC over-gained on paper (K 10×, boundary layer φ 40× thinner):
-    it switches u between samples, ±1.7 V at 5 kHz."""
+    it switches u between samples, ±1.0 V at 5 kHz."""
     data = _paper(initial={"y": 0.02}, simulation={"duration": 2.0, "output_period": 1e-4})
     data["controllers"] = {"smooth": {"type": "smc"},
                            "over": {"type": "smc", "K": 4000.0, "phi": 0.05}}
@@ -99,6 +102,10 @@ def test_over_gained_smc_chatters_and_the_documented_one_does_not(smc_pair):
     assert line is not None and "TV(u)" in line and "limit cycle" in line
     # the peak is the one of the logged u: the sample-to-sample switching (Nyquist)
     assert c_o.u_peak_hz == pytest.approx(0.5 / sc.simulation.control_period, rel=1e-3)
+    # its amplitude is the alternation's half step: u flips sign of Δu at every sample
+    du = np.diff(d_o["u"][d_o["t"] >= 1.0])
+    assert np.mean(du[1:] * du[:-1] < 0) > 0.99
+    assert c_o.u_peak_amp == pytest.approx(np.abs(du).mean() / 2, rel=0.02)
 
 
 def test_the_tuner_s_default_objective_ranks_the_chattering_gains_worse(tmp_path):

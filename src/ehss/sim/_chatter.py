@@ -94,7 +94,9 @@ def spectral_peak(x: np.ndarray, dt: float, f_min: float = PEAK_F_MIN
     """(frequency Hz, sinusoid amplitude, prominence) of the largest bin at or above ``f_min``
     of the Hann-windowed spectrum of ``x`` (its mean removed), sampled every ``dt`` s.
 
-    The amplitude is 2|X_k|/Σw (a sinusoid on a bin; up to 1.4 dB lower between bins); the
+    The amplitude is 2|X_k|/Σw (a sinusoid on a bin; up to 1.4 dB lower between bins), and
+    |X_k|/Σw on the Nyquist bin (a real signal's ±1 alternation has no mirror bin there; an
+    odd number of samples loses its first, so that the Nyquist frequency is a bin); the
     prominence is |X_k|² over the median of |X_j|² for f_j in [f/2, 2f].  NaN where fewer
     than 16 samples or no bin at or above ``f_min``.
     """
@@ -103,6 +105,7 @@ def spectral_peak(x: np.ndarray, dt: float, f_min: float = PEAK_F_MIN
     nan = (math.nan, math.nan, math.nan)
     if len(x) < 16:
         return nan
+    x = x[len(x) % 2:]
     w = np.hanning(len(x))
     spec = np.abs(np.fft.rfft((x - x.mean()) * w))
     f = np.fft.rfftfreq(len(x), dt)
@@ -114,7 +117,8 @@ def spectral_peak(x: np.ndarray, dt: float, f_min: float = PEAK_F_MIN
     near = power[(f >= f[k] / 2.0) & (f <= 2.0 * f[k])]
     med = float(np.median(near))
     prominence = float(power[k] / med) if med > 0.0 else math.inf
-    return float(f[k]), float(2.0 * spec[k] / w.sum()), prominence
+    mirror = 1.0 if k == len(spec) - 1 else 2.0
+    return float(f[k]), float(mirror * spec[k] / w.sum()), prominence
 
 
 @dataclasses.dataclass(frozen=True)
