@@ -147,3 +147,14 @@ def test_the_tuner_s_default_objective_ranks_the_chattering_gains_worse(tmp_path
     x = np.clip(over["tv_u_per_s"] / over["tv_u_limit"] - 1, 0, 1).to_numpy()
     assert r_o["value"] == pytest.approx(np.max(over["std_e1"].to_numpy()
                                                 + default.chatter_penalty * x))
+    # the reports: the tuning report's nominal run warns for the over-gained gains only (with
+    # the limit cycle's frequency), the campaign report names the controller and its cases
+    from ehss.apps._campaign_report import chatter_summary
+    from ehss.apps._tune_report import nominal_chatter
+
+    assert nominal_chatter(s, {"K": 400.0, "phi": 2.0})["warning"] is None
+    line = nominal_chatter(s, {"K": 4000.0, "phi": 0.05})["warning"]
+    assert line is not None and "limit cycle" in line and "Hz" in line
+    both = pd.concat([smooth.assign(controller="smooth"), over.assign(controller="over")])
+    summ = chatter_summary(both, ["smooth", "over"])
+    assert list(summ) == ["over"] and summ["over"]["cases"] == summ["over"]["of"] == 2
