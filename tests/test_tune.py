@@ -222,6 +222,12 @@ def test_outputs(tuned):
     for g, v in s.fixed.items():
         assert getattr(best.controllers["C1"], g) == v
     assert "## Result" in (out / "report.md").read_text()
+    # the report's chatter check: both gains on the nominal plant, against the limit
+    assert "### Chatter" in (out / "report.md").read_text()
+    for who in ("start", "tuned"):
+        c = summary["chatter"][who]
+        assert c["tv_u_limit"] > 0 and (c["warning"] is None) == (not c["chattering"]
+                                                                   and not c["limit_cycle"])
 
 
 def test_best_toml_reproduces_the_objective(tuned, tmp_path):

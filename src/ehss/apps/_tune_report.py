@@ -30,6 +30,10 @@ from ._tune import (
 
 __all__ = ["write_outputs"]
 
+#: the most control samples the report's nominal chatter run logs at every sample (200 s at
+#: the default 0.1 ms)
+MAX_LOGGED = 2_000_000
+
 
 def _g(x: Any, fmt: str = ".4g") -> str:
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else \
@@ -82,15 +86,17 @@ def _scenario_with(s: TuneSettings, gains: dict[str, float], name: str,
 
 def nominal_chatter(s: TuneSettings, gains: dict[str, float]) -> dict[str, Any]:
     """The chatter diagnostics (:mod:`ehss.sim._chatter`) of ``gains`` on the scenario's
-    nominal plant, one run logged at every control sample: TV(u) per second against the
-    limit and the tonal peaks of u and e1 after 1 s; ``warning`` is the report's line (None
-    for a smooth run)."""
+    nominal plant, one run logged at every control sample (at the scenario's own output period
+    beyond ``MAX_LOGGED`` samples: the log stays bounded, the spectrum then ends at that
+    period's Nyquist frequency): TV(u) per second against the limit and the tonal peaks of u
+    and e1 after 1 s; ``warning`` is the report's line (None for a smooth run)."""
     from ..sim._chatter import chatter, warning_line
     from ..sim._simulate import simulate
 
     cfg = dataclasses.replace(s.config, **gains)
-    sim = dataclasses.replace(s.scenario.simulation,
-                              output_period=s.scenario.simulation.control_period)
+    sim = s.scenario.simulation
+    if sim.n_control <= MAX_LOGGED:
+        sim = dataclasses.replace(sim, output_period=sim.control_period)
     sc = dataclasses.replace(s.scenario, simulation=sim,
                              controllers={**s.scenario.controllers, s.controller: cfg})
     r = simulate(sc, s.controller, log=True)
