@@ -736,6 +736,10 @@ def export(
     reference: Annotated[str, typer.Option(
         "--reference", help="inside: x1d(t) and its derivatives generated into the C; "
         "input: the caller passes them")] = "inside",
+    disturbances: Annotated[str, typer.Option(
+        "--disturbances", help="with --plant: generated (Δ1, Δ2 from the scenario's "
+        "expressions at every RK4 stage) or inputs (the plant's inputs, held over a step)")
+    ] = "generated",
     sources_only: Annotated[bool, typer.Option(
         "--sources-only", help="write the C sources without a compiler (no FMUs, no "
         "check.json)")] = False,
@@ -753,7 +757,8 @@ def export(
     try:
         formats = parse_formats(fmt)
         res = export_scenario(sc, controller, out_path, formats, plant=plant,
-                              reference=reference, sources_only=sources_only, check=check)
+                              reference=reference, disturbances=disturbances,
+                              sources_only=sources_only, check=check)
     except ExportError as exc:
         raise _fail(str(exc)) from None
     except KeyboardInterrupt:  # the staging directory is removed

@@ -118,8 +118,8 @@ def expression_c(expr: sp.Expr, what: str) -> str:
     """The C99 expression of ``expr`` in the double ``t`` (s)."""
     if expr.has(sp.core.function.AppliedUndef):
         hint = ("export with --reference input" if what == "reference" else
-                "--plant needs the disturbances as expressions (the C plant's "
-                "advance_with takes sampled ones at run time)")
+                "export with --disturbances inputs (the plant then takes Δ1, Δ2 "
+                "from the caller)")
         raise ExportError(f"the {what} is a sampled signal (a file), which cannot be "
                           f"generated into C: {hint}")
     expr = expr.subs(T_SYMBOL, sp.Symbol("t"))
@@ -598,35 +598,66 @@ def loop_record(scenario: Scenario, name: str, duration: float | None = None,
 
 @dataclasses.dataclass(frozen=True)
 class PlantExport:
-    """The generated C of a scenario's true plant."""
+    """The generated C of a scenario's true plant.
+
+    ``disturbance_inputs``: Δ1, Δ2 are the caller's (``--disturbances inputs``: no
+    ``<prefix>_advance``, the FMU takes them as inputs); ``state_load``: the generated Δ read
+    the plant's state (the translated ``rk4_step_state``/``rig_step_state``).
+    """
 
     prefix: str
     files: dict[str, str]
     rig: bool
     noise: bool
     delay: int
+    disturbance_inputs: bool = False
+    state_load: bool = False
+    x0: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
-def plant_sources(scenario: Scenario) -> PlantExport:
+DISTURBANCES = ("generated", "inputs")
+
+
+def plant_sources(scenario: Scenario, disturbances: str = "generated") -> PlantExport:
     """The C99 header, source and README of the true plant of ``scenario``.
 
     The plant of :func:`ehss.simulate`: the paper's RK4 (``_plant.rk4_step``) or, with the
     rig's effects, ``_rig.rig_step`` (RK4 of the true plant, then the cavitation bound), the
     computation delay and the valve's input (``_rig.applied_input``), the sensors
     (``_rig.measure``: noise draws given by the caller, quantization), ``n_sub`` RK4 steps per
-    control period with the input held, Δ1 and Δ2 at the stage times from the scenario's
-    expressions (sympy's C printer), each multiplied by its scale as the simulator does.
+    control period with the input held.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose true plant is exported.
+    disturbances : {"generated", "inputs"}
+        ``generated``: Δ1 (N) and Δ2 (N/s) at every RK4 stage's time from the scenario's
+        expressions (sympy's C printer), each multiplied by its scale as the simulator does;
+        a Δ affine in the state (y, v) is evaluated at each stage's state too, by the
+        translated ``_plant.rk4_step_state`` (``_rig.rig_step_state``) on a grid of the
+        parts c0, cy, cv of the period.  ``inputs``: no expression is generated; the caller
+        gives Δ1, Δ2 (``<prefix>_advance_held``: held over the period;
+        ``<prefix>_advance_with``: at the stage times), so a Δ from a file or one that reads
+        the state (the caller closes that loop) exports too.
+
+    Raises
+    ------
+    ExportError
+        An unknown ``disturbances``, a Δ from a file with ``generated``, or a kernel outside
+        the translator's subset: one line.
     """
     from ..model import _plant as pl
     from ..model import _rig as rg
 
-    if scenario.disturbance_state_gains is not None:
-        raise ExportError(f"the plant of {scenario.name} cannot be exported: its disturbance "
-                          "reads the plant's state (y, v); the exported plant takes "
-                          "disturbances of t only")
+    if disturbances not in DISTURBANCES:
+        raise ExportError(f"--disturbances {disturbances}: one of {', '.join(DISTURBANCES)}")
+    inputs = disturbances == "inputs"
+    state_load = not inputs and scenario.disturbance_state_gains is not None
     prefix = f"ehss_{re.sub(r'[^0-9a-zA-Z_]', '_', scenario.name).lower()}_plant"
     P = prefix.upper()
     sim = scenario.simulation
+    ngrid = 2 * sim.n_sub + 1
     sections = scenario.rig_sections
     have_rig = any(sec is not None for sec in sections.values())
     plant_t, rig_t = f"{prefix}_true_t", f"{prefix}_rig_t"
@@ -635,6 +666,7 @@ def plant_sources(scenario: Scenario) -> PlantExport:
     tr_args: list[tuple[Any, tuple[Any, ...]]] = [(pl.volumes, (F, ptt))]
     delay, noise, effects = 0, False, False
     rig = None
+    rt: Any = None
     if have_rig:
         rig = rg.pack_rig(scenario.valve, scenario.friction, scenario.end_stops,
                           scenario.sensors, scenario.computation,
@@ -646,10 +678,15 @@ def plant_sources(scenario: Scenario) -> PlantExport:
         tr_args += [
             (rg.applied_input, (F, "int64_t", Arr((max(delay, 1),)), rt, F)),
             (rg.measure, (F, F, F, F, "int64_t", Arr((4, 1 if noise else 0), True), rt))]
+    grid6 = Arr((6, ngrid), True)  # the period's c0, cy, cv of Δ1, Δ2 (state_load's rows)
     if effects:
         tr_args.append((rg.rig_step, (F,) * 15 + (ptt, rt)))
+        if state_load:
+            tr_args.append((rg.rig_step_state, (F,) * 9 + (grid6, "int64_t", F, F, ptt, rt)))
     else:
         tr_args.append((pl.rk4_step, (F,) * 12 + (ptt,)))
+        if state_load:
+            tr_args.append((pl.rk4_step_state, (F,) * 6 + (grid6, "int64_t", F, F, ptt)))
     from ._ctranslate import Translator
 
     tr = Translator(prefix, {})
@@ -660,8 +697,6 @@ def plant_sources(scenario: Scenario) -> PlantExport:
             names[fn.__name__] = (spec.name, tr.ctype(spec.ret))
     except Untranslatable as exc:
         raise ExportError(f"the plant of {scenario.name} cannot be exported: {exc}") from None
-    d1, d2 = scenario.disturbance_expressions
-    dist_c = expressions_c([d1.expr, d2.expr], ["d[0]", "d[1]"], "disturbance")
     y0 = scenario.initial_state()
     rig_decl = c_struct(rig_t, rg.RIG_DTYPE, "the rig's effects, sensors and delay "
                                              "(_rig.pack_rig)") if have_rig else ""
@@ -679,50 +714,84 @@ def plant_sources(scenario: Scenario) -> PlantExport:
         applied = ""
         measure = ("    (void)noise;\n    out[0] = s->y;\n    out[1] = s->v;\n"
                    "    out[2] = s->P1;\n    out[3] = s->P2;\n")
+    outs = ("            s->y = r.v0;\n            s->v = r.v1;\n            s->P1 = r.v2;\n"
+            "            s->P2 = r.v3;")
     if effects:
+        outs += ("\n            s->xv = r.v4;\n            s->xvd = r.v5;\n"
+                 "            s->z = r.v6;\n            if (r.v7) {\n"
+                 "                s->n_cav += 1;\n            }")
         substep = f"""            {names['rig_step'][1]} r = {names['rig_step'][0]}(
                 s->y, s->v, s->P1, s->P2, s->xv, s->xvd, s->z, ui, h,
                 p->scale1 * da[0], p->scale2 * da[1], p->scale1 * dm[0], p->scale2 * dm[1],
                 p->scale1 * db[0], p->scale2 * db[1], &p->plant, &p->rig);
-            s->y = r.v0;
-            s->v = r.v1;
-            s->P1 = r.v2;
-            s->P2 = r.v3;
-            s->xv = r.v4;
-            s->xvd = r.v5;
-            s->z = r.v6;
-            if (r.v7) {{
-                s->n_cav += 1;
-            }}"""
+{outs}"""
+        substep_state = f"""            {names.get('rig_step_state', ('', ''))[1]} r = \
+{names.get('rig_step_state', ('', ''))[0]}(
+                s->y, s->v, s->P1, s->P2, s->xv, s->xvd, s->z, ui, h, dist, 2 * i,
+                p->scale1, p->scale2, &p->plant, &p->rig);
+{outs}"""
     else:
         substep = f"""            {names['rk4_step'][1]} r = {names['rk4_step'][0]}(
                 s->y, s->v, s->P1, s->P2, ua, h,
                 p->scale1 * da[0], p->scale2 * da[1], p->scale1 * dm[0], p->scale2 * dm[1],
                 p->scale1 * db[0], p->scale2 * db[1], &p->plant);
-            s->y = r.v0;
-            s->v = r.v1;
-            s->P1 = r.v2;
-            s->P2 = r.v3;"""
+{outs}"""
+        substep_state = f"""            {names.get('rk4_step_state', ('', ''))[1]} r = \
+{names.get('rk4_step_state', ('', ''))[0]}(
+                s->y, s->v, s->P1, s->P2, ua, h, dist, 2 * i, p->scale1, p->scale2,
+                &p->plant);
+{outs}"""
+    checks = f"""\
+        if (!(isfinite(s->y) && isfinite(s->v) && isfinite(s->P1) && isfinite(s->P2))) {{
+            s->status = {P}_NONFINITE;
+            return s->status;
+        }}
+        {{
+            {names['volumes'][1]} V = {names['volumes'][0]}(s->y, &p->plant);
+            if (V.v0 <= 0.0 || V.v1 <= 0.0) {{
+                s->status = {P}_VOLUME;
+                return s->status;
+            }}
+        }}"""
+    fmt = dict(P=P, p=prefix, scenario=scenario.name, ngrid=ngrid)
+    if inputs:
+        n_dist, dist_c, generated_h, generated_c = 0, "", _PLANT_INPUTS_H.format(**fmt), ""
+    else:
+        d1, d2 = scenario.disturbance_expressions
+        exprs = [d1.expr, d2.expr]
+        if state_load:
+            exprs += [g.expr for g in scenario.disturbance_state_gains or ()]
+        n_dist = len(exprs)
+        dist_c = expressions_c(exprs, [f"d[{i}]" for i in range(n_dist)], "disturbance")
+        generated_h = (_PLANT_STATE_H if state_load else _PLANT_GENERATED_H).format(
+            **fmt, d1=d1.text, d2=d2.text)
+        generated_c = (_PLANT_STATE_C if state_load else _PLANT_GENERATED_C).format(
+            **fmt, dist_c=dist_c, applied=applied, substep_state=substep_state, checks=checks)
     hdr = _PLANT_HEADER.format(
-        P=P, p=prefix, scenario=scenario.name, nbuf=max(delay, 1), ngrid=2 * sim.n_sub + 1,
+        **fmt, nbuf=max(delay, 1), n_dist=n_dist, inputs=int(inputs), state=int(state_load),
         plant_decl=c_struct(plant_t, PLANT_DTYPE, "the true plant (PlantParameters, SI units)"),
         rig_decl=rig_decl, rig_field=rig_field, noise=int(noise), rig=int(have_rig),
-        effects=int(effects))
+        effects=int(effects), generated=generated_h)
     src = _PLANT_SOURCE.format(
-        P=P, p=prefix, scenario=scenario.name, translated=tr.source(), plant_init=plant_init,
+        **fmt, translated=tr.source(), plant_init=plant_init,
         rig_init=rig_init, h=c_float(sim.plant_step), n_sub=sim.n_sub,
         Ts=c_float(sim.control_period), s1=c_float(scenario.disturbance.delta1_scale),
         s2=c_float(scenario.disturbance.delta2_scale),
-        x0=", ".join(c_float(float(x)) for x in y0), dist_c=dist_c, applied=applied,
-        measure=measure, substep=substep, volumes=names["volumes"][0],
-        volumes_t=names["volumes"][1])
+        x0=", ".join(c_float(float(x)) for x in y0), applied=applied,
+        measure=measure, substep=substep, checks=checks, generated=generated_c)
     readme = _PLANT_README.format(p=prefix, P=P, scenario=scenario.name,
                                   flags=" ".join(CFLAGS),
+                                  advance=(f"{prefix}_advance_held(&ps, &pp, u, d1, d2)"
+                                           if inputs else f"{prefix}_advance(&ps, &pp, u)"),
+                                  dist_note=(_PLANT_README_INPUTS if inputs else
+                                             _PLANT_README_STATE if state_load else
+                                             _PLANT_README_GENERATED).format(p=prefix),
                                   noise=("the sensors' noise: 4 unit normal draws per sample "
                                          "(y, P1, P2, v), the caller's") if noise else
                                   "no sensor noise: `noise` is not read (pass NULL)")
     return PlantExport(prefix, {f"{prefix}.h": hdr, f"{prefix}.c": src,
-                                f"README_{prefix}.md": readme}, have_rig, noise, delay)
+                                f"README_{prefix}.md": readme}, have_rig, noise, delay,
+                       inputs, state_load, tuple(float(x) for x in y0))  # type: ignore[arg-type]
 
 
 _PLANT_HEADER = """\
@@ -739,6 +808,9 @@ _PLANT_HEADER = """\
 #define {P}_NOISE {noise}        /* the sensors add noise: 4 draws per sample */
 #define {P}_N_DELAY {nbuf}      /* room for the commands in flight (computation delay) */
 #define {P}_N_GRID {ngrid}      /* disturbance values per control period: 2 n_sub + 1 */
+#define {P}_DISTURBANCE_INPUTS {inputs}  /* 1: delta1, delta2 are the caller's (no _advance) */
+#define {P}_STATE_LOAD {state}  /* 1: the generated delta1, delta2 read the state (y, v) */
+#define {P}_N_DIST {n_dist}     /* rows of {p}_disturbance (0: none generated) */
 
 #define {P}_OK 0
 #define {P}_NONFINITE 3   /* the state became non-finite (ehss: diverged_nonfinite) */
@@ -755,8 +827,8 @@ typedef struct {{
     double h;            /* RK4 step, s */
     int64_t n_sub;       /* RK4 steps per control period */
     double Ts;           /* control period, s */
-    double scale1;       /* factor on delta1 */
-    double scale2;       /* factor on delta2 */
+    double scale1;       /* factor on delta1 (the scenario's delta1_scale) */
+    double scale2;       /* factor on delta2 (the scenario's delta2_scale) */
     double x0[4];        /* initial y (m), v (m/s), P1, P2 (Pa) */
 }} {p}_params_t;
 
@@ -775,17 +847,41 @@ void {p}_init({p}_state_t *s, const {p}_params_t *p);
    P2, v when {P}_NOISE, else unused) */
 void {p}_measure(const {p}_state_t *s, const {p}_params_t *p, const double *noise,
                  double out[4]);
-/* advance one control period with the command u (V) computed at this sample, delta1 and
-   delta2 from the scenario's expressions */
-int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u);
-/* the same with delta1 (N) and delta2 (N/s), unscaled, given at the {P}_N_GRID times
-   t_k + j h/2, j = 0 … 2 n_sub, of this period (from your own disturbance model or data) */
+/* advance one control period with the command u (V) computed at this sample and delta1 (N,
+   the force of (10)) and delta2 (N/s, the matched term of (10), (12)), unscaled (times
+   p->scale1, p->scale2), given at the {P}_N_GRID times t_k + j h/2, j = 0 … 2 n_sub, of
+   this period (the RK4 stages' times: from your own disturbance model or data) */
 int {p}_advance_with({p}_state_t *s, const {p}_params_t *p, double u, const double *d1,
                     const double *d2);
-/* delta1 (N) and delta2 (N/s) at t (s), unscaled */
-void {p}_disturbance(double t, double d[2]);
-
+/* the same with delta1 (N) and delta2 (N/s) held over the period: every RK4 stage of
+   [t_k, t_k + Ts] reads the values given at t_k (a zero-order hold) */
+int {p}_advance_held({p}_state_t *s, const {p}_params_t *p, double u, double d1, double d2);
+{generated}
 #endif
+"""
+
+_PLANT_INPUTS_H = """\
+/* (exported with --disturbances inputs: delta1, delta2 are the caller's; no generated
+   _advance, no _disturbance) */
+"""
+
+_PLANT_GENERATED_H = """\
+/* advance one control period with the command u (V) computed at this sample, delta1 and
+   delta2 from the scenario's expressions at every RK4 stage's time */
+int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u);
+/* d[0] = delta1 (N) = {d1}, d[1] = delta2 (N/s) = {d2} at t (s), unscaled */
+void {p}_disturbance(double t, double d[2]);
+"""
+
+_PLANT_STATE_H = """\
+/* advance one control period with the command u (V) computed at this sample; delta1 and
+   delta2 read the plant's state: c0(t) + cy(t) y + cv(t) v at every RK4 stage's time and
+   stage state (y, v), as ehss.simulate evaluates them */
+int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u);
+/* the parts at t (s), unscaled: d[0], d[1] = c0 of delta1 (N), delta2 (N/s) at y = v = 0;
+   d[2], d[3] = d(delta1)/dy (N/m), d(delta1)/dv (N s/m); d[4], d[5] = d(delta2)/dy
+   (N/(s m)), d(delta2)/dv (N/m).  delta1 = {d1}, delta2 = {d2} (their parts at y = v = 0) */
+void {p}_disturbance(double t, double d[6]);
 """
 
 _PLANT_SOURCE = """\
@@ -835,11 +931,6 @@ void {p}_init({p}_state_t *s, const {p}_params_t *p)
     s->status = {P}_OK;
 }}
 
-void {p}_disturbance(double t, double d[2])
-{{
-{dist_c}
-}}
-
 void {p}_measure(const {p}_state_t *s, const {p}_params_t *p, const double *noise,
                  double out[4])
 {{
@@ -873,20 +964,28 @@ int {p}_advance_with({p}_state_t *s, const {p}_params_t *p, double u, const doub
         {{
 {substep}
         }}
-        if (!(isfinite(s->y) && isfinite(s->v) && isfinite(s->P1) && isfinite(s->P2))) {{
-            s->status = {P}_NONFINITE;
-            return s->status;
-        }}
-        {{
-            {volumes_t} V = {volumes}(s->y, &p->plant);
-            if (V.v0 <= 0.0 || V.v1 <= 0.0) {{
-                s->status = {P}_VOLUME;
-                return s->status;
-            }}
-        }}
+{checks}
     }}
     s->k += 1;
     return {P}_OK;
+}}
+
+int {p}_advance_held({p}_state_t *s, const {p}_params_t *p, double u, double d1, double d2)
+{{
+    double g1[{P}_N_GRID], g2[{P}_N_GRID];
+    int j;
+    for (j = 0; j < {P}_N_GRID; j++) {{
+        g1[j] = d1;
+        g2[j] = d2;
+    }}
+    return {p}_advance_with(s, p, u, g1, g2);
+}}
+{generated}"""
+
+_PLANT_GENERATED_C = """
+void {p}_disturbance(double t, double d[2])
+{{
+{dist_c}
 }}
 
 int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
@@ -902,6 +1001,65 @@ int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
     return {p}_advance_with(s, p, u, d1, d2);
 }}
 """
+
+_PLANT_STATE_C = """
+void {p}_disturbance(double t, double d[6])
+{{
+{dist_c}
+}}
+
+int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
+{{
+    /* the period's grid in the rows of ehss's (sim/_kernel.py): c0 of delta1, delta2, then
+       the gains of delta1 and of delta2 on y and v, at t = (2 k n_sub + j) h / 2 */
+    double dist[6 * {P}_N_GRID], d[6];
+    double ua = u, ui = u;
+    double h = p->h;
+    int64_t i, j;
+    (void)ua;
+    (void)ui;
+    if (s->status != {P}_OK) {{
+        return s->status;
+    }}
+    if (p->n_sub < 1 || 2 * p->n_sub + 1 > {P}_N_GRID) {{
+        s->status = {P}_BAD_N_SUB;
+        return s->status;
+    }}
+    for (j = 0; j < 2 * p->n_sub + 1; j++) {{
+        {p}_disturbance((double)(2 * s->k * p->n_sub + j) * (0.5 * p->h), d);
+        for (i = 0; i < 6; i++) {{
+            dist[i * {P}_N_GRID + j] = d[i];
+        }}
+    }}
+    {{
+{applied}    }}
+    for (i = 0; i < p->n_sub; i++) {{
+        {{
+{substep_state}
+        }}
+{checks}
+    }}
+    s->k += 1;
+    return {P}_OK;
+}}
+"""
+
+_PLANT_README_GENERATED = """\
+Δ1 and Δ2 are the scenario's expressions, evaluated at every RK4 stage's time (the
+simulator's grid); `{p}_advance_with` and `{p}_advance_held` take them from the caller
+instead (at the stage times, or held over the period)."""
+
+_PLANT_README_STATE = """\
+Δ1 and Δ2 read the plant's state: `{p}_advance` evaluates c0(t) + cy(t)·y + cv(t)·v at every
+RK4 stage's time and stage state, as the simulator does; `{p}_advance_with` and
+`{p}_advance_held` take values from the caller instead (no state part)."""
+
+_PLANT_README_INPUTS = """\
+Exported with `--disturbances inputs`: Δ1 (N) and Δ2 (N/s) are the caller's.
+`{p}_advance_held` holds the values given at t_k over every RK4 stage of the period (a
+zero-order hold, as the FMU's inputs); `{p}_advance_with` takes them at the 2 n_sub + 1 stage
+times of the period.  A scenario whose Δ reads the plant's state (y, v) is closed by the
+caller: compute Δ from the measured (or the plant's) y, v at t_k."""
 
 _PLANT_README = """\
 # The true plant of scenario `{scenario}` in C99
@@ -919,38 +1077,65 @@ double meas[4], noise[4];
 for (k = 0; ; k++) {{
     {p}_measure(&ps, &pp, noise, meas);   /* y, v, P1, P2 at t = k*Ts */
     /* u = your controller(meas) */
-    if ({p}_advance(&ps, &pp, u) != {P}_OK) break;   /* to t = (k+1)*Ts */
+    if ({advance} != {P}_OK) break;   /* to t = (k+1)*Ts */
 }}
 ```
 
 The sample order is the simulator's: measure at t, compute u, advance over [t, t + Ts) with u
 held (after the computation delay, if any); {noise}.
+
+{dist_note}
 """
+
+
+def constant_disturbance_twin(scenario: Scenario
+                              ) -> tuple[Scenario, npt.NDArray[np.float64]]:
+    """``scenario`` with Δ1, Δ2 replaced by constants, and those constants (unscaled, as
+    ehss evaluates them): Δ1 its value at t = 0 at the initial state (so the initial
+    pressures are the same), Δ2 its value of largest magnitude on the run's sample times (0
+    when it is 0).  Held or evaluated per RK4 stage, a constant is the same numbers: the
+    check of ``--disturbances inputs`` against :func:`ehss.simulate` (docs/export.md)."""
+    from ..sim._simulate import prepare
+
+    sc = every_sample(scenario)
+    grid = prepare(sc).dist
+    y0, v0 = scenario.initial.y, scenario.initial.v
+    d1 = float(grid[0, 0] + (grid[2, 0] * y0 + grid[3, 0] * v0 if grid.shape[0] > 2 else 0.0))
+    d2s = grid[1, ::2 * scenario.simulation.n_sub]
+    d2 = float(d2s[int(np.argmax(np.abs(d2s)))])
+    twin = dataclasses.replace(scenario, disturbance=dataclasses.replace(
+        scenario.disturbance, delta1=repr(d1), delta2=repr(d2), file=None))
+    return twin, np.ascontiguousarray(prepare(every_sample(twin)).dist[:2, 0])
 
 
 def loop_driver(cex: ControllerExport, pex: PlantExport,
                 overrides: Mapping[str, float] | None = None) -> str:
     """A C closed loop of the exported controller and plant, in the simulator's order:
-    ``<c>_loop(n, noise, ref, dist, n_dist, x1, u, status)`` runs ``n`` samples (noise: n × 4
-    unit draws y, P1, P2, v when the plant has noise; ref: n × 4 with ``--reference input``;
-    dist: NULL, or Δ1 then Δ2 on the simulator's half-step grid, rows of n_dist), writes the true
-    x1 (m) and u (V) of every sample and returns the samples run (fewer when the controller
-    or the plant stopped)."""
+    ``<c>_loop(n, noise, ref, dist, n_dist, held, x0, x1, u, status)`` runs ``n`` samples
+    (noise: n × 4 unit draws y, P1, P2, v when the plant has noise; ref: n × 4 with
+    ``--reference input``; dist: NULL (the generated Δ), or Δ1 then Δ2 in rows of n_dist:
+    with ``held`` = 0 on the simulator's half-step grid (``advance_with``), with ``held`` = 1
+    one value per sample (``advance_held``); x0: NULL or the plant's initial y, v, P1, P2),
+    writes the true x1 (m) and u (V) of every sample and returns the samples run (fewer when
+    the controller or the plant stopped)."""
     c, p = cex.prefix, pex.prefix
     sets = "\n".join(f"    cp.gains.{c_name(k)} = {c_float(float(v))};"
                      for k, v in (overrides or {}).items())
     ref = "" if cex.reference_inside else \
         ", ref[4 * k], ref[4 * k + 1], ref[4 * k + 2], ref[4 * k + 3]"
+    generated = "-1" if pex.disturbance_inputs else f"{p}_advance(&ps, &pp, u[k])"
     return f"""#include <stddef.h>
 #include <stdint.h>
 #include "{c}.h"
 #include "{p}.h"
 
 int64_t {c}_loop(int64_t n, const double *noise, const double *ref, const double *dist,
-                 int64_t n_dist, double *x1, double *u, int32_t *status);
+                 int64_t n_dist, int32_t held, const double *x0, double *x1, double *u,
+                 int32_t *status);
 
 int64_t {c}_loop(int64_t n, const double *noise, const double *ref, const double *dist,
-                 int64_t n_dist, double *x1, double *u, int32_t *status)
+                 int64_t n_dist, int32_t held, const double *x0, double *x1, double *u,
+                 int32_t *status)
 {{
     {c}_params_t cp;
     {c}_state_t cs;
@@ -962,6 +1147,11 @@ int64_t {c}_loop(int64_t n, const double *noise, const double *ref, const double
 {sets}
     {c}_init(&cs, &cp);
     {p}_default_params(&pp);
+    if (x0 != NULL) {{
+        for (k = 0; k < 4; k++) {{
+            pp.x0[k] = x0[k];
+        }}
+    }}
     {p}_init(&ps, &pp);
     for (k = 0; k < n; k++) {{
         double m[4];
@@ -973,10 +1163,10 @@ int64_t {c}_loop(int64_t n, const double *noise, const double *ref, const double
             return k + 1;
         }}
         if (k + 1 < n) {{
-            int r = dist != NULL
-                ? {p}_advance_with(&ps, &pp, u[k], dist + 2 * k * pp.n_sub,
-                                   dist + n_dist + 2 * k * pp.n_sub)
-                : {p}_advance(&ps, &pp, u[k]);
+            int r = dist == NULL ? {generated}
+                : held ? {p}_advance_held(&ps, &pp, u[k], dist[k], dist[n_dist + k])
+                : {p}_advance_with(&ps, &pp, u[k], dist + 2 * k * pp.n_sub,
+                                   dist + n_dist + 2 * k * pp.n_sub);
             if (r != 0) {{
                 return k + 1;
             }}
@@ -989,27 +1179,31 @@ int64_t {c}_loop(int64_t n, const double *noise, const double *ref, const double
 
 def run_loop_c(lib: Path, prefix: str, n: int, noise: npt.NDArray[np.float64] | None,
                ref: npt.NDArray[np.float64] | None,
-               dist: npt.NDArray[np.float64] | None = None
+               dist: npt.NDArray[np.float64] | None = None, *, held: bool = False,
+               x0: Sequence[float] | None = None
                ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Call ``<prefix>_loop`` of ``lib`` (:func:`loop_driver`): the true x1 and u of the
-    samples it ran; ``dist`` (2 × m, unscaled Δ1, Δ2 on the half-step grid, as
-    ``ehss.prepare(scenario).dist``) replaces the plant's generated disturbances."""
+    samples it ran.  ``dist`` (2 × m, unscaled Δ1, Δ2) replaces the plant's generated
+    disturbances: on the half-step grid (as ``ehss.prepare(scenario).dist``), or with
+    ``held`` one value per sample, held over the period; ``x0`` the plant's initial state."""
     import ctypes
 
     dll = ctypes.CDLL(str(lib))
     fn = getattr(dll, f"{prefix}_loop")
     dp = ctypes.POINTER(ctypes.c_double)
-    fn.argtypes = [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, dp, dp,
+    fn.argtypes = [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, ctypes.c_int32, dp, dp, dp,
                    ctypes.POINTER(ctypes.c_int32)]
     fn.restype = ctypes.c_int64
     nz = None if noise is None else np.ascontiguousarray(noise.T[:n], dtype=np.float64)
     r = None if ref is None else np.ascontiguousarray(ref[:n], dtype=np.float64)
-    d = None if dist is None else np.ascontiguousarray(dist, dtype=np.float64)
+    d = None if dist is None else np.ascontiguousarray(dist[:2], dtype=np.float64)
+    xs = None if x0 is None else np.ascontiguousarray(x0, dtype=np.float64)
     x1, u = np.empty(n), np.empty(n)
     st = np.empty(n, dtype=np.int32)
     ran = fn(n, None if nz is None else nz.ctypes.data_as(dp),
              None if r is None else r.ctypes.data_as(dp),
              None if d is None else d.ctypes.data_as(dp), 0 if d is None else d.shape[1],
+             int(held), None if xs is None else xs.ctypes.data_as(dp),
              x1.ctypes.data_as(dp),
              u.ctypes.data_as(dp), st.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)))
     return x1[:ran], u[:ran]

@@ -47,6 +47,8 @@ VR_TIME = 999
 VR_U, VR_STATUS, VR_FAULT = 100, 101, 102
 VR_PARAM = 200
 VR_SAFE = 300
+VR_DIST = 5  # plant inputs delta1, delta2 (--disturbances inputs)
+VR_X0 = 400  # plant parameters: the initial y, v, P1, P2
 VR_MEAS = 10  # plant outputs y, v, P1, P2 (sensors), then x1, x2, P1, P2 of the true plant
 
 
@@ -164,6 +166,17 @@ def plant_variables(ex: PlantExport, plant: PlantParameters) -> list[Variable]:
                                 unit="1", description=f"unit normal draw of the {ch} sensor's "
                                                       "noise at this sample",
                                 c_get=f"m->noise[{i}]", c_set=f"m->noise[{i}] = v;"))
+    if ex.disturbance_inputs:
+        for i, (n, u, d) in enumerate((
+                ("delta1", "N", "disturbance force Delta1 of (10), held over the step (every "
+                                "RK4 stage of [t, t + Ts] reads the value set at t), times "
+                                "the scenario's delta1_scale"),
+                ("delta2", "N/s", "matched disturbance Delta2 of (10), (12), held over the step "
+                                  "(every RK4 stage of [t, t + Ts] reads the value set at t), "
+                                  "times the scenario's delta2_scale"))):
+            out.append(Variable(n, VR_DIST + i, "input", "continuous", start=0.0, unit=u,
+                                description=d, c_get=f"m->dist[{i}]",
+                                c_set=f"m->dist[{i}] = v;"))
     meas = [("y", "m", "position as measured"), ("v", "m/s", "velocity as measured"),
             ("P1", "Pa", "pressure 1 as measured"), ("P2", "Pa", "pressure 2 as measured"),
             ("x1", "m", "true position"), ("x2", "m/s", "true velocity"),
@@ -182,6 +195,14 @@ def plant_variables(ex: PlantExport, plant: PlantParameters) -> list[Variable]:
         out.append(Variable(f, VR_PARAM + i, "parameter", "fixed",
                             start=float(getattr(plant, f)), unit=unit, description=desc,
                             c_get=f"m->p.plant.{c_name(f)}", c_set=f"m->p.plant.{c_name(f)} = v;"))
+    for i, (n, u, d) in enumerate((("y0", "m", "initial position"),
+                                   ("v0", "m/s", "initial velocity"),
+                                   ("P1_0", "Pa", "initial pressure 1"),
+                                   ("P2_0", "Pa", "initial pressure 2"))):
+        out.append(Variable(n, VR_X0 + i, "parameter", "fixed", start=float(ex.x0[i]), unit=u,
+                            description=f"{d} (the scenario's: static balance under its "
+                                        "Delta1 at t = 0)",
+                            c_get=f"m->p.x0[{i}]", c_set=f"m->p.x0[{i}] = v;"))
     out.append(Variable("time", VR_TIME, "independent", "continuous", unit="s",
                         description="time", c_get="m->time"))
     return out
@@ -191,7 +212,7 @@ def plant_variables(ex: PlantExport, plant: PlantParameters) -> list[Variable]:
 
 
 def _model_c(kind: str, prefix: str, variables: Sequence[Variable], n_in: int,
-             ref_inside: bool) -> str:
+             ref_inside: bool, dist_inputs: bool = False) -> str:
     reals = [v for v in variables if v.kind == "Real"]
     ints = [v for v in variables if v.kind == "Integer"]
     get_r = "\n".join(f"    case {v.vr}: *x = {v.c_get}; return 0;" for v in reals)
@@ -213,12 +234,13 @@ def _model_c(kind: str, prefix: str, variables: Sequence[Variable], n_in: int,
         meas = ""
     else:
         fields = (f"    {prefix}_params_t p;\n    {prefix}_state_t s;\n    double u;\n"
-                  "    double noise[4];\n")
+                  "    double noise[4];\n    double dist[2];\n")
         init = (f"    {prefix}_default_params(&m->p);\n    {prefix}_init(&m->s, &m->p);\n"
                 "    m->u = 0.0;\n    for (i = 0; i < 4; i++) {\n        m->noise[i] = 0.0;\n"
-                "    }\n")
+                "    }\n    m->dist[0] = 0.0;\n    m->dist[1] = 0.0;\n")
         start = f"    {prefix}_init(&m->s, &m->p);\n"
-        step = f"    (void){prefix}_advance(&m->s, &m->p, m->u);\n"
+        step = (f"    (void){prefix}_advance_held(&m->s, &m->p, m->u, m->dist[0], m->dist[1]);\n"
+                if dist_inputs else f"    (void){prefix}_advance(&m->s, &m->p, m->u);\n")
         meas = (f"    double meas[4];\n    {prefix}_measure(&m->s, &m->p, m->noise, meas);\n")
     return f"""#include <math.h>
 #include "{prefix}.h"
@@ -570,13 +592,14 @@ def _build_description(model: str, sources: Sequence[str]) -> str:
 
 def build_fmu(version: int, kind: str, prefix: str, c_files: Mapping[str, str],
               variables: Sequence[Variable], description: str, path: Path, work: Path,
-              n_in: int = 0, ref_inside: bool = True, cc: str | None = None) -> Path:
+              n_in: int = 0, ref_inside: bool = True, cc: str | None = None,
+              dist_inputs: bool = False) -> Path:
     """Write the FMI ``version`` co-simulation FMU ``path`` of the exported C ``c_files``
     (``kind``: ``"controller"`` or ``"plant"``; model identifier ``prefix``), compiling its
-    binary in ``work``."""
+    binary in ``work``; ``dist_inputs``: the plant's Δ1, Δ2 are inputs (held over a step)."""
     import subprocess
 
-    model_c = _model_c(kind, prefix, variables, n_in, ref_inside)
+    model_c = _model_c(kind, prefix, variables, n_in, ref_inside, dist_inputs)
     digest = hashlib.sha256(("".join(c_files[k] for k in sorted(c_files)) + model_c
                              + str(version)).encode()).hexdigest()
     guid = "{" + f"{digest[:8]}-{digest[8:12]}-{digest[12:16]}-{digest[16:20]}-{digest[20:32]}" \
@@ -686,14 +709,18 @@ class _Slave:
 
 def cosimulate(controller: Path, plant: Path, n: int, Ts: float,
                noise: np.ndarray | None = None,
-               start_values: Mapping[str, float] | None = None
+               start_values: Mapping[str, float] | None = None,
+               disturbance: np.ndarray | None = None,
+               plant_start_values: Mapping[str, float] | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
     """Couple the controller and plant FMUs in FMPy at the control period, controller first
     (module docstring), over ``n`` samples: the true x1 (m) and u (V) of every sample run
     (fewer when the controller leaves the ok status).  ``noise``: 4 × n unit draws for a
     plant with sensor noise; ``start_values``: the controller's parameters, set through
-    FMPy's ``apply_start_values``."""
-    c, p = _Slave(controller, start_values), _Slave(plant)
+    FMPy's ``apply_start_values``; ``disturbance``: 2 × n values of Δ1 (N), Δ2 (N/s) set on
+    a plant exported with ``--disturbances inputs`` before each of its steps (held over the
+    step); ``plant_start_values``: the plant's parameters (``y0`` … ``P2_0``)."""
+    c, p = _Slave(controller, start_values), _Slave(plant, plant_start_values)
     x1, u = np.empty(n), np.empty(n)
     ran = n
     try:
@@ -711,6 +738,9 @@ def cosimulate(controller: Path, plant: Path, n: int, Ts: float,
                 break
             if k + 1 < n:
                 p.set(["u"], [u[k]])
+                if disturbance is not None:
+                    p.set(["delta1", "delta2"], [float(disturbance[0, k]),
+                                                 float(disturbance[1, k])])
                 p.step(t, Ts)
     finally:
         c.close()
@@ -744,9 +774,14 @@ def validation_problems(paths: Sequence[Path]) -> int | None:
 
 def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str], *,
                     plant: bool = False, reference: str = "inside",
+                    disturbances: str = "generated",
                     sources_only: bool = False, check: bool = True,
                     safe_output: float = 0.0) -> dict[str, Any]:
     """Write the exports of controller ``name`` of ``scenario`` into ``out``.
+
+    ``disturbances`` (with ``plant``): ``generated`` (Δ1, Δ2 from the scenario's expressions
+    at every RK4 stage) or ``inputs`` (Δ1, Δ2 the caller's: inputs of the plant FMU, held
+    over a step; :func:`ehss.apps._export.plant_sources`).
 
     ``out/c/`` the C sources (controller; with ``plant`` the true plant too), ``out/fmu2/``,
     ``out/fmu3/`` the FMUs, and (``check``, not ``sources_only``) ``out/check.json``: the
@@ -775,8 +810,15 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
     if sources_only and any(f != "c" for f in fmts):
         raise ExportError("--sources-only writes C sources only: an FMU carries a compiled "
                           "binary (drop fmu2/fmu3 from --format)")
+    from ._export import DISTURBANCES, constant_disturbance_twin
+
+    if disturbances not in DISTURBANCES:
+        raise ExportError(f"--disturbances {disturbances}: one of {', '.join(DISTURBANCES)}")
+    if disturbances != "generated" and not plant:
+        raise ExportError(f"--disturbances {disturbances}: the disturbances are the plant's "
+                          "inputs, export it too (--plant)")
     cex = controller_sources(scenario, name, reference=reference, safe_output=safe_output)
-    pex = plant_sources(scenario) if plant else None
+    pex = plant_sources(scenario, disturbances) if plant else None
     cc = c_compiler()
     if cc is None and not sources_only:
         raise ExportError("no C compiler found (set CC or install gcc/clang); "
@@ -818,8 +860,10 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
                     jobs[f"{f}/plant"] = pool.submit(
                         build_fmu, v, "plant", pex.prefix, psrc,
                         plant_variables(pex, scenario.simulated_plant),
-                        f"true plant of ehss scenario {scenario.name}",
-                        stage / f / f"{pex.prefix}.fmu", work, 0, True, cc)
+                        f"true plant of ehss scenario {scenario.name}"
+                        + (" (disturbances as inputs)" if pex.disturbance_inputs else ""),
+                        stage / f / f"{pex.prefix}.fmu", work, 0, True, cc,
+                        pex.disturbance_inputs)
                     written.append(f"{f}/{pex.prefix}.fmu")
             if check and not sources_only:
                 ex_in = controller_sources(scenario, name, reference="input",
@@ -836,6 +880,9 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
                     **psrc, **drivers_in}, work / "lib_in", cc)
                 fut = pool.submit(compile_shared, {**csrc, **psrc, **drivers}, work / "lib", cc)
                 rec = loop_record(scenario, name)
+                if pex and pex.disturbance_inputs:
+                    twin, held = constant_disturbance_twin(scenario)
+                    rec_twin = loop_record(twin, name)
             fmus = {k: j.result() for k, j in jobs.items()}
             if check and not sources_only:
                 lib_in, lib = fut_in.result(), fut.result()
@@ -854,19 +901,53 @@ def export_scenario(scenario: Any, name: str, out: Path, formats: Sequence[str],
                                                                       1e-300))
             doc["reference"] = reference
             if pex:
-                noise = scenario.sensors.noise(n) if pex.noise else None
-                x1, _ = run_loop_c(lib, cex.prefix, n, noise,
-                                   None if cex.reference_inside else rec.ref)
-                doc["max_abs_dx1_closed_loop_c"] = _dx1(x1, rec.x1)
-                # the same loop given ehss's x1d and Δ grids: the arithmetic alone
                 from ..sim._simulate import prepare
 
-                x1i, ui = run_loop_c(lib_in, ex_in.prefix, n, noise, rec.ref,
-                                     prepare(every_sample(scenario)).dist)
-                doc["max_abs_dx1_closed_loop_c_inputs_given"] = _dx1(x1i, rec.x1)
-                doc["max_abs_du_closed_loop_c_inputs_given"] = _dx1(ui, rec.u)
+                noise = scenario.sensors.noise(n) if pex.noise else None
+                doc["disturbances"] = disturbances
+                if not pex.disturbance_inputs:
+                    x1, _ = run_loop_c(lib, cex.prefix, n, noise,
+                                       None if cex.reference_inside else rec.ref)
+                    doc["max_abs_dx1_closed_loop_c"] = _dx1(x1, rec.x1)
+                grid = prepare(every_sample(scenario)).dist
+                if grid.shape[0] == 2:  # Δ of t only: ehss's grid is what advance_with takes
+                    # the same loop given ehss's x1d and Δ grids: the arithmetic alone
+                    x1i, ui = run_loop_c(lib_in, ex_in.prefix, n, noise, rec.ref, grid)
+                    doc["max_abs_dx1_closed_loop_c_inputs_given"] = _dx1(x1i, rec.x1)
+                    doc["max_abs_du_closed_loop_c_inputs_given"] = _dx1(ui, rec.u)
+                if pex.disturbance_inputs:
+                    # Δ held over each period: equal to ehss.simulate of the scenario whose
+                    # Δ1, Δ2 are those constants (held or per stage, the same numbers)
+                    nt = rec_twin.u.size
+                    const = np.repeat(held[:, None], nt, axis=1)
+                    x0 = twin.initial_state()
+                    x1h, _ = run_loop_c(lib_in, ex_in.prefix, nt, noise, rec_twin.ref, const,
+                                        held=True, x0=x0)
+                    doc["disturbance_inputs_held"] = [float(x) for x in held]
+                    doc["max_abs_dx1_disturbance_inputs_c"] = _dx1(x1h, rec_twin.x1)
+                    sampled = None
+                    if grid.shape[0] == 2:
+                        # the scenario's own Δ sampled at t_k and held: the hold's effect
+                        sampled = np.ascontiguousarray(
+                            grid[:2, ::2 * scenario.simulation.n_sub][:, :n])
+                        x1s, _ = run_loop_c(lib_in, ex_in.prefix, n, noise, rec.ref, sampled,
+                                            held=True)
+                        doc["max_abs_dx1_disturbance_sampled_held_c"] = _dx1(x1s, rec.x1)
                 for f in ("fmu2", "fmu3"):
-                    if f in fmts and cex.reference_inside:
+                    if f not in fmts or not cex.reference_inside:
+                        continue
+                    if pex.disturbance_inputs:
+                        x1f, _ = cosimulate(
+                            fmus[f"{f}/controller"], fmus[f"{f}/plant"], nt, Ts, noise,
+                            disturbance=const, plant_start_values=dict(zip(
+                                ("y0", "v0", "P1_0", "P2_0"), x0, strict=True)))
+                        doc[f"max_abs_dx1_disturbance_inputs_{f}"] = _dx1(x1f, rec_twin.x1)
+                        if sampled is not None:  # the same held samples as the C loop's
+                            x1f, _ = cosimulate(fmus[f"{f}/controller"], fmus[f"{f}/plant"], n,
+                                                Ts, noise, disturbance=sampled)
+                            doc[f"max_abs_dx1_disturbance_sampled_held_{f}_vs_c"] = _dx1(
+                                x1f, x1s)
+                    else:
                         x1f, _ = cosimulate(fmus[f"{f}/controller"], fmus[f"{f}/plant"], n, Ts,
                                             noise)
                         doc[f"max_abs_dx1_{f}"] = _dx1(x1f, rec.x1)
