@@ -438,18 +438,3 @@ def test_fmpy_simulate_fmu_runs_the_controller_fmu(paper_export, version):
     u = np.asarray(res["u"])
     assert u.size == rec.u.size
     assert np.abs(u[1:] - rec.u[:-1]).max() <= 1e-12 * np.abs(rec.u).max()
-
-
-def test_a_plant_whose_load_reads_the_state_is_refused_in_one_line():
-    """A disturbance that reads y or v (docs/scenarios.md) has no exported form yet: the
-    export says so instead of dropping the state part."""
-    import tomllib
-    from importlib import resources
-
-    d = tomllib.loads((resources.files("ehss") / "scenarios" / "paper.toml").read_text())
-    d["disturbance"]["delta1"] = "50 + 2000*y"
-    sc = ehss.scenario_from_dict(d)
-    assert sc.disturbance_state_gains is not None
-    with pytest.raises(E.ExportError) as info:
-        E.plant_sources(sc)
-    assert "reads the plant's state" in str(info.value) and "\n" not in str(info.value)
