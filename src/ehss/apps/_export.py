@@ -7,8 +7,9 @@ step bound as ``controller_step``), and, with ``--plant``, the true plant's RK4 
 ``_plant.rk4_step`` or the rig's ``_rig.rig_rk4_step``) and the rig's valve input and
 sensors.  What is written here by hand is only the calling shell: the structs of the scenario's
 values, ``init``/``reset``/``step`` and the latch of a fault; the reference x1d(t) and its
-three derivatives (and the disturbances Δ1, Δ2 of the plant) are printed from the scenario's
-exact sympy expressions by sympy's C printer.
+three derivatives (and the disturbances Δ1, Δ2 of the plant, or their parts c0, cy, cv when
+they read the state) are printed from the scenario's exact sympy expressions by sympy's C
+printer; with ``--disturbances inputs`` the plant takes Δ1, Δ2 from the caller instead.
 """
 
 from __future__ import annotations
