@@ -195,14 +195,14 @@ def plant_variables(ex: PlantExport, plant: PlantParameters) -> list[Variable]:
         out.append(Variable(f, VR_PARAM + i, "parameter", "fixed",
                             start=float(getattr(plant, f)), unit=unit, description=desc,
                             c_get=f"m->p.plant.{c_name(f)}", c_set=f"m->p.plant.{c_name(f)} = v;"))
-    for i, (n, u, d) in enumerate((("y0", "m", "initial position"),
-                                   ("v0", "m/s", "initial velocity"),
-                                   ("P1_0", "Pa", "initial pressure 1"),
-                                   ("P2_0", "Pa", "initial pressure 2"))):
+    balance = ("the scenario's [initial], else the static balance under its Delta1 at t = 0 "
+               "(not recomputed when a plant parameter is changed)")
+    for i, (n, u, d) in enumerate((("y0", "m", "initial position (the scenario's [initial])"),
+                                   ("v0", "m/s", "initial velocity (the scenario's [initial])"),
+                                   ("P1_0", "Pa", f"initial pressure 1 ({balance})"),
+                                   ("P2_0", "Pa", f"initial pressure 2 ({balance})"))):
         out.append(Variable(n, VR_X0 + i, "parameter", "fixed", start=float(ex.x0[i]), unit=u,
-                            description=f"{d} (the scenario's: static balance under its "
-                                        "Delta1 at t = 0)",
-                            c_get=f"m->p.x0[{i}]", c_set=f"m->p.x0[{i}] = v;"))
+                            description=d, c_get=f"m->p.x0[{i}]", c_set=f"m->p.x0[{i}] = v;"))
     out.append(Variable("time", VR_TIME, "independent", "continuous", unit="s",
                         description="time", c_get="m->time"))
     return out
