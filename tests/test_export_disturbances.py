@@ -156,14 +156,20 @@ def test_a_load_that_reads_the_state_is_generated_through_the_translator(scenari
     assert np.abs(x1c - rec.x1).max() > 1e-8
 
 
-def test_a_load_that_reads_the_state_exports_with_inputs(tmp_path):
-    """With ``--disturbances inputs`` such a scenario exports (the caller closes the loop):
-    the constant-Δ check holds; the sampled-and-held check, which would need the state, is
-    left out of check.json."""
+def test_a_load_that_reads_the_state_exports_both_ways(tmp_path):
+    """Such a scenario exports with ``generated`` (C and FMU within the reference's rounding
+    of ehss.simulate; the grid check, which has no state part, left out) and with
+    ``--disturbances inputs`` (the caller closes the loop): the constant-Δ check holds; the
+    sampled-and-held check, which would need the state, is left out of check.json."""
     pytest.importorskip("fmpy")
     from ehss.apps._fmu import export_scenario
 
     sc = _short(_bundled("paper", delta1="50 + 2000*y"), 0.2)
+    gen = export_scenario(sc, "C1", tmp_path / "g", ["c", "fmu2"], plant=True)["check"]
+    assert gen["disturbances"] == "generated"
+    assert gen["max_abs_dx1_closed_loop_c"] <= 1e-9 and gen["max_abs_dx1_fmu2"] <= 1e-9
+    assert "max_abs_dx1_closed_loop_c_inputs_given" not in gen
+    assert gen["fmu_validation_problems"] == 0
     check = export_scenario(sc, "C1", tmp_path / "x", ["c", "fmu3"], plant=True,
                             disturbances="inputs")["check"]
     assert check["max_abs_dx1_disturbance_inputs_c"] == 0.0
