@@ -338,7 +338,8 @@ def plant(
 ) -> None:
     """Check a scenario's plant: a verdict per check; exit status 1 if one fails.
 
-    Volumes, valve flow margins, plant step and sampling against ωh (docs/parameters.md)."""
+    Volumes, valve flow margins, plant step and sampling against ωh (docs/parameters.md);
+    the gains of every controller with design = "auto" (docs/controllers.md)."""
     import json
 
     from .files._io import clean_json
@@ -347,9 +348,14 @@ def plant(
     verdicts = sc.plant_verdicts()
     derived = sc.datasheet_values()
     warnings = sc.plausibility_warnings()
+    design = sc.controller_design
     if as_json:
         doc = {**sc.plant_checks(), "checks": verdicts, "derived": derived,
                "warnings": warnings}
+        if design:
+            doc["design"] = {"axis": {k: {"value": v, "unit": u} for k, (v, u) in
+                                      sc.nominal_axis.summary().items()},
+                             "controllers": design}
         out_console.print(json.dumps(clean_json(doc), indent=2), markup=False)
     else:
         out_console.print(f"plant of scenario {sc.name!r}", markup=False)
@@ -359,6 +365,8 @@ def plant(
             for key, d in derived.items():
                 out_console.print(f"      {key:<{kw}} = {d['value']:.6g} {d['unit']}  "
                                   f"({d['from']})", markup=False)
+        if design:
+            _print_design(sc)
         width = max(len(v["check"]) for v in verdicts)
         for v in verdicts:
             mark = "pass" if v["passed"] else "FAIL"
@@ -370,6 +378,25 @@ def plant(
                           + (f"; {len(warnings)} warning(s)" if warnings else ""), markup=False)
     if not all(v["passed"] for v in verdicts):
         raise typer.Exit(1)
+
+
+def _print_design(sc: Any) -> None:
+    """``ehss plant``'s block of the gains designed from the nominal model (design = "auto")."""
+    summary = sc.nominal_axis.summary()
+    out_console.print('designed from the nominal model (design = "auto", '
+                      'docs/controllers.md):', markup=False)
+    out_console.print("      " + ", ".join(f"{k} = {v:.4g} {u}" for k, (v, u) in
+                                           summary.items()), markup=False)
+    for name, gains in sc.controller_design.items():
+        out_console.print(f"  {name} ({sc.controllers[name].type}):", markup=False)
+        kw = max(len(k) for k in gains)
+        for key, g in gains.items():
+            v = g["value"]
+            text = (f"({v[0]:.6g}, {v[1]:.6g})" if isinstance(v, (tuple, list))
+                    else f"{v:.6g}")
+            out_console.print(f"      {key:<{kw}} = {text} {g['unit']}"
+                              + ("  (given in the file)" if g["from"] == "file" else ""),
+                              markup=False)
 
 
 @app.command()

@@ -44,6 +44,14 @@ def settings_of(scenario: Scenario) -> dict[str, Any]:
         "cavitation_bound_Pa": P_CAVITATION if any(
             sec is not None for key, sec in scenario.rig_sections.items()
             if key in ("valve", "friction", "end_stops")) else None,
+        # every controller's configuration as run: the gains used, and which were designed
+        "controllers": {name: {"design": "auto" if name in scenario.controller_design
+                               else "fixed", "config": asdict(cfg),
+                               "designed": scenario.controller_design.get(name)}
+                        for name, cfg in scenario.controllers.items()},
+        "design_axis": ({k: {"value": v, "unit": u} for k, (v, u) in
+                         scenario.nominal_axis.summary().items()}
+                        if scenario.controller_design else None),
         "integrator": "classical RK4, fixed step, input held between samples (ZOH)",
         "metrics_over": "every control sample from t = 0 to duration",
     }

@@ -62,6 +62,15 @@ known part in the model, as ehss did before, gives s⁴ + 3202 s³ + 3.987e6 s²
 −171, −647 ± 981j, −1737 for its A2 = A1 variant of docs/controllers.md): the sum of the poles
 is unchanged, every pole is not (docs/controllers.md).  The gains are computed once, at the
 first sample, and kept in the controller state (``L1`` … ``L4``).
+
+Auto design (``design = "auto"``, :func:`adrc_design`; ωn of :mod:`ehss.control._design`):
+ωc = ωn/8, ωo = 2·ωn, b0 = 0 (b0± of the nominal model, above) at y_nominal = mid-stroke.  The
+tracking poles stay close to a decade below the softest hydraulic mode and the valve (the
+default ωc = 40 rad/s is ωn/8.6 of the default plant); the observer is 16·ωc, fast enough to
+follow the hydraulic mode it estimates as part of f, with ωo·Ts ≤ 0.2·π at ωn's sample-rate cap
+π/(10·Ts) (explicit Euler is stable to 2).  It is a pole placement: on the nominal linear model
+every closed-loop pole is at −ωc (three) or −ωo (four), which tests/test_auto_design.py checks
+pole by pole.
 """
 
 
@@ -76,9 +85,10 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive, record
 from ..model import _plant as pl
+from ._design import NominalAxis
 from ._registry import STEP_OK, Information, register_controller
 
-__all__ = ["AdrcController", "adrc_b0", "leso_gains"]
+__all__ = ["AdrcController", "adrc_b0", "adrc_design", "leso_gains"]
 
 ADRC_DTYPE = np.dtype([("wc", np.float64), ("wo", np.float64), ("b0", np.float64),
                        ("y_nominal", np.float64), ("model", np.float64)])
@@ -204,5 +214,13 @@ def adrc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 #: logged: ŷ' (m/s, x2_hat), m·ŷ'' (N, the estimated net force), f̂ (m/s³)
 ADRC_SIGNALS = ("x2_hat", "force_hat", "f_hat")
 
+def adrc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """ADRC's bandwidths from the nominal axis (module docstring): ωc = ωn/8, ωo = 2·ωn."""
+    wn = axis.omega_n
+    return {"wc": (wn / 8.0, "rad/s"), "wo": (2.0 * wn, "rad/s"), "b0": (0.0, "m/(s³·V)"),
+            "y_nominal": (axis.y_mid, "m")}
+
+
 register_controller(AdrcController, adrc_step, n_state=N_STATE, signals=ADRC_SIGNALS,
+                    design=adrc_design,
                     units=("m/s", "N", "m/s^3"))

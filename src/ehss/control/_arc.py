@@ -32,6 +32,29 @@ the unknown Δ̃1 are left to the robust term).
 Adaptation.  θ̂̇ = Proj_θ̂(Γ·τ), τ = (φ2·z2, z3): the discontinuous projection sets a rate to 0
 when its estimate is at a bound and the rate points outside (Yao & Tomizuka 1996); the
 Euler-updated estimate is clipped to the interval.
+
+Auto design (``design = "auto"``, :func:`arc_design`; ωn, Kq of :mod:`ehss.control._design`,
+F = (Ps − Pr)·A1 the stall force):
+
+    k1 = ωn/6,  k2 = 0.6·m·ωn,  k3 = ωn/4,
+    d1 ∈ ±F/4,  δ1 = F/100,  d2 ∈ ±F·ωn/60,  δ2 = F·ωn/300,
+    ε2 = h2²/(4·k2), h2 = F/2 + δ1,   ε3 = h3²/(4·k3), h3 = F·ωn/30 + δ2,
+    Γd1 = k2·k1/10,  Γd2 = k3²/10,  Γm = 500 s²/m² · m,  Γ_B = 5000 m⁻² · m.
+
+The bandwidths are those of the RISE family's design (:mod:`ehss.control._controllers`): the
+position loop k1, the velocity loop k2/m = 0.6·ωn (C1's k2 as a force gain) and the force loop
+k3 = ωn/4, which must be fast (at the default k3 = 10 1/s the loop rings on an axis whose valve
+is slower than its hydraulic mode, measured on examples/axes/axis63.toml).  The disturbance
+intervals scale with the stall force: the default ±2000 N and ±5e4 N/s are F/4.4 and
+F·ωn/59 of the default plant.  ε2, ε3 make the robust gains h²/(4ε) at rest equal to k2 and
+k3 (Yao's condition with the robust term as strong as the linear one).  The adaptation of the
+constant loads works as integral action: d̂1 grows at Γd1·z2 against the k2·z2 of the force
+demand, a corner Γd1/k2 = k1/10, and d̂2 at Γd2·z3 against k3·z3, a corner k3/10.  Γm and Γ_B
+are the defaults scaled by the mass (2e4 and 2e5 at 40 kg): the nominal model fixes no rate for
+them, and the mass estimate is what keeps the rig's loop off the valve's lag (without it the
+RMS of u above ωn/2 is 42 % of u_max on ``rig``, measured).  The projection ranges of m and B,
+relative to the nominal values, keep their defaults.  The velocity filter of
+``velocity = "filtered_difference"`` at 10·ωn (SMC's).
 """
 
 from __future__ import annotations
@@ -47,9 +70,10 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive, record
 from ..model._plant import force_term_f1, force_terms_f2_f3
+from ._design import NominalAxis
 from ._registry import STEP_OK, Information, register_controller
 
-__all__ = ["AdaptiveRobustController"]
+__all__ = ["AdaptiveRobustController", "arc_design"]
 
 ARC_DTYPE = np.dtype([
     ("k1", np.float64), ("k2", np.float64), ("k3", np.float64),
@@ -254,5 +278,25 @@ def arc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 ARC_SIGNALS = ("delta1_hat", "delta2_hat", "z2", "z3", "alpha2", "alpha2_dot", "m_hat",
                "B_hat")
 
+
+def arc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """ARC's gains from the nominal axis (module docstring)."""
+    wn, p = axis.omega_n, axis.plant
+    F = (p.Ps - p.Pr) * p.A1
+    k1, k2, k3 = wn / 6.0, 0.6 * p.m * wn, wn / 4.0
+    d1w, d2w = F / 4.0, F * wn / 60.0
+    delta1, delta2 = F / 100.0, F * wn / 300.0
+    h2, h3 = 2.0 * d1w + delta1, 2.0 * d2w + delta2
+    return {
+        "k1": (k1, "1/s"), "k2": (k2, "N·s/m"), "k3": (k3, "1/s"),
+        "eps2": (h2**2 / (4.0 * k2), "W"), "eps3": (h3**2 / (4.0 * k3), "N²/s"),
+        "delta1": (delta1, "N"), "delta2": (delta2, "N/s"),
+        "gamma_m": (500.0 * p.m, "kg·s²/m²"), "gamma_B": (5000.0 * p.m, "kg/m²"),
+        "gamma_d1": (k2 * k1 / 10.0, "N/m"), "gamma_d2": (k3 * k3 / 10.0, "1/s²"),
+        "d1_range": ((-d1w, d1w), "N"), "d2_range": ((-d2w, d2w), "N/s"),
+        "velocity_tau": (1.0 / (10.0 * wn), "s")}
+
+
 register_controller(AdaptiveRobustController, arc_step, n_state=N_STATE, signals=ARC_SIGNALS,
-                    units=("N", "N/s", "m/s", "N", "N", "N/s", "kg", "N*s/m"))
+                    units=("N", "N/s", "m/s", "N", "N", "N/s", "kg", "N*s/m"),
+                    design=arc_design)

@@ -12,6 +12,11 @@ C1's parameter vector with
 
 What is left is backstepping with feed-forward of the two estimated disturbances, so comparing
 it with C1 isolates what the RISE integrals and the PPF add (docs/controllers.md).
+
+Auto design (``design = "auto"``): C1's, :func:`ehss.control._controllers.rise_family_design`
+without the RISE gains (k1 = ωn/6, k2 = 0.6·ωn, k3 = ωn/4, ωe1 = min(2·ωh,min, π/(10·Ts)),
+ωe2 = ωe1/2, the α̇2 filters at 3·ωn and 6·ωn), so that the difference to C1 stays the RISE
+integrals and the PPF.
 """
 
 from __future__ import annotations
@@ -23,9 +28,10 @@ from pydantic.dataclasses import dataclass
 
 from .._params import CONFIG, Positive
 from . import _controllers as rc
+from ._design import NominalAxis
 from ._registry import Information, register_controller
 
-__all__ = ["BacksteppingEsoController"]
+__all__ = ["BacksteppingEsoController", "backstepping_eso_design"]
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -85,5 +91,12 @@ class BacksteppingEsoController:
                   "bound")
 
 
+def backstepping_eso_design(axis: NominalAxis,
+                            given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """BS-ESO's gains: C1's design without the RISE gains (module docstring)."""
+    return rc.rise_family_design(axis, given, rise=False, observers=True)
+
+
 register_controller(BacksteppingEsoController, rc.rise_family_step, n_state=rc.N_STATE,
-                    signals=rc.RISE_SIGNALS, units=rc.RISE_UNITS)  # no PPF: z1 = e1 in m
+                    signals=rc.RISE_SIGNALS, units=rc.RISE_UNITS,
+                    design=backstepping_eso_design)  # no PPF: z1 = e1 in m

@@ -10,6 +10,31 @@ identity (z1 = e1, ħ = 1) and without observers (x̂e1 = x̂e2 = 0), fed with t
 velocity as in classical RISE (or with a filtered difference of y).  The variants a study needs
 (velocity source, initial knowledge, anti-windup, PPF or DESOs switched off) are options of the
 same law; every default is the paper's law.
+
+Auto design (``design = "auto"``, :func:`rise_family_design`, also BS-ESO's; ωn, ωh,min of
+:mod:`ehss.control._design`):
+
+    k1 = ωn/6,  k2 = 0.6·ωn,  k3 = ωn/4,  kr2 = k3/64,  β1 = β2 = 0,
+    kr1 = 3.75e-3·m·k2,  ks = 1.25e-3·m·k2,
+    ωe1 = min(2·ωh,min, π/(10·Ts)),  ωe2 = ωe1/2,
+    α̇2 filter τ = 1/(3·ωn), command filter ωn,cf = 6·ωn,  anti-windup gain = k3,
+    velocity filter τ = 1/(10·ωn) (C2's ``filtered_difference``).
+
+The position and velocity loops keep the paper's proportions (its k1 = 60, k2 = 200 are ωn/5.7
+and 0.58·ωn of the default plant) below the softest hydraulic mode and the valve.  The force
+loop is faster than the paper's k3 = 10 1/s, a quarter of ωn: the law cancels the hydraulic
+stiffness f2 through the valve, and a slow force loop leaves that cancellation's error to the
+outer loops (measured on examples/axes/axis63.toml, whose 80 Hz valve is slower than its
+157 Hz hydraulic mode).  The observers run above the hydraulic mode, ωe1 = 2·ωh,min, so that
+the velocity estimate x̂2 of ESO 1 follows the oil column, and ESO 2 at half of it: ESO 2 takes
+the valve's lag as part of Δ2, and at ωe2 = ωe1/4 C1 and BS-ESO limit-cycle on the 63 mm axis
+(u saturated 6 … 9 % of the last half, measured; docs/controllers.md).  The RISE gains kr1, ks
+keep the paper's ratio to m·k2 ((30 + 10)/(40·200)); kr2 a sixty-fourth of k3 (kr2 = k3/4
+leaves C1 in a limit cycle on the 63 mm axis, measured); the sign gains β1, β2 are zero: they
+bound the derivative of the disturbance, which the nominal model does not give (set them in
+the file when a bound is known).  Theorem 2's conditions (57) hold for ωn > 16 rad/s and
+m·ωn² > 190 kg/s² (kr2 > 1/(4·k3) and kr1 > k1/(4·k1·k2 − 1)), every axis of the docs.
+The funnel (θ, k_μ, μ0, μ∞) is the specification, not a gain: the file's or the default.
 """
 
 from __future__ import annotations
@@ -25,6 +50,7 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, NonNegative, Positive
 from ..model._plant import force_term_f1, force_terms_f2_f3
+from ._design import NominalAxis
 from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._ppf import PrescribedPerformance, mu_derivatives, transform
 from ._registry import STEP_FUNNEL, STEP_OK, Information, register_controller
@@ -33,6 +59,7 @@ __all__ = [
     "ALPHA2_DOT_METHODS",
     "PpfDesoRiseController",
     "RiseController",
+    "rise_family_design",
 ]
 
 #: the ways of obtaining α̇2 in (42); see docs/alpha2_dot.md
@@ -473,7 +500,36 @@ RISE_SIGNALS = ("x2_hat", "delta1_hat", "delta2_hat", "z1", "z2", "z3", "alpha2"
 RISE_UNITS = ("m/s", "N", "N/s", "m", "m/s", "N", "N", "N/s")
 PPF_RISE_UNITS = ("m/s", "N", "N/s", "1", "1/s", "N", "N", "N/s")
 
+def rise_family_design(axis: NominalAxis, given: dict[str, Any], *, rise: bool = True,
+                       observers: bool = True) -> dict[str, tuple[Any, str]]:
+    """The gains of C1 (``rise``, ``observers``), C2 (``rise``) and BS-ESO (``observers``)
+    from the nominal axis (module docstring)."""
+    wn, m = axis.omega_n, axis.plant.m
+    k1, k2, k3 = wn / 6.0, 0.6 * wn, wn / 4.0
+    out: dict[str, tuple[Any, str]] = {
+        "k1": (k1, "1/s"), "k2": (k2, "1/s"), "k3": (k3, "1/s"),
+        "alpha2_dot_tau": (1.0 / (3.0 * wn), "s"), "alpha2_dot_wn": (6.0 * wn, "rad/s")}
+    if rise:
+        out.update(kr1=(3.75e-3 * m * k2, "N·s/m"), ks=(1.25e-3 * m * k2, "N·s/m"),
+                   kr2=(k3 / 64.0, "1/s"), beta1=(0.0, "N/s"), beta2=(0.0, "N/s²"),
+                   anti_windup_gain=(k3, "1/s"))
+    if observers:
+        we1 = min(2.0 * axis.omega_h_min, math.pi / (10.0 * axis.Ts))
+        out.update(we1=(we1, "rad/s"), we2=(we1 / 2.0, "rad/s"))
+    return out
+
+
+def _c1_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    return rise_family_design(axis, given, rise=True, observers=True)
+
+
+def _c2_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    out = rise_family_design(axis, given, rise=True, observers=False)
+    out["velocity_tau"] = (1.0 / (10.0 * axis.omega_n), "s")
+    return out
+
+
 register_controller(PpfDesoRiseController, rise_family_step, n_state=N_STATE,
-                    signals=RISE_SIGNALS, units=PPF_RISE_UNITS)
+                    signals=RISE_SIGNALS, units=PPF_RISE_UNITS, design=_c1_design)
 register_controller(RiseController, rise_family_step, n_state=N_STATE, signals=RISE_SIGNALS,
-                    units=RISE_UNITS)
+                    units=RISE_UNITS, design=_c2_design)

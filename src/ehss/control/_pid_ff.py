@@ -16,6 +16,22 @@ H. E. Merritt, *Hydraulic Control Systems*, Wiley 1967, §9 for pressure feedbac
 * F_hp: the measured load force x3 = A1·P1 − A2·P2 (9) through a first-order high-pass of
   time constant τf ("dynamic pressure feedback"): it damps the hydraulic resonance without
   the static compliance of plain pressure feedback.  kf = 0 switches it off.
+
+Auto design (``design = "auto"``, :func:`pid_ff_design`; ωn, ωh, Kq of
+:mod:`ehss.control._design`):
+
+    kf = 2·0.15/(Kq·m·ωh),   τf = 5/ωh,min,
+    ωc = ωn/10,   kp = ωc/Kq,   ki = kp·ωc/4,   kd = kp/(10·ωc),   τd = 1/ωn,
+    Tt = √(Ti·Td) = √(4/ωc · 1/(10·ωc)).
+
+The force feedback u = −kf·F acts as a flow-pressure coefficient Kq·A²·kf on the load pressure,
+which adds ζ = Kq·kf·m·ωh/2 to the hydraulic mode (Merritt §9): kf adds ζ = 0.15.  More is
+not better: with ζ = 0.5 the force loop rings with the valve's lag (measured: the RMS of u
+above ωn/2 is 53 … 73 % of u_max on the axes with a 60 … 150 Hz valve; docs/controllers.md);
+the high-pass corner 1/τf = ωh,min/5 passes the mode and not the static load.  The position
+crossover ωc = ωn/10 stays a decade below the softest hydraulic mode and the valve; the
+integral corner at ωc/4, a derivative time of a tenth of 1/ωc filtered at ωn and Åström's
+tracking time √(Ti·Td) for the anti-windup.
 """
 
 from __future__ import annotations
@@ -30,9 +46,10 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, NonNegative, Positive, record
 from ..model import _plant as pl
+from ._design import NominalAxis
 from ._registry import STEP_OK, Information, register_controller
 
-__all__ = ["PidFeedforwardController", "velocity_feedforward"]
+__all__ = ["PidFeedforwardController", "pid_ff_design", "velocity_feedforward"]
 
 PID_DTYPE = np.dtype([("kp", np.float64), ("ki", np.float64), ("kd", np.float64),
                       ("tau_d", np.float64), ("Tt", np.float64), ("kf", np.float64),
@@ -149,5 +166,21 @@ def pid_ff_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 #: logged: the feed-forward u_ff (V) and the integral term I (V)
 PID_FF_SIGNALS = ("u_ff", "u_integral")
 
+#: the damping ratio the auto design's dynamic pressure feedback adds to the hydraulic mode
+PRESSURE_FEEDBACK_ZETA = 0.15
+
+
+def pid_ff_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """PID-FF's gains from the nominal axis (module docstring)."""
+    wn = axis.omega_n
+    wc = wn / 10.0
+    kp = wc / axis.Kq
+    Ti, Td = 4.0 / wc, 1.0 / (10.0 * wc)
+    kf = 2.0 * PRESSURE_FEEDBACK_ZETA / (axis.Kq * axis.plant.m * axis.omega_h)
+    return {"kp": (kp, "V/m"), "ki": (kp / Ti, "V/(m·s)"), "kd": (kp * Td, "V·s/m"),
+            "tau_d": (1.0 / wn, "s"), "Tt": (math.sqrt(Ti * Td), "s"), "kf": (kf, "V/N"),
+            "tau_f": (5.0 / axis.omega_h_min, "s")}
+
+
 register_controller(PidFeedforwardController, pid_ff_step, n_state=N_STATE,
-                    signals=PID_FF_SIGNALS, units=("V", "V"))
+                    signals=PID_FF_SIGNALS, units=("V", "V"), design=pid_ff_design)

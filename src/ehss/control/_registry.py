@@ -25,6 +25,14 @@ The contract (docs/architecture.md, "Contracts"), in the spirit of scipy's ``Ode
 3. **Signals.**  The names of ``diag``'s entries, logged as CSV columns; the vocabulary of
    :data:`STANDARD_SIGNALS` keeps its meaning (``x2_hat`` m/s, ``delta1_hat`` N, ``delta2_hat``
    N/s, ``z1`` …), other names become extra columns.
+4. **Auto design** (optional).  A function ``design(axis, given) -> {field: (value, unit)}``
+   from the :class:`ehss.control._design.NominalAxis` (the nominal ``[plant]``, Ts, u_max, the
+   valve's bandwidth, the stroke and what is derived from them once for every law: Kq, ωh at
+   mid-stroke and its minimum over the stroke, ζh, b0, ωn) and ``given``, the keys the
+   scenario's ``[controllers.X]`` table gives (its options, e.g. ``velocity``, and a funnel
+   if any), to a value and unit for every gain of the configuration.  Scenario files call it
+   for ``design = "auto"``, and a gain the file gives wins (docs/scenarios.md); the module's
+   docstring gives the formulas and why.  A controller without it refuses ``design = "auto"``.
 
 The simulator compiles one closed loop per step function (:mod:`ehss.sim._loops`), so the kernel,
 :func:`ehss.simulate`, scenario files (their ``type`` union is built from this registry), the
@@ -51,6 +59,7 @@ __all__ = [
     "information",
     "config_union",
     "controller_spec",
+    "designed_gains",
     "register_controller",
     "registered_controllers",
     "unregister_controller",
@@ -86,6 +95,8 @@ class ControllerSpec:
         Names of the ``diag`` entries the step writes, logged as CSV columns.
     units : tuple of str
         The SI unit of each signal (``"1"``: dimensionless; ``""``: not given).
+    design : callable or None
+        Its auto design (contract 4), or None.
     """
 
     type: str
@@ -94,6 +105,7 @@ class ControllerSpec:
     n_state: int
     signals: tuple[str, ...]
     units: tuple[str, ...]
+    design: Callable[..., dict[str, tuple[Any, str]]] | None = None
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
@@ -113,6 +125,7 @@ def _type_tag(config: type) -> str:
 
 def register_controller(config: type, step: Any, *, n_state: int,
                         signals: tuple[str, ...] = (), units: tuple[str, ...] | None = None,
+                        design: Callable[..., dict[str, tuple[Any, str]]] | None = None,
                         replace: bool = False) -> ControllerSpec:
     """Register a controller (the one line a controller module adds).
 
@@ -128,6 +141,8 @@ def register_controller(config: type, step: Any, *, n_state: int,
         Names of its logged signals (contract 3).
     units : tuple of str, optional
         The SI unit of each signal (for file headers), as many as ``signals``.
+    design : callable, optional
+        Its auto design ``design(axis, given) -> {field: (value, unit)}`` (contract 4).
     replace : bool
         Allow replacing a registered type of the same name.
 
@@ -153,7 +168,9 @@ def register_controller(config: type, step: Any, *, n_state: int,
     units = tuple(units) if units is not None else ("",) * len(signals)
     if len(units) != len(signals):
         raise ValueError(f"{tag}: {len(units)} units for {len(signals)} signals")
-    spec = ControllerSpec(tag, config, step, int(n_state), signals, units)
+    if design is not None and not callable(design):
+        raise TypeError(f"{tag}: design must be a function design(axis, given)")
+    spec = ControllerSpec(tag, config, step, int(n_state), signals, units, design)
     _REGISTRY[tag] = spec
     for listener in _LISTENERS:
         listener()
@@ -207,6 +224,28 @@ def information(config: Any) -> Information:
 def registered_controllers() -> dict[str, ControllerSpec]:
     """The registered controllers by type tag, in registration order."""
     return dict(_REGISTRY)
+
+
+def designed_gains(tag: str, axis: Any, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """The auto design (contract 4) of the registered type ``tag`` on ``axis``: every gain as
+    ``{field: (value, unit)}``, before the gains that ``given`` holds override them.
+
+    Raises
+    ------
+    ValueError
+        When ``tag`` has no auto design, or a designed field is not one of its configuration.
+    """
+    spec = _REGISTRY[tag]
+    if spec.design is None:
+        raise ValueError(f"{tag} has no auto design (design = \"auto\" needs one; give its "
+                         "keys, docs/controllers.md)")
+    gains = dict(spec.design(axis, dict(given)))
+    fields = vars(spec.config).get("__pydantic_fields__", {})
+    unknown = sorted(set(gains) - set(fields))
+    if unknown:
+        raise ValueError(f"{tag}: its design returns {', '.join(unknown)}, not fields of "
+                         f"{spec.config.__name__}")
+    return gains
 
 
 def controller_spec(config: Any) -> ControllerSpec:

@@ -28,6 +28,17 @@ constant ``velocity_tau`` (C2's option of the same name), for an axis without a 
 sensor.  Start.  ``initial = "zero"`` (default): ∫e(0) = 0; ``"rest"``: λ³·∫e(0) =
 −x3(0)/m, so that the surface does not count the static load's model acceleration of the
 first sample, the same knowledge as ARC's d̂1(0) = −x3(0).
+
+Auto design (``design = "auto"``, :func:`smc_design`; ωn and b0 of
+:mod:`ehss.control._design`): λ = ωn/8, K = 0.1·b0,min·u_max, φ = K/(ωn/2), τ = 1/(10·ωn).
+The surface's triple pole a little below a decade under the softest hydraulic mode and the
+valve (the default λ = 40 rad/s is ωn/8.6 of the default plant); the switching gain a tenth of
+the jerk y⃛ that the valve produces at full input where it is weakest (b0,min·u_max), so the
+reaching condition holds against an unknown e⃛ of that size (on the rig, K = 0.02·b0·u_max
+left a 3 %-of-stroke error against its 150 N friction, measured); the layer's linear pole K/φ
+at ωn/2, faster than the surface, below the hydraulic mode.  The velocity filter of
+``velocity = "filtered_difference"`` at 10·ωn: its lag enters the cancelled hydraulic stiffness,
+so it must be short, and 1 µm encoder steps through it still stay small.
 """
 
 from __future__ import annotations
@@ -42,9 +53,10 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, Positive, record
 from ..model._plant import force_term_f1, force_terms_f2_f3
+from ._design import NominalAxis
 from ._registry import STEP_OK, Information, register_controller
 
-__all__ = ["SlidingModeController"]
+__all__ = ["SlidingModeController", "smc_design"]
 
 SMC_DTYPE = np.dtype([("lam", np.float64), ("K", np.float64), ("phi", np.float64),
                       ("vsrc", np.float64), ("vtau", np.float64), ("rest", np.float64)])
@@ -143,5 +155,14 @@ def smc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 #: logged: the sliding variable s (m/s²)
 SMC_SIGNALS = ("s",)
 
+
+def smc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """SMC's gains from the nominal axis (module docstring)."""
+    wn = axis.omega_n
+    K = 0.1 * axis.b0_min * axis.u_max
+    return {"lam": (wn / 8.0, "rad/s"), "K": (K, "m/s³"), "phi": (K / (0.5 * wn), "m/s²"),
+            "velocity_tau": (1.0 / (10.0 * wn), "s")}
+
+
 register_controller(SlidingModeController, smc_step, n_state=N_STATE, signals=SMC_SIGNALS,
-                    units=("m/s^2",))
+                    units=("m/s^2",), design=smc_design)

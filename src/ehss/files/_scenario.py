@@ -33,6 +33,7 @@ from pydantic.dataclasses import dataclass
 
 from .._params import CONFIG, Finite, NonNegative, Positive
 from ..control import _registry
+from ..control._design import NominalAxis, nominal_axis
 from ..control._ppf import PrescribedPerformance
 from ..control._registry import information
 from ..inputs._expressions import (
@@ -236,13 +237,24 @@ class Scenario:
     computation: Computation | None = None
     cylinder: Cylinder | None = None
     fluid: Fluid | None = None
+    #: the controllers of ``design = "auto"``: ``{name: {field: {"value", "unit", "from"}}}``
+    #: ("design" or "file", which gave the value); filled from their tables, not a file key
+    controller_design: dict[str, dict[str, dict[str, Any]]] = Field(
+        default_factory=dict, exclude=True, repr=False)
 
     @model_validator(mode="before")
     @classmethod
     def _datasheets(cls, data: Any) -> Any:
         """The data-sheet sections ``[cylinder]``, ``[fluid]`` and the ``[valve]`` rating into
-        the ``[plant]`` keys they give (docs/scenarios.md, "The axis by its data sheets")."""
-        return _apply_datasheets(data) if isinstance(data, dict) else data
+        the ``[plant]`` keys they give (docs/scenarios.md, "The axis by its data sheets"), then
+        the gains of ``[controllers.X] design = "auto"`` (docs/scenarios.md, "Designed
+        gains")."""
+        if not isinstance(data, dict):
+            return data
+        if "controller_design" in data:
+            raise ValueError("[controller_design] is not a scenario key: write design = "
+                             "\"auto\" in a [controllers.NAME] table")
+        return _apply_designs(_apply_datasheets(data))
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -551,6 +563,13 @@ class Scenario:
                     raise ValueError(f"[{key}] {sig.path}: the samples cover t = {t0:g} .. "
                                      f"{t1:g} s; the run needs 0 .. {T_end:g} s")
 
+    @cached_property
+    def nominal_axis(self) -> NominalAxis:
+        """The nominal axis the auto designs are computed from (:mod:`ehss.control._design`):
+        ``[plant]``, the control period, :attr:`stroke` and the valve's bandwidth."""
+        return design_axis(self.plant, self.simulation.control_period, self.stroke,
+                           self.valve)
+
     @property
     def simulated_plant(self) -> PlantParameters:
         """The plant that is simulated: ``[true_plant]`` when given, else ``[plant]``, which is
@@ -727,6 +746,8 @@ class Scenario:
         if self.valve is not None and self.valve.rated_flow is not None:
             drop.add("kt")
         d["plant"] = {k: v for k, v in d["plant"].items() if k not in drop}
+        for name in self.controller_design:  # every gain is written; the record stays
+            d["controllers"][name]["design"] = "auto"
         return d
 
 
@@ -836,6 +857,85 @@ def _apply_datasheets(data: dict[str, Any]) -> dict[str, Any]:
         elif isinstance(stops, dict):
             out["end_stops"] = {"lower": 0.0, "upper": cyl.stroke, **stops}
     return out
+
+
+#: the values of ``[controllers.X] design``: the configuration's defaults, or the nominal design
+DESIGN_MODES = ("fixed", "auto")
+
+
+def design_axis(plant: PlantParameters, Ts: float, stroke: tuple[float, float],
+                valve: Valve | None) -> NominalAxis:
+    """:func:`ehss.control._design.nominal_axis` of a scenario's sections: the valve's
+    bandwidth is ω of a second-order ``[valve]``, 1/τ of a first-order one, none for the ideal
+    valve or without ``[valve]``."""
+    w = None
+    if valve is not None and valve.model == "second_order":
+        w = valve.omega
+    elif valve is not None and valve.model == "first_order":
+        w = 1.0 / valve.tau
+    return nominal_axis(plant, Ts, stroke, w)
+
+
+def _raw_axis(data: dict[str, Any]) -> NominalAxis | None:
+    """The nominal axis of raw scenario data, or None when its sections do not validate
+    (their own validation then reports the error)."""
+    try:
+        plant = TypeAdapter(PlantParameters).validate_python(data.get("plant", {}))
+        sim = TypeAdapter(SimulationSettings).validate_python(data.get("simulation", {}))
+        valve = (TypeAdapter(Valve).validate_python(data["valve"])
+                 if data.get("valve") is not None else None)
+        stroke = plant.stroke_limits()
+        cyl, stops = data.get("cylinder"), data.get("end_stops")
+        if cyl is not None:
+            stroke = (0.0, TypeAdapter(Cylinder).validate_python(cyl).stroke)
+        elif isinstance(stops, dict) and {"lower", "upper"} <= set(stops):
+            stroke = (float(stops["lower"]), float(stops["upper"]))
+        return design_axis(plant, sim.control_period, stroke, valve)
+    except (ValidationError, ValueError, TypeError):
+        return None
+
+
+def _apply_designs(data: dict[str, Any]) -> dict[str, Any]:
+    """Each ``[controllers.X]`` table with ``design = "auto"`` completed by its type's auto
+    design (contract 4 of :mod:`ehss.control._registry`): a gain the table gives wins.
+    ``design`` is removed from the tables, and what was designed is recorded in
+    ``controller_design``."""
+    ctrls = data.get("controllers")
+    if not isinstance(ctrls, dict):
+        return data
+    out: dict[str, Any] = {}
+    record: dict[str, Any] = {}
+    axis: NominalAxis | None = None
+    axis_tried = False
+    for name, table in ctrls.items():
+        if not isinstance(table, dict) or "design" not in table:
+            out[name] = table
+            continue
+        table = dict(table)
+        mode = table.pop("design")
+        out[name] = table
+        if mode not in DESIGN_MODES:
+            raise ValueError(f"[controllers.{name}.design] must be \"fixed\" or \"auto\" "
+                             f"(got {mode!r}){did_you_mean(str(mode), list(DESIGN_MODES))}")
+        tag = table.get("type")
+        if mode == "fixed" or tag not in _registry.registered_controllers():
+            continue  # an unknown type: the union's validation names it
+        if not axis_tried:
+            axis, axis_tried = _raw_axis(data), True
+        if axis is None:
+            continue  # the plant does not validate: its own error is reported
+        try:
+            gains = _registry.designed_gains(tag, axis, table)
+        except ValueError as exc:
+            raise ValueError(f"[controllers.{name}.design] {exc}") from None
+        rec = {}
+        for key, (value, unit) in gains.items():
+            given = key in table
+            if not given:
+                table[key] = value
+            rec[key] = {"value": table[key], "unit": unit, "from": "file" if given else "design"}
+        record[name] = rec
+    return {**data, "controllers": out, **({"controller_design": record} if record else {})}
 
 
 _ADAPTER = TypeAdapter(Scenario)
