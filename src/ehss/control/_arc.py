@@ -43,10 +43,9 @@ F = (Ps − Pr)·A1 the stall force):
 
 The bandwidths are those of the RISE family's design (:mod:`ehss.control._controllers`): the
 position loop k1, the velocity loop k2/m = 0.6·ωn (C1's k2 as a force gain) and the force loop
-k3 = ωn/4, which must be fast (at the default k3 = 10 1/s the loop rings on an axis whose valve
-is slower than its hydraulic mode, measured on examples/axes/axis63.toml).  The disturbance
-intervals scale with the stall force: the default ±2000 N and ±5e4 N/s are F/4.4 and
-F·ωn/59 of the default plant.  ε2, ε3 make the robust gains h²/(4ε) at rest equal to k2 and
+k3 = ωn/4, the innermost loop of the cascade, the fastest.  The disturbance intervals scale
+with the stall force: the default ±2000 N and ±5e4 N/s are F/4.4 and F·ωn/60 of the default
+plant.  ε2, ε3 make the robust gains h²/(4ε) at rest equal to k2 and
 k3 (Yao's condition with the robust term as strong as the linear one).  The adaptation of the
 constant loads works as integral action: d̂1 grows at Γd1·z2 against the k2·z2 of the force
 demand, a corner Γd1/k2 = k1/10, and d̂2 at Γd2·z3 against k3·z3, a corner k3/10.  Γm and Γ_B

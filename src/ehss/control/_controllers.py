@@ -22,19 +22,19 @@ Auto design (``design = "auto"``, :func:`rise_family_design`, also BS-ESO's; ωn
 
 The position and velocity loops keep the paper's proportions (its k1 = 60, k2 = 200 are ωn/5.7
 and 0.58·ωn of the default plant) below the softest hydraulic mode and the valve.  The force
-loop is faster than the paper's k3 = 10 1/s, a quarter of ωn: the law cancels the hydraulic
-stiffness f2 through the valve, and a slow force loop leaves that cancellation's error to the
-outer loops (measured on examples/axes/axis63.toml, whose 80 Hz valve is slower than its
-157 Hz hydraulic mode).  The observers run above the hydraulic mode, ωe1 = 2·ωh,min, so that
-the velocity estimate x̂2 of ESO 1 follows the oil column, and ESO 2 at half of it: ESO 2 takes
-the valve's lag as part of Δ2, and at ωe2 = ωe1/4 C1 and BS-ESO limit-cycle on the 63 mm axis
-(u saturated 6 … 9 % of the last half, measured; docs/controllers.md).  The RISE gains kr1, ks
-keep the paper's ratio to m·k2 ((30 + 10)/(40·200)); kr2 a sixty-fourth of k3 (kr2 = k3/4
-leaves C1 in a limit cycle on the 63 mm axis, measured); the sign gains β1, β2 are zero: they
-bound the derivative of the disturbance, which the nominal model does not give (set them in
-the file when a bound is known).  Theorem 2's conditions (57) hold for ωn > 16 rad/s and
-m·ωn² > 190 kg/s² (kr2 > 1/(4·k3) and kr1 > k1/(4·k1·k2 − 1)), every axis of the docs.
-The funnel (θ, k_μ, μ0, μ∞) is the specification, not a gain: the file's or the default.
+loop, the innermost of the backstepping cascade, is the fastest, k3 = ωn/4 (the paper's k3 = 10
+1/s is ωn/34; with the observers below, k3 = ωn/32 also gives a stable C1 and BS-ESO on the 63
+mm axis and on ``rig``, measured).  The observers run above the hydraulic mode, ωe1 = 2·ωh,min,
+so that the velocity estimate x̂2 of ESO 1 follows the oil column, and ESO 2 at half of it: ESO
+2 takes the valve's lag as part of Δ2, and at ωe2 = ωe1/4 C1 and BS-ESO limit-cycle on
+examples/axes/axis63.toml, whose 80 Hz valve is slower than its 157 Hz hydraulic mode (u
+saturated 6 … 9 % of the last half, measured; docs/controllers.md).  The RISE gains kr1, ks keep
+the paper's ratio to m·k2 ((30 + 10)/(40·200)); kr2 a sixty-fourth of k3 (kr2 = k3/4 leaves C1
+in a limit cycle on the 63 mm axis, measured); the sign gains β1, β2 are zero: they bound the
+derivative of the disturbance, which the nominal model does not give (set them in the file when
+a bound is known).  Theorem 2's conditions (57) hold for ωn > 16 rad/s and m·ωn² > 190 kg/s²
+(kr2 > 1/(4·k3) and kr1 > k1/(4·k1·k2 − 1)), every axis of the docs.  The funnel (θ, k_μ, μ0,
+μ∞) is the specification, not a gain: the file's or the default.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ servo axis is 0.005 … 0.03 (the valve adds no damping at u = 0).  So
 
 a crossover at half the gain-margin limit (6 dB) at the softest position, and the integral's
 corner at ωc/2 (63° of phase margin from the type-2 loop Kq·kp·(s + ωc/2)/s² at ωc, less the
-hydraulic mode's few degrees).  Slow by nature: ωc is 2 … 25 rad/s on the axes of
+hydraulic mode's few degrees).  Slow by nature: ωc is 2.7 … 35 rad/s on the axes of
 docs/controllers.md ("Designed gains"), which is why the PI baseline tracks worst.
 """
 

@@ -1,0 +1,79 @@
+"""The loops that ``design = "auto"`` gives, measured (issue 20, §4; docs/controllers.md).
+
+``PYTHONPATH=src python benchmarks/auto_design.py [--duration-bundled 6] [--duration-axis 8]``
+designs every built-in closed-loop controller from the nominal model of each bundled scenario
+and of the three axes of ``examples/axes`` (as tests/test_auto_design.py does), plus the
+``velocity = "filtered_difference"`` variants of C2, SMC and ARC (C2-fd, SMC-fd, ARC-fd of the
+benchmark), runs each, and prints a Markdown table of the checks of
+:func:`ehss.control._design.loop_checks` as value/bound (a ratio above 1 fails), with ωn of
+each axis.  Logged every sample.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ehss.control._design import loop_checks
+from ehss.control._registry import registered_controllers
+from ehss.files._scenario import bundled_scenarios, scenario_from_dict
+from ehss.sim._simulate import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+AXES = ("axis25", "axis63", "press100")
+VARIANTS = {"rise-fd": "rise", "smc-fd": "smc", "arc-fd": "arc"}
+
+
+def scenario(name: str, duration: float) -> Any:
+    if name in AXES:
+        path = ROOT / "examples" / "axes" / f"{name}.toml"
+        data, base = tomllib.loads(path.read_text("utf-8")), path.parent
+    else:
+        text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
+        data, base = tomllib.loads(text), None
+    sim = dict(data.get("simulation", {}))
+    sim["duration"] = duration
+    sim["output_period"] = sim.get("control_period", 1e-4)
+    data["simulation"] = sim
+    tags = [t for t, s in registered_controllers().items()
+            if s.config.__module__.startswith("ehss.control.") and t != "open_loop"]
+    ctrls: dict[str, Any] = {t: {"type": t, "design": "auto"} for t in tags}
+    for name_v, tag in VARIANTS.items():
+        ctrls[name_v] = {"type": tag, "design": "auto", "velocity": "filtered_difference"}
+    data["controllers"] = ctrls
+    return scenario_from_dict(data, name, base)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration-bundled", type=float, default=6.0)
+    ap.add_argument("--duration-axis", type=float, default=8.0)
+    args = ap.parse_args()
+    keys = ("stop", "final_error", "saturated", "total_variation", "hf_rms")
+    print("| scenario | ωn [rad/s] | controller | status | " + " | ".join(keys) + " |")
+    print("|---|---|---|---|" + "---|" * len(keys))
+    for name in (*bundled_scenarios(), *AXES):
+        sc = scenario(name, args.duration_axis if name in AXES else args.duration_bundled)
+        ax = sc.nominal_axis
+        for ctrl in sc.controllers:
+            res = simulate(sc, ctrl)
+            d = res.data
+            c = loop_checks(d["t"], d["x1"], d["e1"], d["u"], ax)
+            cells = []
+            for k in keys:
+                v, b = c[k]
+                if k == "stop":  # m beyond the margin: ≤ 0 passes
+                    cells.append("ok" if v <= 0 else f"**hit ({v:.3g} m)**")
+                else:
+                    r = v / b
+                    cells.append(f"**{r:.3g}**" if r > 1 else f"{r:.3g}")
+            st = res.status if res.status == "ok" else f"**{res.status}**"
+            print(f"| {name} | {ax.omega_n:.4g} | {ctrl} | {st} | " + " | ".join(cells) + " |",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
