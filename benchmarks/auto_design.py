@@ -6,7 +6,9 @@ and of the three axes of ``examples/axes`` (as tests/test_auto_design.py does), 
 ``velocity = "filtered_difference"`` variants of C2, SMC and ARC (C2-fd, SMC-fd, ARC-fd of the
 benchmark), runs each, and prints a Markdown table of the checks of
 :func:`ehss.control._design.loop_checks` as value/bound (a ratio above 1 fails), with ωn of
-each axis.  Logged every sample.
+each axis.  Logged every sample.  ``--fd-tau 3,5`` adds the variants again with their velocity
+filter's τ = 1/(3·ωn) and 1/(5·ωn) instead of the design's 1/(10·ωn) (``arc-fd τ=1/(3ωn)``…),
+and ``--only axis63,press100`` runs those scenarios only.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ AXES = ("axis25", "axis63", "press100")
 VARIANTS = {"rise-fd": "rise", "smc-fd": "smc", "arc-fd": "arc"}
 
 
-def scenario(name: str, duration: float) -> Any:
+def scenario(name: str, duration: float, fd_tau: tuple[float, ...] = ()) -> Any:
     if name in AXES:
         path = ROOT / "examples" / "axes" / f"{name}.toml"
         data, base = tomllib.loads(path.read_text("utf-8")), path.parent
@@ -44,6 +46,15 @@ def scenario(name: str, duration: float) -> Any:
     for name_v, tag in VARIANTS.items():
         ctrls[name_v] = {"type": tag, "design": "auto", "velocity": "filtered_difference"}
     data["controllers"] = ctrls
+    sc = scenario_from_dict(data, name, base)
+    if not fd_tau:
+        return sc
+    wn = sc.nominal_axis.omega_n
+    for k in fd_tau:
+        for name_v, tag in VARIANTS.items():
+            ctrls[f"{name_v} τ=1/({k:g}ωn)"] = {"type": tag, "design": "auto",
+                                                "velocity": "filtered_difference",
+                                                "velocity_tau": 1.0 / (k * wn)}
     return scenario_from_dict(data, name, base)
 
 
@@ -51,12 +62,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration-bundled", type=float, default=6.0)
     ap.add_argument("--duration-axis", type=float, default=8.0)
+    ap.add_argument("--fd-tau", default="", help="comma-separated k: variants at τ = 1/(k·ωn)")
+    ap.add_argument("--only", default="", help="comma-separated scenario names")
     args = ap.parse_args()
+    fd_tau = tuple(float(k) for k in args.fd_tau.split(",") if k)
+    names = [n for n in (*bundled_scenarios(), *AXES)
+             if not args.only or n in args.only.split(",")]
     keys = ("stop", "final_error", "saturated", "total_variation", "hf_rms")
     print("| scenario | ωn [rad/s] | controller | status | " + " | ".join(keys) + " |")
     print("|---|---|---|---|" + "---|" * len(keys))
-    for name in (*bundled_scenarios(), *AXES):
-        sc = scenario(name, args.duration_axis if name in AXES else args.duration_bundled)
+    for name in names:
+        sc = scenario(name, args.duration_axis if name in AXES else args.duration_bundled,
+                      fd_tau)
         ax = sc.nominal_axis
         for ctrl in sc.controllers:
             res = simulate(sc, ctrl)
