@@ -83,6 +83,24 @@ def test_outputs_exist_and_rows_are_the_set_on_each_file(run):
     assert "--scenario" in meta["command"]
 
 
+def test_gains_auto_designs_every_controller_that_has_a_design():
+    """--gains auto: the benchmark's set, ``design = "auto"`` on each entry whose type has an
+    auto design (the registry's), none on the others; the set itself unchanged."""
+    import dataclasses
+
+    from ehss.control._registry import registered_controllers
+
+    spec = load_benchmark()
+    regs = registered_controllers()
+    plain = controller_set(spec)
+    auto = controller_set(dataclasses.replace(spec, gains="auto"))
+    assert sorted(auto) == sorted(plain)
+    has = {n for n, e in plain.items() if regs[str(e["type"])].design is not None}
+    assert has and {n for n, e in auto.items() if e.get("design") == "auto"} == has
+    for n, e in auto.items():
+        assert {k: v for k, v in e.items() if k != "design"} == plain[n]
+
+
 def test_rows_are_fresh_runs_of_the_user_s_file_through_its_sensor_chain(run, files):
     """A row equals ehss.simulate of the user's file with that controller and the sensor
     chain the rule gives it: the benchmark's where the file has none, the file's own."""
@@ -154,9 +172,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(files, tmp_path):
     out = tmp_path / "o"
     for args, word in (
             (["--scenario", str(tmp_path / "missing.toml")], "no such file"),
-            (["--scenario", str(camp)], "a campaign file"),
-            (["--scenario", str(files[0]), "--gains", "auto"],
-             'design = "auto" is not available in this build')):
+            (["--scenario", str(camp)], "a campaign file")):
         res = _cli(*args, "--out", str(out))
         assert res.returncode == 2, (args, res.stderr)
         assert res.stderr.count("\n") == 1 and word in res.stderr, res.stderr

@@ -153,7 +153,7 @@ def controller_set(spec: BenchmarkSpec, scenario: str | None = None
     A type with a prescribed input (the open-loop valve test) is not a controller to rank.
     ``spec.gains`` = "file": the controllers of ``scenario``'s own file instead (a type with a
     prescribed input left out); "auto": the set with ``design = "auto"`` on every controller
-    whose configuration has that field.  Every controller's start option is
+    whose type has an auto design (its registration's ``design``, docs/controllers.md).  Every controller's start option is
     ``spec.initialise`` (the equal-information rule).
     """
     regs = registered_controllers()
@@ -182,7 +182,7 @@ def controller_set(spec: BenchmarkSpec, scenario: str | None = None
                 ctrls[tag] = {"type": tag}
     if spec.gains == "auto":
         designed = [e for e in ctrls.values() if (r := regs.get(str(e.get("type")))) is not None
-                    and "design" in {f.name for f in dataclasses.fields(r.config)}]
+                    and r.design is not None]
         if not designed:
             raise BenchmarkError('--gains auto: design = "auto" is not available in this build')
         for entry in designed:
