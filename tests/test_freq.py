@@ -11,8 +11,11 @@ import numpy as np
 import pytest
 from scipy import linalg, optimize, signal
 
+from ehss.apps.freq._linear import excited
+from ehss.apps.freq._measure import FADE_SHARE, excitation, measure, plan
 from ehss.apps.freq._report import frequency_response
-from ehss.files._scenario import scenario_from_dict
+from ehss.files._scenario import load_scenario, scenario_from_dict
+from ehss.sim._simulate import simulate
 
 PAPER = tomllib.loads((resources.files("ehss") / "scenarios" / "paper.toml").read_text())
 KP, KI, Y0 = 1300.0, 1000.0, 0.05
@@ -108,3 +111,38 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, word):
     assert p.returncode == 2, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and word in p.stderr, p.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("kind", ["reference", "force"])
+def test_excitation_fades_in_from_rest_and_is_the_sine_after(kind):
+    # the applied x1d (or Δ1) and the three derivatives the laws read: zero at t = 0 (beside
+    # y0), and after the fade exactly y0 + a·sin(ωt) and its derivatives, written here by hand
+    sc = load_scenario("paper")
+    y0, a, f, settle = 0.12, 2e-5, 200.0, 0.2
+    ex = excitation(sc, y0, f, a, kind, settle, 0.5)
+    sig = ex.reference_expression if kind == "reference" else ex.disturbance_expressions[0]
+    base = y0 if kind == "reference" else 0.0
+    assert float(sig(0.0)) == pytest.approx(base, abs=1e-15)
+    for k in (1, 2, 3):
+        assert float(sig(0.0, order=k)) == 0.0
+    t = np.linspace(FADE_SHARE * settle, 0.5, 101)
+    w = 2 * np.pi * f
+    exact = [base + a * np.sin(w * t), a * w * np.cos(w * t), -a * w**2 * np.sin(w * t),
+             -a * w**3 * np.cos(w * t)]
+    for k, want in enumerate(exact):
+        np.testing.assert_allclose(sig(t, order=k), want, rtol=1e-9, atol=1e-12 * w**k)
+
+
+def test_paper_c1_completes_at_267_hz_where_an_abrupt_sine_leaves_its_funnel():
+    # the point of docs/frequency-response.md's band that the abrupt sine lost: at the default
+    # settle (60 s for C1) the faded sine completes and gives a valid point; switched on at
+    # t = 0 (x1d's derivatives aω, −aω³ there) the same sine drives C1 out of its funnel
+    sc = load_scenario("paper")
+    y0, a, f, settle = 0.12, 2e-5, 266.8399, 60.0
+    (m,) = measure(sc, "C1", y0, np.array([f]), a, "reference", settle, workers=1)
+    assert m.status == "ok" and m.valid and m.t0 >= settle and np.isfinite(m.H)
+    f_run, K0, M = plan(f, sc.simulation.control_period, settle)
+    w = 2 * np.pi * f_run
+    abrupt = excited(sc, y0, (K0 + M) * sc.simulation.control_period,
+                     f"{y0!r} + {a!r}*sin({w!r}*t)", "0")
+    assert simulate(abrupt, "C1").status == "funnel_exit"

@@ -2,10 +2,15 @@
 
 One run per frequency (the runs go over threads, as :func:`ehss.sim._batch.simulate_batch`'s
 do: the compiled loop releases the GIL), each from rest at the operating point y0: the
-reference y0 + a·sin(ωt) (``reference``) or the reference y0 and a force Δ1 = a·sin(ωt) on the
-load (``force``).  The frequency is moved to the nearest one with a whole number of periods in
-a whole number M of samples; after the settling time the response is read over those M
-samples by a single-bin DFT, Y = Σ y_k e^{−jωt_k} and R likewise of the excitation as the loop
+reference y0 + a·w(t)·sin(ωt) (``reference``) or the reference y0 and a force
+Δ1 = a·w(t)·sin(ωt) on the load (``force``), faded in by w(t) = smoothstep(t, 0, T_fade), the
+C³ transition of the expression language, over the first half of the settling time
+(``FADE_SHARE``): the excitation and its first three derivatives start at zero (the laws read
+x1d and three derivatives, exact derivatives of what is applied), so the loop is not kicked at
+t = 0, where an abrupt sine's derivatives (aω, −aω³) drive a fast loop out of its funnel at
+high frequency.  The frequency is moved to the nearest one with a whole number of periods in
+a whole number M of samples; after the settling time, at full amplitude, the response is read
+over those M samples by a single-bin DFT, Y = Σ y_k e^{−jωt_k} and R likewise of the excitation as the loop
 received it (x1d, or Δ1 at the sample), H = Y/R.  ``fundamental_fraction`` is the share of
 the output's variance over the window that the fundamental carries (1: a clean sine; lower:
 harmonics of a nonlinearity, noise, an unsettled transient).
@@ -25,7 +30,8 @@ from ...files._scenario import Scenario
 from ...sim._simulate import simulate
 from ._linear import excited
 
-__all__ = ["MIN_FRACTION", "MIN_PERIODS", "MIN_WINDOW", "Measured", "measure", "plan"]
+__all__ = ["FADE_SHARE", "MIN_FRACTION", "MIN_PERIODS", "MIN_WINDOW", "Measured", "excitation",
+           "measure", "plan"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -35,6 +41,9 @@ MIN_WINDOW = 1.0
 #: a measured point is valid when its run completed and the fundamental carries at least this
 #: share of the output's variance over the window
 MIN_FRACTION = 0.95
+#: the excitation fades in over this share of the settling time; the rest of it, at full
+#: amplitude, lets the fade's own small transient decay before the window
+FADE_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -65,6 +74,19 @@ def plan(f: float, Ts: float, settle: float) -> tuple[float, int, int]:
     return f_run, K0, M
 
 
+def excitation(scenario: Scenario, y0: float, f_run: float, amplitude: float, kind: str,
+               settle: float, duration: float) -> Scenario:
+    """``scenario`` excited at ``f_run`` (Hz) from rest at ``y0`` for ``duration`` s: the sine
+    of ``amplitude`` (m of reference or N of force, by ``kind``) faded in over
+    ``FADE_SHARE``·``settle`` s (see the module)."""
+    w = repr(2.0 * math.pi * f_run)
+    fade = repr(FADE_SHARE * settle)
+    sine = f"{amplitude!r}*smoothstep(t, 0, {fade})*sin({w}*t)"
+    ref, d1 = (f"{float(y0)!r} + {sine}", "0") if kind == "reference" else (
+        repr(float(y0)), sine)
+    return excited(scenario, y0, duration, ref, d1)
+
+
 def measure(scenario: Scenario, controller: str, y0: float, freqs: FloatArray,
             amplitude: float, kind: str, settle: float, workers: int | None = None
             ) -> list[Measured]:
@@ -73,11 +95,7 @@ def measure(scenario: Scenario, controller: str, y0: float, freqs: FloatArray,
 
     def one(f: float) -> Measured:
         f_run, K0, M = plan(f, Ts, settle)
-        w = repr(2.0 * math.pi * f_run)
-        sine = f"{amplitude!r}*sin({w}*t)"
-        ref, d1 = (f"{float(y0)!r} + {sine}", "0") if kind == "reference" else (
-            repr(float(y0)), sine)
-        sc = excited(scenario, y0, (K0 + M) * Ts, ref, d1)
+        sc = excitation(scenario, y0, f_run, amplitude, kind, settle, (K0 + M) * Ts)
         r = simulate(sc, controller, log=True)
         n = r.time.size
         if r.status != "ok" or n < K0 + M:
