@@ -153,8 +153,8 @@ def controller_set(spec: BenchmarkSpec, scenario: str | None = None
     A type with a prescribed input (the open-loop valve test) is not a controller to rank.
     ``spec.gains`` = "file": the controllers of ``scenario``'s own file instead (a type with a
     prescribed input left out); "auto": the set with ``design = "auto"`` on every controller
-    whose type has an auto design (its registration's ``design``, docs/controllers.md).  Every controller's start option is
-    ``spec.initialise`` (the equal-information rule).
+    whose type has an auto design (its registration's ``design``, docs/controllers.md).
+    Every controller's start option is ``spec.initialise`` (the equal-information rule).
     """
     regs = registered_controllers()
     ctrls: dict[str, dict[str, Any]] = {}

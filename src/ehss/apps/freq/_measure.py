@@ -6,14 +6,15 @@ reference y0 + a·w(t)·sin(ωt) (``reference``) or the reference y0 and a force
 Δ1 = a·w(t)·sin(ωt) on the load (``force``), faded in by w(t) = smoothstep(t, 0, T_fade), the
 C³ transition of the expression language, over the first half of the settling time
 (``FADE_SHARE``): the excitation and its first three derivatives start at zero (the laws read
-x1d and three derivatives, exact derivatives of what is applied), so the loop is not kicked at
-t = 0, where an abrupt sine's derivatives (aω, −aω³) drive a fast loop out of its funnel at
-high frequency.  The frequency is moved to the nearest one with a whole number of periods in
-a whole number M of samples; after the settling time, at full amplitude, the response is read
-over those M samples by a single-bin DFT, Y = Σ y_k e^{−jωt_k} and R likewise of the excitation as the loop
-received it (x1d, or Δ1 at the sample), H = Y/R.  ``fundamental_fraction`` is the share of
-the output's variance over the window that the fundamental carries (1: a clean sine; lower:
-harmonics of a nonlinearity, noise, an unsettled transient).
+x1d and three derivatives, exact derivatives of what is applied), where an abrupt sine starts
+with x1d' = aω and x1d‴ = −aω³ (the paper's C1 at 267 Hz leaves its funnel after such a start
+and not after the fade, tests/test_freq.py).  The frequency is moved to the nearest one with a
+whole number of periods in a whole number M of samples; after the settling time, at full
+amplitude, the response is read over those M samples by a single-bin DFT,
+Y = Σ y_k e^{−jωt_k} and R likewise of the excitation as the loop received it (x1d, or Δ1 at
+the sample), H = Y/R.  ``fundamental_fraction`` is the share of the output's variance over the
+window that the fundamental carries (1: a clean sine; lower: harmonics of a nonlinearity,
+noise, an unsettled transient).
 """
 
 from __future__ import annotations
