@@ -194,3 +194,20 @@ def test_the_benchmark_s_spring_is_on_the_true_position():
     d = ehss.simulate(sc, "PID-FF", log=True).data
     np.testing.assert_allclose(d["delta1"], -2e4 * d["x1"] - 500.0, rtol=0, atol=1e-9)
     assert np.max(np.abs(d["delta1"] - (-2e4 * d["x1d"] - 500.0))) > 100.0  # e1(0) = −0.02 m
+
+
+def test_prior_names_a_designed_controller_s_gains():
+    """The leaderboard's prior-knowledge cell of a controller with ``design = "auto"`` says its
+    gains came from the nominal model (not "the paper's gains"), and names the gains the file
+    gave; a controller with fixed gains keeps its own statement."""
+    from ehss.apps._benchmark import information_text
+    from ehss.control._registry import information
+
+    data = tomllib.loads((Path(ehss.__file__).parent / "scenarios" / "paper.toml").read_text())
+    data["controllers"]["C1"] = {"type": "ppf_deso_rise", "design": "auto", "k1": 10.0}
+    data["sensors"] = dict(load_benchmark().sensors)  # the benchmark's chain, as its runs
+    sc = ehss.scenario_from_dict(data)
+    _, prior = information_text(sc, "C1")
+    assert prior.startswith("gains designed from the nominal model") and "k1" in prior
+    _, prior2 = information_text(sc, "C2")
+    assert prior2 == information(sc.controllers["C2"]).prior and "designed" not in prior2

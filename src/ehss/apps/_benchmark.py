@@ -219,9 +219,17 @@ def information_text(sc: Scenario, name: str, tuned: str | None = None) -> tuple
     read = ", ".join(parts) if parts else "nothing"
     if "v" not in info.reads and info.velocity != "none":
         read += f"; v̂: {info.velocity}"
-    prior = info.prior if tuned is None else (
-        f"gains tuned by ehss tune on {tuned.split(':')[0]} (disturbance (58), ±20 % plant); "
-        f"defaults: {info.prior}")
+    designed = sc.controller_design.get(name)
+    if tuned is not None:
+        prior = (f"gains tuned by ehss tune on {tuned.split(':')[0]} (disturbance (58), ±20 % "
+                 f"plant); defaults: {info.prior}")
+    elif designed and any(d["from"] == "design" for d in designed.values()):
+        # design = "auto": the gains come from the nominal model, no disturbance bound
+        given = sorted(k for k, d in designed.items() if d["from"] == "file")
+        prior = ("gains designed from the nominal model (design = \"auto\", no disturbance "
+                 "bound)" + (f"; given in the file: {', '.join(given)}" if given else ""))
+    else:
+        prior = info.prior
     return read, prior
 
 
