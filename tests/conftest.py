@@ -1,8 +1,40 @@
 import dataclasses
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
 import ehss
+
+
+def pytest_sessionstart(session):
+    """Under pytest-xdist (the README's ``-n auto``), compile every built-in closed loop into the
+    kernel cache first, in as many processes as there are workers, each a disjoint share
+    (tests/_warm.py): else every worker, and the CLI, example and Dask processes the tests start,
+    would compile the same loops at once.  Skipped in the workers themselves, in a plain
+    ``pytest`` run, and with ``EHSS_NO_WARM=1``; a failing share is reported and the tests then
+    meet the failure themselves."""
+    config = session.config
+    n = getattr(config.option, "numprocesses", None) or 0
+    if hasattr(config, "workerinput") or not isinstance(n, int) or n < 1 \
+            or os.environ.get("EHSS_NO_WARM"):
+        return
+    script = Path(__file__).with_name("_warm.py")
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, str(script), str(k), str(n)],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for k in range(n)]
+    failed = [(k, out) for k, p in enumerate(procs)
+              if (out := p.communicate()[0]) is not None and p.returncode != 0]
+    tr = config.pluginmanager.get_plugin("terminalreporter")
+    if tr is not None:
+        tr.write_line(f"kernel cache warmed in {n} processes in "
+                      f"{time.perf_counter() - t0:.0f} s (tests/_warm.py)")
+        for k, out in failed:
+            tr.write_line(f"tests/_warm.py share {k} of {n} failed:\n{out[-2000:]}")
 
 
 @pytest.fixture(scope="session")
