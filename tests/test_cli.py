@@ -233,9 +233,12 @@ def test_csv_units_header_parquet_and_no_csv(work, monkeypatch, capsys):
     assert cli(monkeypatch, capsys, "run", "s.toml", "--out", "a")[0] == 0
     assert cli(monkeypatch, capsys, "run", "s.toml", "--out", "b", "--format", "parquet")[0] == 0
     assert cli(monkeypatch, capsys, "run", "s.toml", "--out", "c", "--no-csv")[0] == 0
-    assert sorted(p.name for p in (work / "c").iterdir()) == ["metrics.json"]
+    # three controllers: the ranking too, and the comparison figure where series were written
+    assert sorted(p.name for p in (work / "c").iterdir()) == [
+        "metrics.json", "ranking.csv", "ranking.md"]
     assert sorted(p.name for p in (work / "b").iterdir()) == [
-        "C1.parquet", "C2.parquet", "C3.parquet", "metrics.json"]
+        "C1.parquet", "C2.parquet", "C3.parquet", "comparison.png", "comparison.svg",
+        "metrics.json", "ranking.csv", "ranking.md"]
     header = (work / "a" / "C1.csv").read_text().splitlines()[0].split(",")
     assert header[:5] == ["t [s]", "x1d [m]", "x1 [m]", "e1 [m]", "u [V]"]
     assert "P1 [Pa]" in header and "z1 [1]" in header  # C1's z1 is the PPF's, dimensionless
