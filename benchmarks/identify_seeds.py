@@ -1,48 +1,48 @@
-"""Coverage of ehss identify's 95 % intervals over seeded repetitions (docs/identification.md).
+"""The acceptance study of ehss identify (docs/identification.md, issue 17).
 
-Each seed records the closed loop of tests/test_identify.py (the rig's model at 1 kHz, a
-multisine reference, PI, 1.5 s) with the true values kt = 1.15e-8, βe = 8e8, Coulomb friction
-120 N and the rig's sensors (1 µm encoder; pressures with 10 kPa noise and 6.1 kPa steps),
-identifies those three keys from the base values (1e-8, 7e8, 150 N) and reports how often each
-truth is inside its interval.
+Each seed records the experiment of ``ehss identify design rig`` on the "rig" (the bundled rig
+with true kt 1.15e-8, βe 8e8, Ct 2e-12, B 100, Coulomb 120 N, static 180 N, valve ω 550 rad/s,
+and its sensors: 1 µm encoder, 10 kPa noise and 6.1 kPa steps on the pressures), with its own
+noise seed and encoder phase, and a validation record with others; identifies the seven keys
+from the rig's values, with the pressures or from the position only; and reports how often
+each truth is inside its 95 % interval where the key was reported identifiable, the largest
+relative errors and the smallest validation fits.
 
-    python benchmarks/identify_seeds.py [SEEDS]      (default 20)
+    python benchmarks/identify_seeds.py [SEEDS] [DURATION_S] [--position-only]
 """
 
 import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-import test_identify as T  # noqa: E402
-from ehss.apps._identify import identify  # noqa: E402
-from ehss.files._scenario import scenario_from_dict  # noqa: E402
+from ehss.apps._identify_bench import STUDY_TRUTH, study_seed, study_summary
 
 
-def main(seeds: int) -> None:
-    d = T._base_dict()
-    d["sensors"] = T.SENSORS
-    base = scenario_from_dict(d)
-    inside = dict.fromkeys(T.TRUTH, 0)
-    worst = dict.fromkeys(T.TRUTH, 0.0)
+def main(seeds: int, duration: float, position_only: bool) -> None:
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(1, seeds + 1):
-            f = T._record(Path(tmp) / f"r{seed}.csv", {**T.SENSORS, "seed": seed})
-            fit = identify([f], base, T.KEYS, columns="y=y_meas,P1=P1_meas,P2=P2_meas")
-            row = []
-            for k, v in T.TRUTH.items():
-                lo, hi = fit.ci95[k]
-                inside[k] += lo <= v <= hi
-                err = (fit.values[k] - v) / v
-                worst[k] = max(worst[k], abs(err))
-                row.append(f"{k} {err:+.2e} {'in' if lo <= v <= hi else 'OUT'}")
-            print(f"seed {seed:2d}: " + ", ".join(row) + f"; s2 {fit.residual_variance:.3f}",
-                  flush=True)
-    for k in T.TRUTH:
-        print(f"{k}: truth inside the 95 % interval in {inside[k]} of {seeds}; largest "
-              f"relative error {worst[k]:.2e}")
+            r = study_seed(seed, duration, position_only, Path(tmp))
+            rows.append(r)
+            cells = []
+            for k, v in STUDY_TRUTH.items():
+                lo, hi = r["ci95"][k]
+                mark = "in" if lo <= v <= hi else "OUT"
+                cells.append(f"{k.split('.')[1]} {r['values'][k] / v - 1:+.1e} "
+                             f"{mark if r['identifiable'][k] else 'n.i.'}")
+            vf = ", ".join(f"{c} {x:.2f}" for c, x in r["validation_fit"].items())
+            print(f"seed {seed:2d}: " + "; ".join(cells) + f" | validation {vf} | "
+                  f"{r['evaluations']} sims {r['seconds']:.0f} s", flush=True)
+    s = study_summary(rows)
+    for k in STUDY_TRUTH:
+        print(f"{k}: identifiable in {s['identifiable'][k]} of {seeds}, truth inside its "
+              f"95 % interval in {s['coverage'][k]:.0%} of those; largest relative error "
+              f"{s['max_rel_error'][k]:.2e}")
+    print("smallest validation fit: " + ", ".join(
+        f"{c} {x:.3f} %" for c, x in s["min_validation_fit"].items()))
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 20)
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    main(int(args[0]) if args else 20, float(args[1]) if len(args) > 1 else 10.0,
+         "--position-only" in sys.argv)

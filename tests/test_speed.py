@@ -105,7 +105,8 @@ def test_bench_quick_writes_its_files(tmp_path):
     for key in ("paper_run_s", "realtime_factor", "compile_s", "speedup_vs_solve_ivp_rk45",
                 "speedup_vs_solve_ivp_lsoda", "speedup_vs_python_control", "max_abs_de1_ehss",
                 "max_abs_de1_solve_ivp_rk45", "max_abs_de1_python_control",
-                "batch_runs_per_s_1core", "batch_runs_per_s_2cores", "step_us"):
+                "batch_runs_per_s_1core", "batch_runs_per_s_2cores", "step_us",
+                "identify_s", "identify_simulations", "identify_simulation_s"):
         assert isinstance(doc[key], float) and math.isfinite(doc[key]) and doc[key] > 0, key
     md = (tmp_path / "bench.md").read_text()
     assert "ehss benchmark" in md

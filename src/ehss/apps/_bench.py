@@ -569,6 +569,11 @@ def run_bench(out: Path, quick: bool = False,
         row["duration_ratio_to_shortest"] = row["simulated_s"] / rows[0]["simulated_s"]
     res["duration_scaling"] = rows
     say("duration scaling")
+    # identification (docs/identification.md): six parameters from a 20 s record at 1 kHz
+    from ._identify_bench import identify_bench
+
+    res.update(identify_bench(5.0 if quick else 20.0))
+    say("identification")
     # the campaign last: after its Dask workers free their memory, page faults in this VM
     # are slower for a while (measured: a 200 s run 2.1 ms/s before, 4.1-4.3 ms/s after), which
     # would charge the runs measured after it
@@ -674,6 +679,21 @@ def bench_markdown(r: dict[str, Any]) -> str:
                      f"{row.get('wall_ratio_to_shortest', math.nan):.1f} "
                      f"({row.get('duration_ratio_to_shortest', math.nan):g}) | "
                      f"{row['peak_rss_mb']:.0f} | {row['peak_rss_before_mb']:.0f} |")
+    lines += ["", f"## Identification ({g('identify_parameters', '{:.0f}')} parameters from "
+              f"{g('identify_record_s', '{:g}')} s at 1 kHz, one core)", "",
+              "kt, βe, Ct, B, Coulomb friction and the valve's ω of the rig, estimated from "
+              "the rig's values on the record of `ehss identify design rig` "
+              "(docs/identification.md).", "",
+              f"- wall time {g('identify_s', '{:.1f}')} s, "
+              f"{g('identify_simulations', '{:.0f}')} simulations of the record "
+              f"({g('identify_simulation_s', '{:.3f}')} s each: "
+              f"{100 * r.get('identify_simulations_share', math.nan):.0f} % of the time; "
+              f"reading the record {g('identify_read_s', '{:.2f}')} s)",
+              f"- largest relative error {g('identify_max_rel_error', '{:.1e}')}; truth inside "
+              f"the 95 % interval for {g('identify_truth_inside', '{:.0f}')} of "
+              f"{g('identify_parameters', '{:.0f}')}; fit y {g('identify_fit_y', '{:.3f}')} %, "
+              f"P1 {g('identify_fit_P1', '{:.2f}')} %, P2 {g('identify_fit_P2', '{:.2f}')} %",
+              ""]
     lines += ["", "## Real-time step", "",
               f"- `RealTimeController.step()` from Python: {g('step_us', '{:.2f}')} µs per call",
               f"- the same law inside a compiled loop: {g('step_kernel_ns', '{:.0f}')} ns per call",

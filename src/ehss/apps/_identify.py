@@ -20,12 +20,15 @@ docs/identification.md:
   relative to its bounds' width; bounds are given or physical defaults;
 * ``computation.delay`` (whole samples) is scanned: every delay in its bounds is fitted and the
   lowest cost kept;
-* the 95 % intervals come from the Jacobian at the optimum: the sandwich covariance of
-  :func:`hac_covariance` (Newey–West), which is ``s² (JᵀJ)⁻¹`` for white residuals and widens
-  the intervals by what the residuals' correlation in time (quantization, unmodelled
-  dynamics) takes from the information; ``s² = ‖r‖²/(N − p − windows)``, the residual
-  variance, is reported (the weights are the noise levels, so s² ≈ 1 when the model and the
-  noise levels are right).
+* the fit stops when the Gauss–Newton step would move the estimates by less than about
+  1.4 % of their standard deviation (STOP_DECREASE); a record longer than START_RECORD is
+  fitted on its first START_RECORD seconds first;
+* the 95 % intervals come from the Jacobian at the optimum: with the base's ``[sensors]``,
+  the linearized bootstrap over the sensor model of :func:`sensor_covariance` (the encoder's
+  quantization error is a fixed function of the position, correlated over the whole record);
+  without, the time-series sandwich of :func:`hac_covariance` (Newey–West);
+  ``s² = ‖r‖²/(N − p − windows)``, the residual variance, is reported (the weights are the
+  noise levels, so s² ≈ 1 when the model and the noise levels are right).
 """
 
 from __future__ import annotations
@@ -328,6 +331,13 @@ def parse_estimate(text: str, bounds_text: str | None, sc: Scenario) -> list[Par
     return out
 
 
+#: forward-difference step of the Jacobian, in the search variables (log of a positive
+#: parameter, a signed one over its bounds' width, the initial state over START_SCALE)
+FD_STEP = 1e-6
+#: the fit stops when the Gauss–Newton step would lower ½‖r‖² (residuals in units of their
+#: noise) by less than this: a step below √(2·1e-4) ≈ 1.4 % of a standard deviation
+STOP_DECREASE = 1e-4
+
 #: weight of the residual that keeps static friction at or above Coulomb friction
 ORDER_WEIGHT = 1e3
 
@@ -447,12 +457,11 @@ class Replay:
         from ..sim import _kernel as kn
         from ..sim._loops import compiled
 
-        run_sc = dataclasses.replace(self.sc, plant=sc.plant, true_plant=sc.true_plant,
-                                     valve=sc.valve, friction=sc.friction,
-                                     end_stops=sc.end_stops, computation=sc.computation)
-        pm = plain(run_sc.plant.pack())
-        pt = plain(run_sc.simulated_plant.pack())
-        sections = (run_sc.valve, run_sc.friction, run_sc.end_stops, None, run_sc.computation)
+        # the candidate's model, on the replay's own timing (read from ``sc`` directly: a
+        # validated copy of the scenario per simulation cost a fifth of a fit)
+        pm = plain(sc.plant.pack())
+        pt = plain(sc.simulated_plant.pack())
+        sections = (sc.valve, sc.friction, sc.end_stops, None, sc.computation)
         rig = plain(pack_rig(*sections)) if any(x is not None for x in sections) else None
         delay = int(rig["delay"][0]) if rig is not None else 0
         ubuf = np.zeros(max(delay, 1))
@@ -473,7 +482,7 @@ class Replay:
             if j > 0:
                 st[0]["y"] = self.y_reset[j]
             status = loop(cp, cs, pt, pm, st, self.ref, self.u_ol, self.dist, 1.0, 1.0,
-                          self.Ts, run_sc.simulation.plant_step, n, run_sc.simulation.n_sub,
+                          self.Ts, self.sc.simulation.plant_step, n, self.sc.simulation.n_sub,
                           k0, k1, 0, funnel, t_after, 1, log, 0, diag, met, rig, noise, ubuf,
                           done)
             if status != kn.STATUS_OK:
@@ -484,6 +493,19 @@ class Replay:
 
 
 # ---------------------------------------------------------------- the fit
+
+
+#: the length of the first stage's records, s (see :func:`identify`)
+START_RECORD = 4.0
+
+
+def _head(exp: Experiment, duration: float) -> Experiment:
+    """The record's first ``duration`` seconds (all of it when shorter)."""
+    keep = exp.t <= duration
+    if keep.all():
+        return exp
+    return dataclasses.replace(exp, t=exp.t[keep], u=exp.u[keep],
+                               channels={c: v[keep] for c, v in exp.channels.items()})
 
 
 def noise_levels(experiments: Sequence[Experiment], sc: Scenario,
@@ -538,6 +560,7 @@ class Fit:
     estimation: list[tuple[Replay, dict[str, FloatArray] | None]]
     validation: list[tuple[Replay, dict[str, FloatArray] | None]]
     seconds: float
+    covariance: str = "Newey-West"
 
 
 def _stack(replays: Sequence[Replay], sc: Scenario, sigma: dict[str, float],
@@ -569,6 +592,8 @@ def identify(
     window: float = 0.25,
     apply_to: Scenario | None = None,
     progress: Callable[[int], None] | None = None,
+    bootstrap: int = 200,
+    bootstrap_seed: int = 0,
 ) -> Fit:
     """Estimate ``estimate``'s keys of ``base`` from the records ``files``.
 
@@ -599,6 +624,11 @@ def identify(
         ``base``), e.g. the benchmark scenario when ``base`` is the designed experiment.
     progress : callable, optional
         Called with the number of simulations so far.
+    bootstrap : int
+        Draws of :func:`sensor_covariance` when ``base`` has ``[sensors]``; 0: the Newey–West
+        sandwich of :func:`hac_covariance` instead.
+    bootstrap_seed : int
+        Seed of the bootstrap's ``numpy.random.Generator``.
 
     Raises
     ------
@@ -627,6 +657,13 @@ def identify(
                                 "positive standard deviation")
     sigma = noise_levels(exps, base, noise)
     replays = [Replay(e, base, window) for e in exps]
+    # a record longer than START_RECORD is fitted on its first START_RECORD seconds first: from
+    # a start far from the truth, the whole record's cost has valleys a short one has not (a
+    # 20 s record stalled at B = 800 N s/m, ω = 309 rad/s from the rig's values), and a
+    # short record's estimates are a start the whole record only refines
+    short = [Replay(_head(e, START_RECORD), base, window) for e in exps]
+    stages = ([short] if any(e.t[-1] > 1.5 * START_RECORD for e in exps) else []) + [replays]
+    active = [replays]
     ints = [p for p in params if p.key in INTEGER_KEYS]
     conts = [p for p in params if p.key not in INTEGER_KEYS]
     count = [0]
@@ -648,7 +685,7 @@ def identify(
             sc = apply(base, values)
         except (ValueError, ScenarioError):
             sc = None
-        r = _stack(replays, sc, sigma, x[npar:]) if sc is not None else None
+        r = _stack(active[0], sc, sigma, x[npar:]) if sc is not None else None
         if r is None:  # an invalid or diverging candidate: far worse than any real one
             return penalty[0]
         return np.append(r, order)
@@ -665,10 +702,45 @@ def identify(
     delays = ([{ints[0].key: float(d)} for d in range(int(ints[0].lower), int(ints[0].upper) + 1)]
               if ints else [{}])
     best: Any = None
+    last: dict[str, Any] = {}
+
+    def jacobian(x: FloatArray, fixed: dict[str, float]) -> FloatArray:
+        """Forward differences of FD_STEP in the search variables (backwards at an upper
+        bound), from the residual least_squares has just evaluated at ``x``; and the stopping
+        test: the Gauss–Newton step from ``x`` would lower the cost ½‖r‖² by less than
+        STOP_DECREASE (the residuals are in units of their noise, so the step is then below
+        √(2·STOP_DECREASE) of a standard deviation of the estimates)."""
+        f0 = last["fun"] if last.get("x") is not None and np.array_equal(last["x"], x) \
+            else residuals(x, fixed)
+        J = np.empty((f0.size, x.size))
+        for i in range(x.size):
+            h = FD_STEP if x[i] + FD_STEP <= highs[i] else -FD_STEP
+            xi = x.copy()
+            xi[i] += h
+            J[:, i] = (residuals(xi, fixed) - f0) / h
+        g = J.T @ f0
+        step = np.linalg.lstsq(J, f0, rcond=None)[0]
+        last["converged"] = 0.5 * float(g @ step) < STOP_DECREASE
+        return J
+
+    def fun_cached(x: FloatArray, fixed: dict[str, float]) -> FloatArray:
+        f = residuals(x, fixed)
+        last.update(x=x.copy(), fun=f)
+        return f
+
+    def stop(intermediate_result: Any) -> bool:
+        return bool(last.get("converged"))
+
     for fixed in delays:
-        res = least_squares(residuals, np.zeros(npar + n_start), args=(fixed,),
-                            bounds=(lows, highs), method="trf", x_scale=1.0,
-                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100 * (npar + 4))
+        x = np.zeros(npar + n_start)
+        for stage in stages:
+            active[0] = stage
+            last.clear()
+            res = least_squares(fun_cached, x, jac=jacobian, args=(fixed,),
+                                bounds=(lows, highs), method="trf", x_scale=1.0,
+                                xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=40 * (npar + 4),
+                                callback=stop)
+            x = res.x
         x, cost, jac, fun = res.x, float(res.cost), res.jac, res.fun
         if best is None or cost < best[1]:
             best = (x, cost, jac, fun, fixed)
@@ -684,10 +756,19 @@ def identify(
     ident: dict[str, bool] = {}
     reasons: dict[str, str] = {}
     corr: dict[str, dict[str, float]] = {}
+    sims = [r.run(final, x[npar + 3 * i:npar + 3 * i + 3]) for i, r in enumerate(replays)]
+    cov_method = "none (no continuous parameter)"
     if n_par:
         jtj = jac.T @ jac
         rank = np.linalg.matrix_rank(jtj)
-        cov = hac_covariance(jac, fun)[:n_par, :n_par]
+        if base.sensors is not None and bootstrap > 0:
+            cov = sensor_covariance(jac, replays, sims, sigma, base.sensors,
+                                    np.random.default_rng(bootstrap_seed),
+                                    bootstrap)[:n_par, :n_par]
+            cov_method = f"sensor bootstrap ({bootstrap} draws)"
+        else:
+            cov = hac_covariance(jac, fun)[:n_par, :n_par]
+            cov_method = "Newey-West"
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
         with np.errstate(invalid="ignore", divide="ignore"):
             cr = cov / np.outer(sd, sd)
@@ -711,13 +792,79 @@ def identify(
         ident[p.key] = True
         reasons[p.key] = (f"scanned {int(p.lower)} … {int(p.upper)} samples; the lowest cost "
                           "kept")
-    est = [(r, r.run(final, x[npar + 3 * i:npar + 3 * i + 3])) for i, r in enumerate(replays)]
+    est = list(zip(replays, sims, strict=True))
     # the validation records start from their measured state (nothing of them is fitted)
     vres = [(r, r.run(final)) for r in (Replay(e, base, window) for e in vexps)]
     target = apply(apply_to, values) if apply_to is not None else final
     return Fit(params, values, ci95, ident, reasons, corr, _fits(est), _fits(vres) if vres
                else None, cost, count[0], sigma, s2, final, target, est, vres,
-               time.perf_counter() - t0)
+               time.perf_counter() - t0, cov_method)
+
+
+def _quantize_ufunc() -> Any:
+    """The rig's quantizer (:func:`ehss.model._rig.quantize`, the law the sensors apply) as a
+    numpy ufunc: the bootstrap quantizes millions of samples."""
+    from numba import vectorize
+
+    from ..model._rig import quantize
+
+    return vectorize(["float64(float64, float64)"])(getattr(quantize, "py_func", quantize))
+
+
+def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
+                      sims: Sequence[dict[str, FloatArray] | None], sigma: dict[str, float],
+                      sensors: Any, rng: np.random.Generator, draws: int) -> FloatArray:
+    """The covariance of a least-squares estimate whose errors are the sensors' own: a
+    linearized parametric bootstrap over the sensor model (``[sensors]``: noise, then
+    mid-tread quantization).
+
+    Each draw measures the fitted trajectories again, ``Q(x + δ + σ n) − (x + δ)`` per channel,
+    with white unit normals ``n`` and one offset ``δ ~ U(−q/2, q/2)`` per record and channel:
+    the phase of the quantizer's grid relative to the trajectory, which no record knows.  The
+    draw is weighted and projected as the fit's residuals are (the position's window offsets
+    removed) and mapped through the Gauss–Newton step ``Δ = (JᵀJ)⁻¹ Jᵀ e``; the covariance is
+    the mean of ``Δ Δᵀ`` over the draws.
+
+    Why not only the time-series sandwich (:func:`hac_covariance`): the quantization error of
+    a noiseless encoder is a fixed function of the position, ``Q(y) − y``, the same at every
+    visit of the same position — a multisine revisits positions all through a record, so the
+    errors are correlated across the whole record, not over a few lags, and the sandwich
+    under-states the spread (docs/identification.md, "Where the common bias came from").
+    """
+    q_of = _quantize_ufunc()
+    noise = {"y": (sensors.position_noise, sensors.position_resolution),
+             "P1": (sensors.pressure_noise, sensors.pressure_resolution),
+             "P2": (sensors.pressure_noise, sensors.pressure_resolution)}
+    n_res = jac.shape[0]
+    inv = np.linalg.pinv(jac.T @ jac)
+    acc = np.zeros((jac.shape[1], jac.shape[1]))
+    chunk = 32
+    for b0 in range(0, draws, chunk):
+        nb = min(chunk, draws - b0)
+        e = np.zeros((n_res, nb))
+        row = 0
+        for r, sim in zip(replays, sims, strict=True):
+            if sim is None:
+                raise IdentifyError(f"{r.exp.name}: the replay at the estimates failed")
+            for c in FITTED:
+                if c not in r.exp.channels:
+                    continue
+                x = sim[c][:, None]
+                sd, q = noise[c]
+                d = rng.uniform(-0.5 * q, 0.5 * q, size=(1, nb))
+                xd = x + d
+                meas = xd + sd * rng.standard_normal((len(x), nb)) if sd > 0 else xd
+                err = (q_of(meas, q) - xd) / sigma[c]
+                if c == "y":  # the windows are contiguous runs of samples
+                    first = np.flatnonzero(np.r_[True, np.diff(r.window_of) != 0])
+                    means = np.add.reduceat(err, first, axis=0) / np.diff(
+                        np.r_[first, len(err)])[:, None]
+                    err = err - np.repeat(means, np.diff(np.r_[first, len(err)]), axis=0)
+                e[row:row + len(x)] = err
+                row += len(x)
+        delta = inv @ (jac.T @ e)
+        acc += delta @ delta.T
+    return np.asarray(acc / draws)
 
 
 def hac_covariance(jac: FloatArray, res: FloatArray, lags: int | None = None) -> FloatArray:
@@ -766,6 +913,7 @@ def estimates_document(fit: Fit) -> dict[str, Any]:
     return {"parameters": params, "fit": fit.fit, "validation_fit": fit.validation_fit,
             "correlation": fit.correlation, "cost": fit.cost, "evaluations": fit.evaluations,
             "residual_variance": fit.residual_variance, "noise": fit.sigma,
+            "covariance": fit.covariance,
             "records": [{"file": r.exp.name, "samples": int(r.keep.sum()),
                          "duration_s": float(r.t_data[-1]), "dropped_rows": r.exp.dropped,
                          "channels": sorted(r.exp.channels)} for r, _ in fit.estimation],
@@ -894,6 +1042,7 @@ def _report(fit: Fit, command: str, figs: list[str]) -> str:
              f"{fit.evaluations} simulations in {fit.seconds:.1f} s; cost ½‖r‖² = "
              f"{fit.cost:.6g}; residual variance s² = {fit.residual_variance:.4g} (≈ 1 when "
              "the model and the noise levels are right).", "",
+             f"Intervals: {fit.covariance} covariance (docs/identification.md).", "",
              "Noise levels that weight the channels: " + ", ".join(
                  f"{c} {v:.4g} {CHANNELS[c]}" for c, v in fit.sigma.items()) + ".", "",
              "| parameter | initial | estimate | 95 % interval | identifiable |",
