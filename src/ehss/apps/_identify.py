@@ -674,7 +674,7 @@ def identify(
         return {**fixed, **{p.key: p.from_x(float(xi))
                             for p, xi in zip(conts, x[:npar], strict=True)}}
 
-    penalty: list[FloatArray] = []
+    penalty: list[float] = []
 
     def residuals(x: FloatArray, fixed: dict[str, float]) -> FloatArray:
         count[0] += 1
@@ -687,14 +687,15 @@ def identify(
             sc = None
         r = _stack(active[0], sc, sigma, x[npar:]) if sc is not None else None
         if r is None:  # an invalid or diverging candidate: far worse than any real one
-            return penalty[0]
+            return np.full(size[0], penalty[0])
         return np.append(r, order)
 
     r0 = _stack(replays, base, sigma)
     if r0 is None:
         raise IdentifyError("the base scenario's model diverges when it replays the record: "
                             "check the record's units and the scenario")
-    penalty.append(np.full(r0.size + 1, 1e3 * max(1.0, float(np.sqrt(np.mean(r0**2))))))
+    penalty.append(1e3 * max(1.0, float(np.sqrt(np.mean(r0**2)))))
+    size = [r0.size + 1]  # the residuals of the stage being fitted, the order's included
     # the parameters, then each record's initial v, P1, P2 corrections (unbounded)
     n_start = 3 * len(replays)
     lows = np.array([p.to_x(p.lower) for p in conts] + [-np.inf] * n_start)
@@ -735,6 +736,8 @@ def identify(
         x = np.zeros(npar + n_start)
         for stage in stages:
             active[0] = stage
+            size[0] = sum(int(r.keep.sum()) * sum(c in r.exp.channels for c in FITTED)
+                          for r in stage) + 1
             last.clear()
             res = least_squares(fun_cached, x, jac=jacobian, args=(fixed,),
                                 bounds=(lows, highs), method="trf", x_scale=1.0,
@@ -761,7 +764,7 @@ def identify(
     if n_par:
         jtj = jac.T @ jac
         rank = np.linalg.matrix_rank(jtj)
-        if base.sensors is not None and bootstrap > 0:
+        if bootstrap > 0 and _sensors_err(base, replays):
             cov = sensor_covariance(jac, replays, sims, sigma, base.sensors,
                                     np.random.default_rng(bootstrap_seed),
                                     bootstrap)[:n_par, :n_par]
@@ -799,6 +802,18 @@ def identify(
     return Fit(params, values, ci95, ident, reasons, corr, _fits(est), _fits(vres) if vres
                else None, cost, count[0], sigma, s2, final, target, est, vres,
                time.perf_counter() - t0, cov_method)
+
+
+def _sensors_err(sc: Scenario, replays: Sequence[Replay]) -> bool:
+    """Whether ``sc``'s ``[sensors]`` give a fitted channel of the records an error (noise or
+    quantization): the sensor bootstrap has something to draw."""
+    s = sc.sensors
+    if s is None:
+        return False
+    chans = {c for r in replays for c in FITTED if c in r.exp.channels}
+    return (("y" in chans and (s.position_noise > 0 or s.position_resolution > 0))
+            or (bool(chans & {"P1", "P2"})
+                and (s.pressure_noise > 0 or s.pressure_resolution > 0)))
 
 
 def _quantize_ufunc() -> Any:

@@ -24,6 +24,10 @@ TRUTH = {"plant.kt": 1.15e-8, "plant.beta_e": 8.0e8, "plant.Ct": 2e-12, "plant.B
 #: the replay window of the benchmark's fit, s (docs/identification.md: a 20 s record from the
 #: rig's values stalled in a false valley with 0.25 s windows, not with 0.1 s)
 WINDOW = 0.1
+#: the replay window of the position-only fits, s: from the position alone the 0.1 s windows
+#: stalled far from the truth on the study's 10 s records (seeds 1, 2: B +700 %, ω −55 %)
+#: where 0.25 s windows did not (docs/identification.md)
+WINDOW_POSITION = 0.25
 
 
 def rig_record(directory: Path, duration: float, truth: dict[str, float],
@@ -122,7 +126,7 @@ def study_seed(seed: int, duration: float, position_only: bool,
     _, vcsv = rig_record(val_dir, duration, STUDY_TRUTH, seed + 1000, vshift)
     columns = "y=y_meas,P1=,P2=" if position_only else "y=y_meas,P1=P1_meas,P2=P2_meas"
     fit = identify([csv], load_scenario(design_toml), ",".join(STUDY_TRUTH), columns=columns,
-                   validate=[vcsv], window=WINDOW)
+                   validate=[vcsv], window=WINDOW_POSITION if position_only else WINDOW)
     return {"seed": seed, "values": fit.values, "ci95": fit.ci95,
             "identifiable": fit.identifiable, "fit": fit.fit,
             "validation_fit": fit.validation_fit or {}, "evaluations": fit.evaluations,
