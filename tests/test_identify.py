@@ -255,19 +255,20 @@ def test_position_only(records):
         assert fit.values[k] == pytest.approx(v, rel=1e-4), k
 
 
-def test_acceptance_study_short():
-    """The acceptance study of docs/identification.md (benchmarks/identify_seeds.py) over two
-    seeds of a 3 s record, with the pressures, and one seed from the position only: the truths
-    inside the 95 % intervals of the keys reported identifiable in at least 90 % of the
-    (key, seed) pairs, kt and βe within 2 %, the validation fits y ≥ 99 %, P1, P2 ≥ 95 %."""
+def test_acceptance_study_two_seeds():
+    """The acceptance study of docs/identification.md (benchmarks/identify_seeds.py) over its
+    first two seeds with the pressures and its first from the position only (10 s records,
+    as the study): the truths inside the 95 % intervals of the keys reported identifiable in
+    at least 90 % of the (key, seed) pairs, kt and βe within 2 %, the validation fits
+    y ≥ 99 %, P1, P2 ≥ 95 %."""
     import tempfile
     from pathlib import Path
 
     from ehss.apps._identify_bench import STUDY_TRUTH, study_seed, study_summary
 
     with tempfile.TemporaryDirectory() as tmp:
-        rows = [study_seed(s, 3.0, False, Path(tmp)) for s in (1, 2)]
-        pos = study_seed(3, 3.0, True, Path(tmp))
+        rows = [study_seed(s, 10.0, False, Path(tmp)) for s in (1, 2)]
+        pos = study_seed(1, 10.0, True, Path(tmp))
     s = study_summary(rows)
     pairs = [(r["ci95"][k][0] <= v <= r["ci95"][k][1]) for r in rows
              for k, v in STUDY_TRUTH.items() if r["identifiable"][k]]

@@ -561,6 +561,7 @@ class Fit:
     validation: list[tuple[Replay, dict[str, FloatArray] | None]]
     seconds: float
     covariance: str = "Newey-West"
+    simulation_seconds: float = 0.0
 
 
 def _stack(replays: Sequence[Replay], sc: Scenario, sigma: dict[str, float],
@@ -675,6 +676,7 @@ def identify(
                             for p, xi in zip(conts, x[:npar], strict=True)}}
 
     penalty: list[float] = []
+    sim_time = [0.0]  # s spent in the replays of the fit
 
     def residuals(x: FloatArray, fixed: dict[str, float]) -> FloatArray:
         count[0] += 1
@@ -685,7 +687,9 @@ def identify(
             sc = apply(base, values)
         except (ValueError, ScenarioError):
             sc = None
+        t_sim = time.perf_counter()
         r = _stack(active[0], sc, sigma, x[npar:]) if sc is not None else None
+        sim_time[0] += time.perf_counter() - t_sim
         if r is None:  # an invalid or diverging candidate: far worse than any real one
             return np.full(size[0], penalty[0])
         return np.append(r, order)
@@ -801,7 +805,7 @@ def identify(
     target = apply(apply_to, values) if apply_to is not None else final
     return Fit(params, values, ci95, ident, reasons, corr, _fits(est), _fits(vres) if vres
                else None, cost, count[0], sigma, s2, final, target, est, vres,
-               time.perf_counter() - t0, cov_method)
+               time.perf_counter() - t0, cov_method, sim_time[0])
 
 
 def _sensors_err(sc: Scenario, replays: Sequence[Replay]) -> bool:

@@ -65,8 +65,9 @@ def rig_record(directory: Path, duration: float, truth: dict[str, float],
 
 
 def identify_bench(duration: float = 20.0) -> dict[str, Any]:
-    """Identify TRUTH's six keys from a ``duration`` s record; the wall time, simulations,
-    the time of one simulation of the record, and the estimates' relative errors."""
+    """Identify TRUTH's six keys from a ``duration`` s record; the wall time, simulations
+    (those of the 4 s first stage included), the time of one simulation of the whole record,
+    the share of the wall time spent in the simulations, and the estimates' errors."""
     from ..files._scenario import load_scenario
     from ._identify import Replay, identify, parse_columns, read_experiment
 
@@ -91,7 +92,7 @@ def identify_bench(duration: float = 20.0) -> dict[str, Any]:
     return {"identify_record_s": duration, "identify_parameters": len(TRUTH),
             "identify_s": wall, "identify_simulations": float(fit.evaluations),
             "identify_simulation_s": sim_s,
-            "identify_simulations_share": fit.evaluations * sim_s / wall,
+            "identify_simulations_share": fit.simulation_seconds / wall,
             "identify_read_s": read_s,
             "identify_max_rel_error": max(abs(e) for e in errors.values()),
             "identify_truth_inside": float(inside),
