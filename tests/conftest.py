@@ -2,6 +2,7 @@ import dataclasses
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,11 +25,16 @@ def pytest_sessionstart(session):
         return
     script = Path(__file__).with_name("_warm.py")
     t0 = time.perf_counter()
+    logs = [tempfile.TemporaryFile(mode="w+") for _ in range(n)]  # no pipe to fill and stall
     procs = [subprocess.Popen([sys.executable, str(script), str(k), str(n)],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for k in range(n)]
-    failed = [(k, out) for k, p in enumerate(procs)
-              if (out := p.communicate()[0]) is not None and p.returncode != 0]
+                              stdout=log, stderr=subprocess.STDOUT, text=True)
+             for k, log in enumerate(logs)]
+    failed = []
+    for k, (p, log) in enumerate(zip(procs, logs, strict=True)):
+        if p.wait() != 0:
+            log.seek(0)
+            failed.append((k, log.read()))
+        log.close()
     tr = config.pluginmanager.get_plugin("terminalreporter")
     if tr is not None:
         tr.write_line(f"kernel cache warmed in {n} processes in "
