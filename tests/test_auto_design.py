@@ -45,6 +45,9 @@ def _builtin_closed_loop() -> list[str]:
 
 
 CONTROLLERS = _builtin_closed_loop()
+#: the benchmark's variants without a velocity sensor (C2-fd, SMC-fd, ARC-fd): the velocity a
+#: filtered difference of y, their design's own (docs/controllers.md, "Designed gains")
+FD_VARIANTS = {"rise-fd": "rise", "smc-fd": "smc", "arc-fd": "arc"}
 SCENARIOS = (*bundled_scenarios(), *AXES)
 
 
@@ -66,6 +69,9 @@ def _designed(name: str) -> Any:
     sim["output_period"] = sim.get("control_period", 1e-4)
     data["simulation"] = sim
     data["controllers"] = {tag: {"type": tag, "design": "auto"} for tag in CONTROLLERS}
+    for name_v, tag in FD_VARIANTS.items():
+        data["controllers"][name_v] = {"type": tag, "design": "auto",
+                                       "velocity": "filtered_difference"}
     return scenario_from_dict(data, name, base)
 
 
@@ -76,10 +82,11 @@ def test_every_builtin_controller_has_a_design() -> None:
     assert not missing
 
 
-@pytest.mark.parametrize("tag", CONTROLLERS)
+@pytest.mark.parametrize("tag", [*CONTROLLERS, *FD_VARIANTS])
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_auto_design_stable_and_smooth(name: str, tag: str) -> None:
-    """The designed loop: status ok, off the stops, converged, unsaturated, no chatter."""
+    """The designed loop: status ok, off the stops, converged, unsaturated, no chatter; for
+    every type at its default options and for the filtered-difference variants."""
     sc = _designed(name)
     res = simulate(sc, tag)
     assert res.status == "ok", res.message
@@ -141,6 +148,14 @@ def test_designed_bandwidths_are_fractions_of_omega_h(name: str) -> None:
     assert c["adrc"].wo == pytest.approx(2 * wn, rel=rel)
     assert c["smc"].lam == pytest.approx(wn / 8, rel=rel)
     assert c["smc"].K / c["smc"].phi == pytest.approx(wn / 2, rel=rel)
+    # without a velocity sensor: SMC's layer pole at 0.75·ωn, ARC's k2, k3 slower
+    assert c["smc-fd"].lam == pytest.approx(wn / 8, rel=rel)
+    assert c["smc-fd"].K / c["smc-fd"].phi == pytest.approx(0.75 * wn, rel=rel)
+    assert c["arc"].k2 == pytest.approx(0.6 * plant.m * wn, rel=rel)
+    assert c["arc-fd"].k2 == pytest.approx(0.3 * plant.m * wn, rel=rel)
+    assert c["arc-fd"].k3 == pytest.approx(wn / 6, rel=rel)
+    for tag in ("rise-fd", "smc-fd", "arc-fd"):
+        assert c[tag].velocity_tau == pytest.approx(1 / (10 * wn), rel=rel)
     for tag in ("ppf_deso_rise", "rise", "backstepping_eso", "arc"):
         assert c[tag].k1 == pytest.approx(wn / 6, rel=rel)
         assert c[tag].k3 == pytest.approx(wn / 4, rel=rel)

@@ -53,7 +53,12 @@ are the defaults scaled by the mass (2e4 and 2e5 at 40 kg): the nominal model fi
 them, and the mass estimate is what keeps the rig's loop off the valve's lag (without it the
 RMS of u above ωn/2 is 42 % of u_max on ``rig``, measured).  The projection ranges of m and B,
 relative to the nominal values, keep their defaults.  The velocity filter of
-``velocity = "filtered_difference"`` at 10·ωn (SMC's).
+``velocity = "filtered_difference"`` at 10·ωn (SMC's); with it the velocity and force loops are
+slower, k2 = 0.3·m·ωn and k3 = ωn/6 (ε2, ε3 by the same rule): the velocity the law reads lags
+by the filter, and with the measured velocity's k2, k3 the loop chatters on the 63 mm axis
+(80 Hz valve) and on the press (RMS of u above ωn/2 at 34 % and 41 % of u_max), at any of the
+filters 1/(3·ωn) … 1/(10·ωn).  Measured (benchmarks/fd_design_grid.py, docs/controllers.md):
+k2 from 0.24 to 0.36·m·ωn and k3 from ωn/8 to ωn/4 pass on every axis of the docs.
 """
 
 from __future__ import annotations
@@ -278,11 +283,17 @@ ARC_SIGNALS = ("delta1_hat", "delta2_hat", "z2", "z3", "alpha2", "alpha2_dot", "
                "B_hat")
 
 
+#: the velocity and force loops k2/(m·ωn) and k3/ωn, with the velocity sensor and with the
+#: filtered difference (module docstring; benchmarks/fd_design_grid.py)
+LOOPS = {"measured": (0.6, 0.25), "filtered_difference": (0.3, 1.0 / 6.0)}
+
+
 def arc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
     """ARC's gains from the nominal axis (module docstring)."""
     wn, p = axis.omega_n, axis.plant
     F = (p.Ps - p.Pr) * p.A1
-    k1, k2, k3 = wn / 6.0, 0.6 * p.m * wn, wn / 4.0
+    fk2, fk3 = LOOPS[given.get("velocity", "measured")]
+    k1, k2, k3 = wn / 6.0, fk2 * p.m * wn, fk3 * wn
     d1w, d2w = F / 4.0, F * wn / 60.0
     delta1, delta2 = F / 100.0, F * wn / 300.0
     h2, h3 = 2.0 * d1w + delta1, 2.0 * d2w + delta2

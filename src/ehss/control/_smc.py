@@ -38,7 +38,12 @@ reaching condition holds against an unknown e⃛ of that size (on the rig, K = 0
 left a 3 %-of-stroke error against its 150 N friction, measured); the layer's linear pole K/φ
 at ωn/2, faster than the surface, below the hydraulic mode.  The velocity filter of
 ``velocity = "filtered_difference"`` at 10·ωn: its lag enters the cancelled hydraulic stiffness,
-so it must be short, and 1 µm encoder steps through it still stay small.
+so it must be short, and 1 µm encoder steps through it still stay small.  With the filtered
+difference the layer's pole is 0.75·ωn instead (φ = K/(0.75·ωn)): the filter's lag leaves an
+error of the cancelled velocity terms in ṡ that the layer's linear gain K/φ must dominate.
+Measured (benchmarks/fd_design_grid.py, docs/controllers.md): at ωn/2 the 63 mm axis's loop
+(80 Hz valve) runs into the valve's limits, from 0.6·ωn up it is stable on every axis of the
+docs; at ωn the 25 mm axis and the press chatter with a shorter or longer filter.
 """
 
 from __future__ import annotations
@@ -156,11 +161,18 @@ def smc_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, diag):
 SMC_SIGNALS = ("s",)
 
 
+#: the boundary layer's linear pole K/φ as a fraction of ωn, with the velocity sensor and with
+#: the filtered difference (module docstring; benchmarks/fd_design_grid.py)
+LAYER_POLE = {"measured": 0.5, "filtered_difference": 0.75}
+
+
 def smc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
-    """SMC's gains from the nominal axis (module docstring)."""
+    """SMC's gains from the nominal axis (module docstring); the layer's pole depends on the
+    velocity the law reads (``given["velocity"]``, default ``"measured"``)."""
     wn = axis.omega_n
     K = 0.1 * axis.b0_min * axis.u_max
-    return {"lam": (wn / 8.0, "rad/s"), "K": (K, "m/s³"), "phi": (K / (0.5 * wn), "m/s²"),
+    pole = LAYER_POLE[given.get("velocity", "measured")] * wn
+    return {"lam": (wn / 8.0, "rad/s"), "K": (K, "m/s³"), "phi": (K / pole, "m/s²"),
             "velocity_tau": (1.0 / (10.0 * wn), "s")}
 
 
