@@ -143,10 +143,18 @@ def test_the_tuner_s_default_objective_ranks_the_chattering_gains_worse(tmp_path
     off = dataclasses.replace(default, chatter_penalty=0.0)
     assert robust_objective(over, off, "SMC")["value"] < robust_objective(smooth, off,
                                                                           "SMC")["value"]
-    # the penalty is the documented one: chatter_penalty × min(1, TV/L − 1) per case
+    # the penalty is the documented one: the trial's, chatter_penalty × the mean over the
+    # cases of min(1, TV/L − 1), added to the cvar95 of σ(e1) (2 cases: the worst)
     x = np.clip(over["tv_u_per_s"] / over["tv_u_limit"] - 1, 0, 1).to_numpy()
-    assert r_o["value"] == pytest.approx(np.max(over["std_e1"].to_numpy()
-                                                + default.chatter_penalty * x))
+    assert r_o["chatter"] == pytest.approx(default.chatter_penalty * x.mean())
+    assert r_o["value"] == pytest.approx(np.max(over["std_e1"].to_numpy())
+                                         + default.chatter_penalty * x.mean())
+    # over every case, not in each case's score: chattering on one case of two costs half
+    half = over.copy()
+    half.loc[half.index[0], "tv_u_per_s"] = 0.5 * half["tv_u_limit"].iloc[0]
+    r_h = robust_objective(half, default, "SMC")
+    assert r_h["chattering"] == 1
+    assert r_h["chatter"] == pytest.approx(default.chatter_penalty * x[1] / 2)
     # the reports: the tuning report's nominal run warns for the over-gained gains only (with
     # the limit cycle's frequency), the campaign report names the controller and its cases
     from ehss.apps._campaign_report import chatter_summary

@@ -247,16 +247,19 @@ def test_best_toml_reproduces_the_objective(tuned, tmp_path):
 
 
 def test_start_trial_equals_an_independent_run(tuned):
-    """Trial 0 (the starting gains) scored from plain ehss.simulate runs of the drawn plants."""
+    """Trial 0 (the starting gains) scored from plain ehss.simulate runs of the drawn plants:
+    σ(e1), the funnel and the chatter term's TV(u) per second against each case's limit."""
     s, out, summary, _ = tuned
     from ehss.apps._campaign import case_scenario, case_values
+    from ehss.sim._chatter import tv_limit
 
     rows = []
     for case in range(s.campaign.n_cases):
         csc = case_scenario(s.scenario, case_values(s.campaign, s.scenario, case))
         m = ehss.simulate(csc, "C1").metrics
         rows.append({"case": case, "controller": "C1", "status": m["status"],
-                     "std_e1": m["std_e1"], "ppf_inside": m["ppf_inside"]})
+                     "std_e1": m["std_e1"], "ppf_inside": m["ppf_inside"],
+                     "tv_u_per_s": m["tv_u"] / m["t_end"], "tv_u_limit": tv_limit(csc)})
     t = pd.read_parquet(out / "trials.parquet")
     assert t.loc[t["number"] == 0, "value"].item() == robust_objective(pd.DataFrame(rows))[
         "value"]

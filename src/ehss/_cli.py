@@ -652,8 +652,8 @@ def tune(
     fail_penalty: Annotated[float, typer.Option(
         help="score of a run that diverges or cannot run, m")] = 1.0,
     chatter_penalty: Annotated[float, typer.Option(
-        help="added to a case's score when its valve input chatters (TV(u)/s above the "
-        "limit; full from twice the limit), m; 0: off (docs/tuning.md)")] = 1.0e-3,
+        help="added to the objective × the mean over the cases of min(1, TV/L − 1), TV "
+        "a case's TV(u)/s, L its chatter limit, m; 0: off (docs/tuning.md)")] = 0.01,
 ) -> None:
     """Tune a controller's gains over a seeded campaign with Optuna: best.toml,
     trials.parquet, report.md, figures.

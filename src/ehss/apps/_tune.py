@@ -214,10 +214,15 @@ class TuneObjective:
     fail_penalty : float
         The score of a run that diverged or could not run, m.
     chatter_penalty : float
-        Added to a completed case's score when its valve input chatters, m: ``chatter_penalty``
-        × min(1, TV/L − 1) for a TV(u) per second TV above the scenario's limit L
-        (:func:`ehss.sim._chatter.tv_limit`; docs/tuning.md, "Chatter"): 0 at the limit, the
-        whole penalty from twice the limit on.  0 turns it off (the objective before it).
+        Added to the trial's objective, m: ``chatter_penalty`` × the mean over *all* the cases
+        of min(1, TV/L − 1), TV a completed case's TV(u) per second and L the scenario's limit
+        (:func:`ehss.sim._chatter.tv_limit`; docs/tuning.md, "Chatter"): 0 for a case at or
+        below the limit, 1 from twice the limit on; so a trial whose valve input chatters on
+        every case pays the whole penalty, one that chatters on a quarter of them a quarter.
+        Over all the cases and not in each case's score, so that a tail statistic (cvar95)
+        sees a limit cycle on the typical plant and not only in the worst cases.  The default,
+        the funnel penalty's 0.01 m, makes chattering everywhere as bad as leaving the funnel.
+        0 turns it off (the objective before it).
     effort : {"rms_u", "tv_u"}, optional
         The valve effort term: the mean over the cases of RMS u (V) or of the total variation of
         u (V).
@@ -233,7 +238,7 @@ class TuneObjective:
     q: Annotated[float, Strict(), Field(gt=0.0, lt=1.0)] | None = None
     funnel_penalty: Annotated[float, Strict(), Field(ge=0.0)] = 0.01
     fail_penalty: Annotated[float, Strict(), Field(gt=0.0)] = 1.0
-    chatter_penalty: Annotated[float, Strict(), Field(ge=0.0)] = 1.0e-3
+    chatter_penalty: Annotated[float, Strict(), Field(ge=0.0)] = 0.01
     effort: Literal["rms_u", "tv_u"] | None = None
     effort_weight: Annotated[float, Strict(), Field(ge=0.0)] = 0.0
     pareto: Annotated[bool, Strict()] = False
@@ -262,17 +267,16 @@ def parse_statistic(text: str) -> tuple[str, float | None]:
 def case_scores(table: Any, objective: TuneObjective) -> np.ndarray:
     """One score per row (case) of ``table``, m: the error metric (σ(e1) by default), plus
     ``funnel_penalty`` when the run left the funnel (or stopped at its edge; the metric then
-    covers the run up to there, 0 if it has no value), plus the chatter penalty of a completed
-    run (:func:`chatter_excess` × ``chatter_penalty``), or ``fail_penalty`` for a run that
-    diverged or could not run."""
+    covers the run up to there, 0 if it has no value), or ``fail_penalty`` for a run that
+    diverged or could not run.  (The chatter penalty is the trial's, over all the cases:
+    :func:`robust_objective`.)"""
     status = table["status"].astype(str).to_numpy()
     std = table[objective.metric].astype(float).to_numpy()
     left = _left_funnel(table)
-    chat = objective.chatter_penalty * chatter_excess(table)
     out = np.empty(len(table))
     for i in range(len(table)):
         if status[i] == "ok":
-            out[i] = std[i] + (objective.funnel_penalty if left[i] else 0.0) + chat[i]
+            out[i] = std[i] + (objective.funnel_penalty if left[i] else 0.0)
         elif status[i] == "funnel_exit":
             out[i] = (std[i] if math.isfinite(std[i]) else 0.0) + objective.funnel_penalty
         else:
@@ -283,16 +287,18 @@ def case_scores(table: Any, objective: TuneObjective) -> np.ndarray:
 
 
 def chatter_excess(table: Any) -> np.ndarray:
-    """Per row: min(1, max(0, TV/L − 1)) for the run's TV(u) per second TV (``tv_u_per_s``)
-    and its scenario's limit L (``tv_u_limit``); 0 where either is missing (a run without
-    the columns: a table written before them, a run that could not run)."""
+    """Per row: min(1, max(0, TV/L − 1)) for a completed run's TV(u) per second TV
+    (``tv_u_per_s``) and its scenario's limit L (``tv_u_limit``); 0 where either is missing
+    (a table written before them, a run that could not run) and for a run that did not
+    complete (its fail or funnel penalty already scores it)."""
     if "tv_u_per_s" not in table or "tv_u_limit" not in table:
         return np.zeros(len(table))
     rate = table["tv_u_per_s"].astype(float).to_numpy()
     lim = table["tv_u_limit"].astype(float).to_numpy()
     with np.errstate(invalid="ignore", divide="ignore"):
         x = np.clip(rate / lim - 1.0, 0.0, 1.0)
-    return np.where(np.isfinite(x), x, 0.0)
+    ok = table["status"].astype(str).to_numpy() == "ok"
+    return np.where(np.isfinite(x) & ok, x, 0.0)
 
 
 def _left_funnel(table: Any) -> np.ndarray:
@@ -337,10 +343,11 @@ def robust_objective(table: Any, objective: TuneObjective | None = None,
     Returns
     -------
     dict
-        ``value`` (the single objective, m), ``tracking`` (the robust statistic, m), ``effort``
-        (V, or None), ``cases``, ``funnel_exits``, ``failed``, ``chattering`` (cases whose
-        TV(u) per second is above the limit), ``std_e1_mean`` and ``std_e1_median`` (over
-        all cases, m).
+        ``value`` (the single objective, m), ``tracking`` (the robust statistic of the case
+        scores plus the chatter term, m), ``chatter`` (the chatter term, m), ``effort`` (V,
+        or None), ``cases``, ``funnel_exits``, ``failed``, ``chattering`` (cases whose TV(u)
+        per second is above the limit), ``std_e1_mean`` and ``std_e1_median`` (over all
+        cases, m).
     """
     objective = objective or TuneObjective()
     if controller is not None:
@@ -349,7 +356,9 @@ def robust_objective(table: Any, objective: TuneObjective | None = None,
         raise ValueError("the table holds several controllers: name one")
     table = table.sort_values("case", kind="stable")
     scores = case_scores(table, objective)
-    tracking = _statistic(scores, objective)
+    excess = chatter_excess(table)
+    chat = objective.chatter_penalty * float(np.mean(excess)) if len(excess) else 0.0
+    tracking = _statistic(scores, objective) + chat
     effort = None
     if objective.effort is not None:
         col = table[objective.effort].astype(float).to_numpy() if objective.effort in table \
@@ -360,10 +369,10 @@ def robust_objective(table: Any, objective: TuneObjective | None = None,
                         not objective.pareto else 0.0)
     status = table["status"].astype(str)
     std = table["std_e1"].astype(float)
-    return {"value": value, "tracking": tracking, "effort": effort, "cases": int(len(table)),
-            "funnel_exits": int(_left_funnel(table).sum()),
+    return {"value": value, "tracking": tracking, "chatter": chat, "effort": effort,
+            "cases": int(len(table)), "funnel_exits": int(_left_funnel(table).sum()),
             "failed": int((~status.isin(["ok", "funnel_exit"])).sum()),
-            "chattering": int((chatter_excess(table) > 0).sum()),
+            "chattering": int((excess > 0).sum()),
             "std_e1_mean": float(std.mean()) if std.notna().any() else None,
             "std_e1_median": float(std.median()) if std.notna().any() else None}
 
@@ -513,7 +522,7 @@ def prepare_tune(
     pareto: bool = False,
     funnel_penalty: float = 0.01,
     fail_penalty: float = 1.0,
-    chatter_penalty: float = 1.0e-3,
+    chatter_penalty: float = 0.01,
     sampler: str = "tpe",
     seed: int = 0,
 ) -> TuneSettings:

@@ -365,9 +365,10 @@ def _report(s: TuneSettings, summary: dict[str, Any], table: Any, figs: list[Pat
                  not ob.pareto else "") + (
                  f"; second objective mean {ob.effort} (V): Pareto front" if ob.pareto else ""),
              f"- case score: `{ob.metric}` of the run; + {ob.funnel_penalty:g} m when it leaves "
-             f"the prescribed funnel; + {ob.chatter_penalty:g} m × min(1, TV/L − 1) when its "
-             "TV(u) per second TV is above the chatter limit L; "
-             f"{ob.fail_penalty:g} m for a run that diverges or cannot run",
+             f"the prescribed funnel; {ob.fail_penalty:g} m for a run that diverges or "
+             f"cannot run; the objective + {ob.chatter_penalty:g} m × the mean over the "
+             "cases of min(1, TV/L − 1), TV a completed case's TV(u) per second and L the "
+             "chatter limit",
              f"- training cases: {camp.n_cases} of `{camp.name}` (seed {camp.seed}), the same "
              "for every trial; held-out cases: "
              f"{s.holdout.n_cases} (seed {s.holdout.seed}), never seen by the tuner",
