@@ -8,7 +8,9 @@ benchmark), runs each, and prints a Markdown table of the checks of
 :func:`ehss.control._design.loop_checks` as value/bound (a ratio above 1 fails), with ωn of
 each axis.  Logged every sample.  ``--fd-tau 3,5`` adds the variants again with their velocity
 filter's τ = 1/(3·ωn) and 1/(5·ωn) instead of the design's 1/(10·ωn) (``arc-fd τ=1/(3ωn)``…),
-and ``--only axis63,press100`` runs those scenarios only.
+``--only axis63,press100`` runs those scenarios only, and ``--drop friction`` takes the named
+sections out of every scenario before the design (``friction``: no seal friction, the oil
+column damped by the viscous B alone).
 """
 
 from __future__ import annotations
@@ -29,13 +31,16 @@ AXES = ("axis25", "axis63", "press100")
 VARIANTS = {"rise-fd": "rise", "smc-fd": "smc", "arc-fd": "arc"}
 
 
-def scenario(name: str, duration: float, fd_tau: tuple[float, ...] = ()) -> Any:
+def scenario(name: str, duration: float, fd_tau: tuple[float, ...] = (),
+             drop: tuple[str, ...] = ()) -> Any:
     if name in AXES:
         path = ROOT / "examples" / "axes" / f"{name}.toml"
         data, base = tomllib.loads(path.read_text("utf-8")), path.parent
     else:
         text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
         data, base = tomllib.loads(text), None
+    for section in drop:
+        data.pop(section, None)
     sim = dict(data.get("simulation", {}))
     sim["duration"] = duration
     sim["output_period"] = sim.get("control_period", 1e-4)
@@ -64,6 +69,7 @@ def main() -> None:
     ap.add_argument("--duration-axis", type=float, default=8.0)
     ap.add_argument("--fd-tau", default="", help="comma-separated k: variants at τ = 1/(k·ωn)")
     ap.add_argument("--only", default="", help="comma-separated scenario names")
+    ap.add_argument("--drop", default="", help="comma-separated sections to take out")
     args = ap.parse_args()
     fd_tau = tuple(float(k) for k in args.fd_tau.split(",") if k)
     names = [n for n in (*bundled_scenarios(), *AXES)
@@ -73,7 +79,7 @@ def main() -> None:
     print("|---|---|---|---|" + "---|" * len(keys))
     for name in names:
         sc = scenario(name, args.duration_axis if name in AXES else args.duration_bundled,
-                      fd_tau)
+                      fd_tau, tuple(x for x in args.drop.split(",") if x))
         ax = sc.nominal_axis
         for ctrl in sc.controllers:
             res = simulate(sc, ctrl)
