@@ -141,6 +141,12 @@ def test_designed_bandwidths_are_fractions_of_omega_h(name: str) -> None:
     sc = _designed(name)
     ax = sc.nominal_axis
     assert ax.omega_h_min == pytest.approx(w_min, rel=2e-3)
+    # exactly: the documented 41-point grid's minimum, 1 % … 99 % of the stroke
+    def wh(y: float) -> float:
+        V1, V2 = p["V01"] + p["A1"] * y, p["V02"] - p["A2"] * y
+        return math.sqrt(p["beta_e"] / p["m"] * (p["A1"] ** 2 / V1 + p["A2"] ** 2 / V2))
+    grid = min(wh(float(y)) for y in np.linspace(0.01 * L, 0.99 * L, 41))
+    assert ax.omega_h_min == pytest.approx(grid, rel=1e-12)
     assert ax.omega_n == pytest.approx(wn, rel=2e-3)
     c = sc.controllers
     rel = 2e-3
