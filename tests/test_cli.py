@@ -337,3 +337,17 @@ def test_help_shows_no_type_on_plain_flags(monkeypatch, capsys, command):
     code, out, err = cli(monkeypatch, capsys, *command, "--help")
     assert code == 0 and "--help" in out
     assert "<bool>" not in out, out
+
+
+def test_plant_lines_are_never_wrapped(work, monkeypatch, capsys):
+    """Piped (no terminal), `ehss plant` prints each warning on one line and `--json` stays
+    valid JSON, however long a line is (a warning of V02 typed in mm is over 120 characters:
+    wrapped at the console's width it split the JSON string)."""
+    scenario_file(work / "v02.toml", _set("plant", "V02", 0.6299))
+    code, out, _ = cli(monkeypatch, capsys, "plant", "v02.toml", "--json")
+    doc = json.loads(out)
+    assert doc["warnings"] and max(len(w) for w in doc["warnings"]) > 120
+    code, out, _ = cli(monkeypatch, capsys, "plant", "v02.toml")
+    lines = out.splitlines()
+    for w in doc["warnings"]:
+        assert f"warn  {w}" in lines

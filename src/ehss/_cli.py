@@ -26,8 +26,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 err = Console(stderr=True, highlight=False)
-# wide enough for the metrics table when the output is a pipe or a file
-out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
+# wide enough for the metrics table when the output is a pipe or a file; printed lines are never
+# wrapped (soft_wrap): `ehss plant`'s check lines and `--json` stay one line each at any width
+out_console = Console(highlight=False, width=None if sys.stdout.isatty() else 120, soft_wrap=True)
 
 
 class SeriesFormat(StrEnum):
