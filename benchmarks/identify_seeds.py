@@ -6,7 +6,9 @@ and its sensors: 1 µm encoder, 10 kPa noise and 6.1 kPa steps on the pressures)
 noise seed and encoder phase, and a validation record with others; identifies the seven keys
 from the rig's values, with the pressures or from the position only; and reports how often
 each truth is inside its 95 % interval where the key was reported identifiable, the largest
-relative errors and the smallest validation fits.
+relative errors, z = (estimate − truth)/σ per seed and key (in the search variable) with its
+mean and standard deviation over the seeds (0 and 1 for calibrated intervals), the residual
+variance s² and the second starts of each fit, and the smallest validation fits.
 
     python benchmarks/identify_seeds.py [SEEDS] [DURATION_S] [--position-only]
 """
@@ -31,13 +33,18 @@ def main(seeds: int, duration: float, position_only: bool) -> None:
                 cells.append(f"{k.split('.')[1]} {r['values'][k] / v - 1:+.1e} "
                              f"{mark if r['identifiable'][k] else 'n.i.'}")
             vf = ", ".join(f"{c} {x:.2f}" for c, x in r["validation_fit"].items())
+            zs = " ".join(f"{k.split('.')[1]} {r['z'][k]:+.2f}" for k in STUDY_TRUTH)
             print(f"seed {seed:2d}: " + "; ".join(cells) + f" | validation {vf} | "
                   f"{r['evaluations']} sims {r['seconds']:.0f} s", flush=True)
+            print(f"         z: {zs} | s2 {r['s2']:.4f}"
+                  + (f" | second start: {'; '.join(r['restarts'])}" if r["restarts"] else ""),
+                  flush=True)
     s = study_summary(rows)
     for k in STUDY_TRUTH:
         print(f"{k}: identifiable in {s['identifiable'][k]} of {seeds}, truth inside its "
               f"95 % interval in {s['coverage'][k]:.0%} of those; largest relative error "
-              f"{s['max_rel_error'][k]:.2e}")
+              f"{s['max_rel_error'][k]:.2e}; z mean {s['z_mean'][k]:+.2f}, std "
+              f"{s['z_std'][k]:.2f}")
     print("smallest validation fit: " + ", ".join(
         f"{c} {x:.3f} %" for c, x in s["min_validation_fit"].items()))
 

@@ -337,6 +337,13 @@ FD_STEP = 1e-6
 #: the fit stops when the Gauss–Newton step would lower ½‖r‖² (residuals in units of their
 #: noise) by less than this: a step below √(2·1e-4) ≈ 1.4 % of a standard deviation
 STOP_DECREASE = 1e-4
+#: a second start (see :func:`identify`) when the fit ends with the residual variance s² above
+#: this (the residuals are in units of their noise: s² ≈ 1 at the truth) or a parameter within
+#: RESTART_BOUND of a bound in its search variable
+RESTART_S2 = 1.2
+RESTART_BOUND = 1e-3
+#: the second start puts back at their starts the parameters that moved by more than this factor
+RESTART_FACTOR = 2.0
 
 #: weight of the residual that keeps static friction at or above Coulomb friction
 ORDER_WEIGHT = 1e3
@@ -419,6 +426,7 @@ class Replay:
         self.starts = list(range(0, n + 1, w))
         y = exp.channels["y"]
         self.y_reset = np.interp(np.array(self.starts) * Ts, exp.t, y)
+        self.y_reset[0] = y[0]  # the record's initial y (Replay._initial)
         # the window of each recorded sample, and the samples per window
         self.window_of = np.searchsorted(np.array(self.starts) * Ts, self.t_data * (1 + 1e-12),
                                          side="right") - 1
@@ -444,13 +452,16 @@ class Replay:
         P2 = float(ch["P2"][0]) if "P2" in ch else s0[3]
         return y0, v0, P1, P2
 
-    def run(self, sc: Scenario, start: Sequence[float] | FloatArray = (0.0, 0.0, 0.0)
-            ) -> dict[str, FloatArray] | None:
+    def run(self, sc: Scenario, start: Sequence[float] | FloatArray = (0.0, 0.0, 0.0),
+            y_reset: FloatArray | None = None) -> dict[str, FloatArray] | None:
         """The simulated y, P1, P2 (and v) at the recorded times under ``sc``'s true-plant
         model (the record's scenario with the candidate values); None if the run failed.
 
         ``start``: corrections of the initial v, P1, P2, in units of START_SCALE (the
-        initial state is estimated with the parameters)."""
+        initial state is estimated with the parameters).  ``y_reset``: the positions the
+        windows start from (the first: the record's initial y), m; default the measured ones
+        (:func:`reset_jacobian` perturbs them)."""
+        resets = self.y_reset if y_reset is None else y_reset
         from .._jit import plain
         from ..control._open_loop import open_loop_step
         from ..model._rig import pack_rig
@@ -465,7 +476,8 @@ class Replay:
         rig = plain(pack_rig(*sections)) if any(x is not None for x in sections) else None
         delay = int(rig["delay"][0]) if rig is not None else 0
         ubuf = np.zeros(max(delay, 1))
-        y0, v0, P10, P20 = self.x0
+        _, v0, P10, P20 = self.x0
+        y0 = float(resets[0])
         st, met = kn.new_run((y0, v0 + start[0] * START_SCALE[0], P10 + start[1] * START_SCALE[1],
                               P20 + start[2] * START_SCALE[2]))
         st = plain(st)
@@ -480,7 +492,7 @@ class Replay:
         bounds = [*self.starts[1:], n + 1]
         for j, (k0, k1) in enumerate(zip(self.starts, bounds, strict=True)):
             if j > 0:
-                st[0]["y"] = self.y_reset[j]
+                st[0]["y"] = resets[j]
             status = loop(cp, cs, pt, pm, st, self.ref, self.u_ol, self.dist, 1.0, 1.0,
                           self.Ts, self.sc.simulation.plant_step, n, self.sc.simulation.n_sub,
                           k0, k1, 0, funnel, t_after, 1, log, 0, diag, met, rig, noise, ubuf,
@@ -562,22 +574,63 @@ class Fit:
     seconds: float
     covariance: str = "Newey-West"
     simulation_seconds: float = 0.0
+    restarts: list[str] = dataclasses.field(default_factory=list)
+
+
+def _residual(r: Replay, sc: Scenario, sigma: dict[str, float],
+              start: Sequence[float] | FloatArray = (0.0, 0.0, 0.0),
+              y_reset: FloatArray | None = None) -> FloatArray | None:
+    """One record's weighted residuals (y, then P1, P2 where recorded), each window's position
+    offset projected out; None if the replay failed."""
+    sim = r.run(sc, start, y_reset)
+    if sim is None:
+        return None
+    parts = []
+    for c in FITTED:
+        if c in r.exp.channels:
+            res = (sim[c] - r.exp.channels[c][r.keep]) / sigma[c]
+            if c == "y":  # each window's position offset projected out
+                res = res - (np.bincount(r.window_of, res) / r.window_n)[r.window_of]
+            parts.append(res)
+    return np.concatenate(parts)
 
 
 def _stack(replays: Sequence[Replay], sc: Scenario, sigma: dict[str, float],
            starts: FloatArray | None = None) -> FloatArray | None:
     parts = []
     for i, r in enumerate(replays):
-        sim = r.run(sc, starts[3 * i:3 * i + 3] if starts is not None else (0.0, 0.0, 0.0))
-        if sim is None:
+        res = _residual(r, sc, sigma, starts[3 * i:3 * i + 3] if starts is not None
+                        else (0.0, 0.0, 0.0))
+        if res is None:
             return None
-        for c in FITTED:
-            if c in r.exp.channels:
-                res = (sim[c] - r.exp.channels[c][r.keep]) / sigma[c]
-                if c == "y":  # each window's position offset projected out
-                    res = res - (np.bincount(r.window_of, res) / r.window_n)[r.window_of]
-                parts.append(res)
+        parts.append(res)
     return np.concatenate(parts)
+
+
+#: the step of :func:`reset_jacobian`, in units of the position's noise level σ_y (the size of
+#: the errors it linearizes)
+RESET_STEP = 1.0
+
+
+def reset_jacobian(r: Replay, sc: Scenario, sigma: dict[str, float],
+                   start: Sequence[float] | FloatArray) -> FloatArray:
+    """∂(weighted residuals)/∂(the positions the windows start from), per metre: the part of
+    a reading's error that the reset to the measured y carries into the replay beyond the
+    window's offset (which the projection takes out; the rest goes through the chamber
+    volumes, which depend on the position).  Forward differences of ``RESET_STEP·σ_y``, one
+    column per window (the first: the record's initial y)."""
+    base = r.y_reset
+    h = RESET_STEP * sigma["y"]
+    r0 = _residual(r, sc, sigma, start)
+    cols = []
+    for j in range(len(base)):
+        up = base.copy()
+        up[j] += h
+        ru = _residual(r, sc, sigma, start, up)
+        if r0 is None or ru is None:
+            raise IdentifyError(f"{r.exp.name}: the replay at the estimates failed")
+        cols.append((ru - r0) / h)
+    return np.stack(cols, axis=1)
 
 
 def identify(
@@ -708,21 +761,23 @@ def identify(
               if ints else [{}])
     best: Any = None
     last: dict[str, Any] = {}
+    restarts: list[str] = []
 
-    def jacobian(x: FloatArray, fixed: dict[str, float]) -> FloatArray:
-        """Forward differences of FD_STEP in the search variables (backwards at an upper
-        bound), from the residual least_squares has just evaluated at ``x``; and the stopping
-        test: the Gauss–Newton step from ``x`` would lower the cost ½‖r‖² by less than
-        STOP_DECREASE (the residuals are in units of their noise, so the step is then below
-        √(2·STOP_DECREASE) of a standard deviation of the estimates)."""
+    def jacobian(x: FloatArray, fixed: dict[str, float], cols: npt.NDArray[np.intp]
+                 ) -> FloatArray:
+        """Forward differences of FD_STEP in the search variables ``cols`` (backwards at an
+        upper bound), from the residual least_squares has just evaluated at ``x``; and the
+        stopping test: the Gauss–Newton step from ``x`` would lower the cost ½‖r‖² by less
+        than STOP_DECREASE (the residuals are in units of their noise, so the step is then
+        below √(2·STOP_DECREASE) of a standard deviation of the estimates)."""
         f0 = last["fun"] if last.get("x") is not None and np.array_equal(last["x"], x) \
             else residuals(x, fixed)
-        J = np.empty((f0.size, x.size))
-        for i in range(x.size):
+        J = np.empty((f0.size, len(cols)))
+        for k, i in enumerate(cols):
             h = FD_STEP if x[i] + FD_STEP <= highs[i] else -FD_STEP
             xi = x.copy()
             xi[i] += h
-            J[:, i] = (residuals(xi, fixed) - f0) / h
+            J[:, k] = (residuals(xi, fixed) - f0) / h
         g = J.T @ f0
         step = np.linalg.lstsq(J, f0, rcond=None)[0]
         last["converged"] = 0.5 * float(g @ step) < STOP_DECREASE
@@ -736,29 +791,64 @@ def identify(
     def stop(intermediate_result: Any) -> bool:
         return bool(last.get("converged"))
 
+    every = np.arange(npar + n_start)
+
+    def fit_stage(x: FloatArray, fixed: dict[str, float], stage: list[Replay],
+                  free: npt.NDArray[np.intp]) -> tuple[FloatArray, Any]:
+        """least_squares on ``stage``'s records over the search variables ``free`` (the
+        others held at ``x``)."""
+        active[0] = stage
+        size[0] = sum(int(r.keep.sum()) * sum(c in r.exp.channels for c in FITTED)
+                      for r in stage) + 1
+        last.clear()
+
+        def embed(z: FloatArray) -> FloatArray:
+            full = x.copy()
+            full[free] = z
+            return full
+
+        res = least_squares(lambda z, f: fun_cached(embed(z), f), x[free],
+                            jac=lambda z, f: jacobian(embed(z), f, free), args=(fixed,),
+                            bounds=(lows[free], highs[free]), method="trf", x_scale=1.0,
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=40 * (len(free) + 4),
+                            callback=stop)
+        return embed(res.x), res
+
+    # degrees of freedom: the residuals less the parameters, the initial states and the
+    # projected window offsets
+    n_off = sum(len(r.starts) for r in replays)
+    dof = max(size[0] - 1 - npar - n_start - n_off, 1)
     for fixed in delays:
         x = np.zeros(npar + n_start)
         for stage in stages:
-            active[0] = stage
-            size[0] = sum(int(r.keep.sum()) * sum(c in r.exp.channels for c in FITTED)
-                          for r in stage) + 1
-            last.clear()
-            res = least_squares(fun_cached, x, jac=jacobian, args=(fixed,),
-                                bounds=(lows, highs), method="trf", x_scale=1.0,
-                                xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=40 * (npar + 4),
-                                callback=stop)
-            x = res.x
+            x, res = fit_stage(x, fixed, stage, every)
+        # a second start when the fit ended far above the noise level or at a bound: from the
+        # rig's values some records' fits end in a false valley where a few parameters have
+        # traded against each other (ω at 5000 rad/s and B off by −92 %/+690 %, the others
+        # within 0.5 %: the acceptance study, docs/identification.md); the second start keeps
+        # the first's estimates but puts the parameters that moved by more than a factor
+        # RESTART_FACTOR back at their starts, and refits as the first did (short record first)
+        at_bound = np.any(np.minimum(res.x[:npar] - lows[:npar], highs[:npar] - res.x[:npar])
+                          < RESTART_BOUND)
+        moved = np.abs(res.x[:npar]) > math.log(RESTART_FACTOR)
+        if (2.0 * float(res.cost) / dof > RESTART_S2 or at_bound) and moved.any():
+            x2 = res.x.copy()
+            x2[:npar][moved] = 0.0
+            for stage in stages:
+                x2, res2 = fit_stage(x2, fixed, stage, every)
+            names = ", ".join(p.key for p, m in zip(conts, moved, strict=True) if m)
+            restarts.append(f"{names} back at their starts: cost {res2.cost:.6g} against "
+                            f"{res.cost:.6g}")
+            if res2.cost < res.cost:
+                res = res2
         x, cost, jac, fun = res.x, float(res.cost), res.jac, res.fun
         if best is None or cost < best[1]:
             best = (x, cost, jac, fun, fixed)
     x, cost, jac, fun, fixed = best
     values = _repair(base, values_of(x, fixed))[0]
     final = apply(base, values)
-    n_res, n_par = len(fun), len(conts)
-    # degrees of freedom: the residuals less the parameters, the initial states and the
-    # projected window offsets
-    n_off = sum(len(r.starts) for r in replays)
-    s2 = 2.0 * cost / max(n_res - n_par - n_start - n_off, 1)
+    n_par = len(conts)
+    s2 = 2.0 * cost / dof
     ci95: dict[str, tuple[float, float]] = {}
     ident: dict[str, bool] = {}
     reasons: dict[str, str] = {}
@@ -769,9 +859,14 @@ def identify(
         jtj = jac.T @ jac
         rank = np.linalg.matrix_rank(jtj)
         if bootstrap > 0 and _sensors_err(base, replays):
+            t_r = time.perf_counter()
+            rjacs = [reset_jacobian(r, final, sigma, x[npar + 3 * i:npar + 3 * i + 3])
+                     for i, r in enumerate(replays)]
+            sim_time[0] += time.perf_counter() - t_r
+            count[0] += sum(len(r.starts) + 1 for r in replays)
             cov = sensor_covariance(jac, replays, sims, sigma, base.sensors,
                                     np.random.default_rng(bootstrap_seed),
-                                    bootstrap)[:n_par, :n_par]
+                                    bootstrap, rjacs)[:n_par, :n_par]
             cov_method = f"sensor bootstrap ({bootstrap} draws)"
         else:
             cov = hac_covariance(jac, fun)[:n_par, :n_par]
@@ -805,7 +900,7 @@ def identify(
     target = apply(apply_to, values) if apply_to is not None else final
     return Fit(params, values, ci95, ident, reasons, corr, _fits(est), _fits(vres) if vres
                else None, cost, count[0], sigma, s2, final, target, est, vres,
-               time.perf_counter() - t0, cov_method, sim_time[0])
+               time.perf_counter() - t0, cov_method, sim_time[0], restarts)
 
 
 def _sensors_err(sc: Scenario, replays: Sequence[Replay]) -> bool:
@@ -832,7 +927,8 @@ def _quantize_ufunc() -> Any:
 
 def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
                       sims: Sequence[dict[str, FloatArray] | None], sigma: dict[str, float],
-                      sensors: Any, rng: np.random.Generator, draws: int) -> FloatArray:
+                      sensors: Any, rng: np.random.Generator, draws: int,
+                      reset_jacs: Sequence[FloatArray] | None = None) -> FloatArray:
     """The covariance of a least-squares estimate whose errors are the sensors' own: a
     linearized parametric bootstrap over the sensor model (``[sensors]``: noise, then
     mid-tread quantization).
@@ -841,8 +937,17 @@ def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
     with white unit normals ``n`` and one offset ``δ ~ U(−q/2, q/2)`` per record and channel:
     the phase of the quantizer's grid relative to the trajectory, which no record knows.  The
     draw is weighted and projected as the fit's residuals are (the position's window offsets
-    removed) and mapped through the Gauss–Newton step ``Δ = (JᵀJ)⁻¹ Jᵀ e``; the covariance is
-    the mean of ``Δ Δᵀ`` over the draws.
+    removed); with ``reset_jacs`` (per record, :func:`reset_jacobian`), the draw's reading
+    errors ``ε`` at the windows' starts, which the replay starts each window from, add
+    ``−R ε`` to it (what the reset carries into the replay beyond the projected offset).  The
+    draw is mapped through the Gauss–Newton step ``Δ = (JᵀJ)⁻¹ Jᵀ e``; the covariance is the
+    mean of ``Δ Δᵀ`` over the draws.
+
+    The position the encoder quantizes is the continuous trajectory: the replay's ``y`` less
+    each window's offset from the measurement (the replay's own ``y`` jumps at every window
+    start by the reset, i.e. by that sample's reading error, which would move the
+    quantizer's grid by up to ±q/2 from window to window and so break the correlation of the
+    encoder's error across the record that this bootstrap is for).
 
     Why not only the time-series sandwich (:func:`hac_covariance`): the quantization error of
     a noiseless encoder is a fixed function of the position, ``Q(y) − y``, the same at every
@@ -862,25 +967,40 @@ def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
         nb = min(chunk, draws - b0)
         e = np.zeros((n_res, nb))
         row = 0
-        for r, sim in zip(replays, sims, strict=True):
+        for i_rec, (r, sim) in enumerate(zip(replays, sims, strict=True)):
             if sim is None:
                 raise IdentifyError(f"{r.exp.name}: the replay at the estimates failed")
+            row0 = row
+            eps = np.zeros((len(r.starts), nb))
             for c in FITTED:
                 if c not in r.exp.channels:
                     continue
                 x = sim[c][:, None]
+                if c == "y":  # the continuous trajectory (above)
+                    off = sim[c] - r.exp.channels[c][r.keep]
+                    x = x - (np.bincount(r.window_of, off) / r.window_n)[r.window_of][:, None]
                 sd, q = noise[c]
                 d = rng.uniform(-0.5 * q, 0.5 * q, size=(1, nb))
                 xd = x + d
                 meas = xd + sd * rng.standard_normal((len(x), nb)) if sd > 0 else xd
                 err = (q_of(meas, q) - xd) / sigma[c]
-                if c == "y":  # the windows are contiguous runs of samples
+                if c == "y":  # the readings the windows start from, m; then the projection
+                    ts = np.array(r.starts) * r.Ts
+                    i0 = np.clip(np.searchsorted(r.t_data, ts, side="right") - 1, 0,
+                                 max(len(r.t_data) - 2, 0))
+                    i1 = np.minimum(i0 + 1, len(r.t_data) - 1)
+                    span = np.where(i1 > i0, r.t_data[i1] - r.t_data[i0], 1.0)
+                    w = np.clip((ts - r.t_data[i0]) / span, 0.0, 1.0)[:, None]
+                    eps = sigma[c] * ((1.0 - w) * err[i0] + w * err[i1])
+                    # the windows are contiguous runs of samples
                     first = np.flatnonzero(np.r_[True, np.diff(r.window_of) != 0])
                     means = np.add.reduceat(err, first, axis=0) / np.diff(
                         np.r_[first, len(err)])[:, None]
                     err = err - np.repeat(means, np.diff(np.r_[first, len(err)]), axis=0)
                 e[row:row + len(x)] = err
                 row += len(x)
+            if reset_jacs is not None:
+                e[row0:row] -= reset_jacs[i_rec] @ eps
         delta = inv @ (jac.T @ e)
         acc += delta @ delta.T
     return np.asarray(acc / draws)
@@ -932,7 +1052,7 @@ def estimates_document(fit: Fit) -> dict[str, Any]:
     return {"parameters": params, "fit": fit.fit, "validation_fit": fit.validation_fit,
             "correlation": fit.correlation, "cost": fit.cost, "evaluations": fit.evaluations,
             "residual_variance": fit.residual_variance, "noise": fit.sigma,
-            "covariance": fit.covariance,
+            "covariance": fit.covariance, "restarts": fit.restarts,
             "records": [{"file": r.exp.name, "samples": int(r.keep.sum()),
                          "duration_s": float(r.t_data[-1]), "dropped_rows": r.exp.dropped,
                          "channels": sorted(r.exp.channels)} for r, _ in fit.estimation],
@@ -1062,6 +1182,8 @@ def _report(fit: Fit, command: str, figs: list[str]) -> str:
              f"{fit.cost:.6g}; residual variance s² = {fit.residual_variance:.4g} (≈ 1 when "
              "the model and the noise levels are right).", "",
              f"Intervals: {fit.covariance} covariance (docs/identification.md).", "",
+             *([f"Second starts (s² or a bound): {'; '.join(fit.restarts)}.", ""]
+               if fit.restarts else []),
              "Noise levels that weight the channels: " + ", ".join(
                  f"{c} {v:.4g} {CHANNELS[c]}" for c, v in fit.sigma.items()) + ".", "",
              "| parameter | initial | estimate | 95 % interval | identifiable |",

@@ -131,12 +131,24 @@ def study_seed(seed: int, duration: float, position_only: bool,
     return {"seed": seed, "values": fit.values, "ci95": fit.ci95,
             "identifiable": fit.identifiable, "fit": fit.fit,
             "validation_fit": fit.validation_fit or {}, "evaluations": fit.evaluations,
-            "seconds": fit.seconds, "s2": fit.residual_variance}
+            "seconds": fit.seconds, "s2": fit.residual_variance, "restarts": fit.restarts,
+            "z": {p.key: study_z(p, fit.values[p.key], fit.ci95[p.key], STUDY_TRUTH[p.key])
+                  for p in fit.parameters}}
+
+
+def study_z(p: Any, value: float, ci95: tuple[float, float], truth: float) -> float:
+    """z = (estimate − truth)/σ in the parameter's search variable (``Parameter.to_x``: the
+    log of a positive one), σ read back from the 95 % interval (±1.96 σ in that variable)."""
+    sd = (p.to_x(ci95[1]) - p.to_x(ci95[0])) / (2.0 * 1.96)
+    return float((p.to_x(value) - p.to_x(truth)) / sd) if sd > 0 else float("nan")
 
 
 def study_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Coverage of every key over the repetitions where it was reported identifiable, the
-    largest relative errors and the smallest validation fits."""
+    largest relative errors, the mean and standard deviation of z (:func:`study_z`, over all
+    repetitions: 0 and 1 for calibrated intervals) and the smallest validation fits."""
+    import numpy as np
+
     out: dict[str, Any] = {"coverage": {}, "identifiable": {}, "max_rel_error": {}}
     for k, v in STUDY_TRUTH.items():
         ident = [r for r in rows if r["identifiable"][k]]
@@ -144,6 +156,10 @@ def study_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         out["coverage"][k] = (sum(r["ci95"][k][0] <= v <= r["ci95"][k][1] for r in ident)
                               / len(ident)) if ident else float("nan")
         out["max_rel_error"][k] = max(abs(r["values"][k] / v - 1.0) for r in rows)
+        z = np.array([r["z"][k] for r in rows], dtype=float)
+        out["z_mean"] = {**out.get("z_mean", {}), k: float(np.mean(z))}
+        out["z_std"] = {**out.get("z_std", {}), k: float(np.std(z, ddof=1)) if len(z) > 1
+                        else float("nan")}
     chans = sorted({c for r in rows for c in r["validation_fit"]})
     out["min_validation_fit"] = {c: min(r["validation_fit"][c] for r in rows) for c in chans}
     return out
