@@ -88,6 +88,35 @@ def test_noisy_truth_within_the_intervals(records, name):
         assert fit.values[k] == pytest.approx(v, rel=2e-3)
 
 
+def test_reset_jacobian_predicts_the_replay(records):
+    """reset_jacobian: what a change of the windows' start positions does to the residuals,
+    against replays run again from the changed positions; it is not only the window offsets
+    (which the projection removes): the replay carries it through the chamber volumes."""
+    from ehss.apps._identify import (
+        Replay,
+        _residual,
+        noise_levels,
+        parse_columns,
+        read_experiment,
+        reset_jacobian,
+    )
+
+    d = _base_dict()
+    d["sensors"] = SENSORS
+    base = scenario_from_dict(d)
+    exp = read_experiment(records["noisy"], base, parse_columns("y=y_meas,P1=P1_meas,P2=P2_meas"))
+    rp = Replay(exp, base, 0.25)
+    sigma = noise_levels([exp], base)
+    R = reset_jacobian(rp, base, sigma, (0.0, 0.0, 0.0))
+    assert R.shape == (3 * len(exp.t), len(rp.starts))
+    eps = np.random.default_rng(3).uniform(-0.5e-6, 0.5e-6, len(rp.starts))
+    r0 = _residual(rp, base, sigma)
+    r1 = _residual(rp, base, sigma, (0.0, 0.0, 0.0), rp.y_reset + eps)
+    change = r1 - r0
+    assert np.linalg.norm(change) > 1e-3
+    assert np.linalg.norm(change - R @ eps) < 0.02 * np.linalg.norm(change)
+
+
 def _cli(args):
     r = CliRunner().invoke(app, args)
     return r.exit_code, r.output
@@ -260,7 +289,9 @@ def test_acceptance_study_two_seeds():
     first two seeds with the pressures and its first from the position only (10 s records,
     as the study): the truths inside the 95 % intervals of the keys reported identifiable in
     at least 90 % of the (key, seed) pairs, kt and βe within 2 %, the validation fits
-    y ≥ 99 %, P1, P2 ≥ 95 %."""
+    y ≥ 99 %, P1, P2 ≥ 95 %; and seed 19, whose first fit from the rig's values ends in a
+    false valley (s² ≈ 250, ω ≈ 5000 rad/s): its second start reaches the noise level and the
+    truth."""
     import tempfile
     from pathlib import Path
 
@@ -269,6 +300,7 @@ def test_acceptance_study_two_seeds():
     with tempfile.TemporaryDirectory() as tmp:
         rows = [study_seed(s, 10.0, False, Path(tmp)) for s in (1, 2)]
         pos = study_seed(1, 10.0, True, Path(tmp))
+        valley = study_seed(19, 10.0, False, Path(tmp))
     s = study_summary(rows)
     pairs = [(r["ci95"][k][0] <= v <= r["ci95"][k][1]) for r in rows
              for k, v in STUDY_TRUTH.items() if r["identifiable"][k]]
@@ -279,3 +311,6 @@ def test_acceptance_study_two_seeds():
     assert s["min_validation_fit"]["y"] >= 99.0 and pos["validation_fit"]["y"] >= 99.0
     assert s["min_validation_fit"]["P1"] >= 95.0 and s["min_validation_fit"]["P2"] >= 95.0
     assert set(pos["validation_fit"]) == {"y"}
+    assert valley["restarts"] and valley["s2"] < 1.05, valley
+    for k, v in STUDY_TRUTH.items():
+        assert abs(valley["values"][k] / v - 1.0) < 0.02, (k, valley["values"])

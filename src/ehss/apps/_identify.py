@@ -22,10 +22,13 @@ docs/identification.md:
   lowest cost kept;
 * the fit stops when the Gauss–Newton step would move the estimates by less than about
   1.4 % of their standard deviation (STOP_DECREASE); a record longer than START_RECORD is
-  fitted on its first START_RECORD seconds first;
+  fitted on its first START_RECORD seconds first; a fit that ends far above the noise level
+  (RESTART_S2) or at a bound is started again with the parameters that moved by more than
+  RESTART_FACTOR put back at their starts, the lower cost kept (a false valley);
 * the 95 % intervals come from the Jacobian at the optimum: with the base's ``[sensors]``,
   the linearized bootstrap over the sensor model of :func:`sensor_covariance` (the encoder's
-  quantization error is a fixed function of the position, correlated over the whole record);
+  quantization error is a fixed function of the position, correlated over the whole record;
+  the windows' reset to the measured position carried through :func:`reset_jacobian`);
   without, the time-series sandwich of :func:`hac_covariance` (Newey–West);
   ``s² = ‖r‖²/(N − p − windows)``, the residual variance, is reported (the weights are the
   noise levels, so s² ≈ 1 when the model and the noise levels are right).

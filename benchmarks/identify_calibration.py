@@ -1,0 +1,142 @@
+"""Are the 95 % intervals of ehss identify calibrated?  (docs/identification.md, issue 17)
+
+Two checks on the acceptance study's records (benchmarks/identify_seeds.py: the "rig", the
+designed experiment, each seed its own noise seed and encoder phase):
+
+``truth SEEDS DURATION``: each seed's seven keys fitted *from the true values* (no false valley,
+no long path) — z = (estimate − truth)/σ per key in the search variable, their mean and
+standard deviation over the seeds, s².
+
+``linear SEEDS DURATION``: the linearized estimator error Δ = −(JᵀJ)⁻¹ Jᵀ r over SEEDS records,
+r the residual at the true parameters and initial state of each record and J the Jacobian
+(central differences) of the first record, against the sensor bootstrap's standard deviations
+at the first record, with and without the reset term (:func:`ehss.apps._identify.reset_jacobian`);
+and, for the first record, how far the residual at the truth is from the sensors' own error
+(e = meas − true from the record's true columns), with the windows reset to the measured and
+to the true positions.
+
+    python benchmarks/identify_calibration.py truth 20 10
+    python benchmarks/identify_calibration.py linear 150 10
+"""
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import ehss.apps._identify as ident
+from ehss.apps._identify_bench import STUDY_TRUTH, WINDOW, rig_record, study_z
+from ehss.files._scenario import load_scenario
+
+COLUMNS = "y=y_meas,P1=P1_meas,P2=P2_meas"
+KEYS = list(STUDY_TRUTH)
+
+
+def record(seed: int, duration: float, directory: Path):
+    """The study's record of ``seed`` (its encoder phase drawn as benchmarks/identify_seeds.py
+    draws it), the design with the true values, the record read, its CSV's true columns."""
+    rng = np.random.default_rng(seed)
+    shift = float(rng.uniform(0.0, 1e-6, size=2)[0])
+    d = directory / f"s{seed}"
+    d.mkdir(exist_ok=True)
+    design_toml, csv = rig_record(d, duration, STUDY_TRUTH, seed, shift)
+    truth = ident.apply(load_scenario(design_toml), STUDY_TRUTH)
+    exp = ident.read_experiment(csv, truth, ident.parse_columns(COLUMNS))
+    df = pd.read_csv(csv)
+    true = {"y": df["x1 [m]"].to_numpy(), "v": df["x2 [m/s]"].to_numpy(),
+            "P1": df["P1 [Pa]"].to_numpy(), "P2": df["P2 [Pa]"].to_numpy()}
+    return truth, exp, true, csv
+
+
+def truth_started(seeds: int, duration: float) -> None:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(1, seeds + 1):
+            truth, _, _, csv = record(seed, duration, Path(tmp))
+            fit = ident.identify([csv], truth, ",".join(KEYS), columns=COLUMNS, window=WINDOW)
+            z = {p.key: study_z(p, fit.values[p.key], fit.ci95[p.key], STUDY_TRUTH[p.key])
+                 for p in fit.parameters}
+            rows.append(z)
+            print(f"seed {seed:2d}: " + " ".join(f"{k.split('.')[1]} {z[k]:+.2f}" for k in KEYS)
+                  + f" | s2 {fit.residual_variance:.4f} | {fit.evaluations} sims", flush=True)
+    Z = np.array([[r[k] for k in KEYS] for r in rows])
+    for j, k in enumerate(KEYS):
+        print(f"{k}: z mean {Z[:, j].mean():+.2f}, std {Z[:, j].std(ddof=1):.2f}, "
+              f"|z| > 1.96 on {int((abs(Z[:, j]) > 1.96).sum())} of {len(Z)}")
+
+
+def linear(seeds: int, duration: float) -> None:
+    tmp = Path(tempfile.mkdtemp())
+    truth, exp, true, _ = record(1, duration, tmp)
+    params = ident.parse_estimate(",".join(KEYS), None, truth)
+    sigma = ident.noise_levels([exp], truth)
+
+    def setup(exp_, true_):
+        rp = ident.Replay(exp_, truth, WINDOW)
+        xs = np.array([(true_["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
+                       (true_["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
+                       (true_["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
+        return rp, xs
+
+    def res(rp, x):
+        vals = {p.key: p.from_x(float(xi)) for p, xi in zip(params, x[:len(KEYS)], strict=True)}
+        r = ident._residual(rp, ident.apply(truth, vals), sigma, x[len(KEYS):])
+        assert r is not None
+        return r
+
+    rp, xs = setup(exp, true)
+    xt = np.r_[np.zeros(len(KEYS)), xs]
+    n = xt.size
+    J = np.empty((res(rp, xt).size, n))
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = ident.FD_STEP
+        J[:, i] = (res(rp, xt + e) - res(rp, xt - e)) / (2 * ident.FD_STEP)
+    G = np.linalg.pinv(J.T @ J) @ J.T
+    sim = rp.run(truth, xs)
+    R = ident.reset_jacobian(rp, truth, sigma, xs)
+    boot = {}
+    for name, rj in (("without", None), ("with", [R])):
+        c = ident.sensor_covariance(J, [rp], [sim], sigma, truth.sensors,
+                                    np.random.default_rng(0), 400, rj)
+        boot[name] = np.sqrt(np.diag(c))[:len(KEYS)]
+    # the residual at the truth against the sensors' own error, record 1
+    parts = []
+    for c in ident.FITTED:
+        e = (true[c][rp.keep] - exp.channels[c][rp.keep]) / sigma[c]
+        if c == "y":
+            e = e - (np.bincount(rp.window_of, e) / rp.window_n)[rp.window_of]
+        parts.append(e)
+    e = np.concatenate(parts)
+    ny = int(rp.keep.sum())
+    r_meas = res(rp, xt)
+    saved = rp.y_reset
+    rp.y_reset = np.interp(np.array(rp.starts) * rp.Ts, exp.t, true["y"])
+    r_true = res(rp, xt)
+    rp.y_reset = saved
+    sd_w = np.sqrt(np.diag(np.linalg.pinv(J.T @ J)))[:len(KEYS)]
+    print(f"record 1: ‖r − e‖ at the truth, windows reset to the measured y: "
+          f"{np.linalg.norm((r_meas - e)[:ny]):.3f} (y), {np.linalg.norm((r_meas - e)[ny:]):.3f}"
+          f" (P1, P2); to the true y: {np.linalg.norm((r_true - e)[:ny]):.4f}, "
+          f"{np.linalg.norm((r_true - e)[ny:]):.4f}")
+    print("record 1: what the reset moves, −(JᵀJ)⁻¹Jᵀ(r − e)/σ_white: " + " ".join(
+        f"{k.split('.')[1]} {v:+.2f}" for k, v in zip(KEYS, (-(G @ (r_meas - e)))[:len(KEYS)]
+                                                      / sd_w, strict=True)))
+    D = []
+    for seed in range(1, seeds + 1):
+        _, ex, tr, _ = record(seed, duration, tmp)
+        rps, xss = setup(ex, tr)
+        D.append(-(G @ res(rps, np.r_[np.zeros(len(KEYS)), xss]))[:len(KEYS)])
+    D = np.array(D)
+    for j, k in enumerate(KEYS):
+        m = D[:, j].std(ddof=1)
+        print(f"{k}: linearized error sd over {seeds} records {m:.3g}; bootstrap sd without the "
+              f"reset term {boot['without'][j]:.3g} (ratio {m / boot['without'][j]:.2f}), with "
+              f"{boot['with'][j]:.3g} (ratio {m / boot['with'][j]:.2f})")
+
+
+if __name__ == "__main__":
+    mode, n, dur = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    {"truth": truth_started, "linear": linear}[mode](n, dur)
