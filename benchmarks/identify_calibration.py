@@ -15,8 +15,13 @@ and, for the first record, how far the residual at the truth is from the sensors
 (e = meas − true from the record's true columns), with the windows reset to the measured and
 to the true positions.
 
+``jacobian A B``: the Jacobians (central differences, at the true values and initial state) of
+the records of seeds A and B compared column by column, and where in the record the kt
+column differs most.
+
     python benchmarks/identify_calibration.py truth 20 10
     python benchmarks/identify_calibration.py linear 150 10
+    python benchmarks/identify_calibration.py jacobian 3 5
 """
 
 import sys
@@ -137,6 +142,50 @@ def linear(seeds: int, duration: float) -> None:
               f"{boot['with'][j]:.3g} (ratio {m / boot['with'][j]:.2f})")
 
 
+def jacobians(a: int, b: int, duration: float = 10.0) -> None:
+    tmp = Path(tempfile.mkdtemp())
+    out = {}
+    for seed in (a, b):
+        truth, exp, true, _ = record(seed, duration, tmp)
+        params = ident.parse_estimate(",".join(KEYS), None, truth)
+        sigma = ident.noise_levels([exp], truth)
+        rp = ident.Replay(exp, truth, WINDOW)
+        xs = np.array([(true["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
+                       (true["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
+                       (true["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
+
+        def res(x, rp=rp, params=params, truth=truth, sigma=sigma):
+            vals = {p.key: p.from_x(float(xi))
+                    for p, xi in zip(params, x[:len(KEYS)], strict=True)}
+            r = ident._residual(rp, ident.apply(truth, vals), sigma, x[len(KEYS):])
+            assert r is not None
+            return r
+
+        xt = np.r_[np.zeros(len(KEYS)), xs]
+        J = np.empty((res(xt).size, len(KEYS)))
+        for i in range(len(KEYS)):
+            e = np.zeros(xt.size)
+            e[i] = ident.FD_STEP
+            J[:, i] = (res(xt + e) - res(xt - e)) / (2 * ident.FD_STEP)
+        out[seed] = (J, exp.t[rp.keep], true["v"][rp.keep])
+    (Ja, t, v), (Jb, _, _) = out[a], out[b]
+    print(f"seeds {a} and {b}: ‖J_a − J_b‖/‖J_a‖ per column: " + " ".join(
+        f"{k.split('.')[1]} {np.linalg.norm(Ja[:, i] - Jb[:, i]) / np.linalg.norm(Ja[:, i]):.2f}"
+        for i, k in enumerate(KEYS)))
+    ny = len(t)
+    d = Ja[:ny, 0] - Jb[:ny, 0]
+    top = np.argsort(-np.abs(d))[:100]
+    print(f"kt column, y rows: the 100 samples that differ most hold "
+          f"{np.linalg.norm(d[top]) / np.linalg.norm(d):.0%} of the difference, at t = "
+          f"{t[top].min():.3f} … {t[top].max():.3f} s")
+    for i in sorted(top[:3].tolist()):
+        print(f"  t = {t[i]:.3f} s, v = {v[i]:+.4f} m/s: ∂r_y/∂log kt {Ja[i, 0]:.4g} (seed {a}), "
+              f"{Jb[i, 0]:.4g} (seed {b})")
+
+
 if __name__ == "__main__":
-    mode, n, dur = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-    {"truth": truth_started, "linear": linear}[mode](n, dur)
+    mode = sys.argv[1]
+    if mode == "jacobian":
+        jacobians(int(sys.argv[2]), int(sys.argv[3]))
+    else:
+        {"truth": truth_started, "linear": linear}[mode](int(sys.argv[2]), float(sys.argv[3]))
