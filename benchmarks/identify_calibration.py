@@ -100,6 +100,18 @@ def linear(seeds: int, duration: float) -> None:
         e[i] = ident.FD_STEP
         J[:, i] = (res(rp, xt + e) - res(rp, xt - e)) / (2 * ident.FD_STEP)
     G = np.linalg.pinv(J.T @ J) @ J.T
+    r_t = res(rp, xt)
+    Jf = np.empty_like(J)
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = ident.FD_STEP
+        Jf[:, i] = (res(rp, xt + e) - r_t) / ident.FD_STEP
+    print("record 1: forward against central differences, ‖ΔJ‖/‖J‖ per column: " + " ".join(
+        f"{np.linalg.norm(Jf[:, i] - J[:, i]) / np.linalg.norm(J[:, i]):.1e}" for i in range(n)))
+    sd_c = np.sqrt(np.diag(np.linalg.pinv(J.T @ J)))[:len(KEYS)]
+    sd_f = np.sqrt(np.diag(np.linalg.pinv(Jf.T @ Jf)))[:len(KEYS)]
+    print("record 1: σ_white forward/central − 1: " + " ".join(
+        f"{k.split('.')[1]} {a / b - 1:+.1e}" for k, a, b in zip(KEYS, sd_f, sd_c, strict=True)))
     sim = rp.run(truth, xs)
     R = ident.reset_jacobian(rp, truth, sigma, xs)
     boot = {}
