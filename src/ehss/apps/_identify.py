@@ -1125,6 +1125,14 @@ def write_outputs(fit: Fit, out: Path, command: str) -> list[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _fitted_residual(r: Replay, c: str, res: FloatArray) -> FloatArray:
+    """The residual as the fit sees it: the position's with each window's offset (the reset to
+    the measured y, projected out of the fit) removed."""
+    if c != "y":
+        return res
+    return res - (np.bincount(r.window_of, res) / r.window_n)[r.window_of]
+
+
 def _figures(fit: Fit, directory: Path) -> list[str]:
     import matplotlib
 
@@ -1147,8 +1155,9 @@ def _figures(fit: Fit, directory: Path) -> list[str]:
                 a.set_ylabel(f"{c} [{CHANNELS[c]}]")
                 a.legend(loc="best", fontsize=8)
                 b = axes[j, 1]
-                b.plot(r.t_data, meas - sim[c], lw=0.6, color="C3")
-                b.set_ylabel(f"residual {c} [{CHANNELS[c]}]")
+                b.plot(r.t_data, _fitted_residual(r, c, meas - sim[c]), lw=0.6, color="C3")
+                b.set_ylabel(f"residual {c} [{CHANNELS[c]}]"
+                             + (", offsets out" if c == "y" else ""))
             axes[-1, 0].set_xlabel("t [s]")
             axes[-1, 1].set_xlabel("t [s]")
             fig.suptitle(f"{kind}: {r.exp.name}")
@@ -1160,7 +1169,7 @@ def _figures(fit: Fit, directory: Path) -> list[str]:
     fig, ax = plt.subplots(figsize=(7, 3))
     lags = 200
     for c in FITTED:
-        res = [r.exp.channels[c][r.keep] - s[c] for r, s in fit.estimation
+        res = [_fitted_residual(r, c, r.exp.channels[c][r.keep] - s[c]) for r, s in fit.estimation
                if c in r.exp.channels and s is not None]
         if not res:
             continue
