@@ -51,22 +51,40 @@ PYEOF
 for name in identified nominal; do
   $E run des/truth-rig-$name.toml --out on-rig-$name --no-csv
 done
+# the same gains on the true rig with other sensor seeds (the noise and encoder phase of a run)
+$PY - <<'PYEOF'
+import tomllib, tomli_w
+for name in ("identified", "nominal"):
+    d = tomllib.loads(open(f"des/truth-rig-{name}.toml").read())
+    for seed in range(1, 6):
+        d["sensors"] = {**d.get("sensors", {}), "seed": seed}
+        d["name"] = f"rig-truth-{name}-seed{seed}"
+        open(f"des/truth-rig-{name}-seed{seed}.toml", "w").write(tomli_w.dumps(d))
+PYEOF
+for name in identified nominal; do
+  for seed in 1 2 3 4 5; do
+    $E run des/truth-rig-$name-seed$seed.toml --out on-rig-$name-seed$seed --no-csv > /dev/null
+  done
+done
 $PY - <<'PYEOF'
 import json
-print("| C1 gains | tuned on | status on the true rig | σ(e1) [m] | σ(e1), t ≥ 1 s [m] | max abs e1, t ≥ 1 s [m] |")
-print("|---|---|---|---|---|---|")
-rows = []
-for name in ("nominal", "identified"):
-    m = json.load(open(f"on-rig-{name}/metrics.json"))["controllers"]
-    if name == "nominal":
-        rows.append(("the rig's", "—", m["C1"]))
-    rows.append((f"C1-{name}", {"nominal": "rig (nominal model, ±20 %)",
-                                "identified": "id/identified.toml + id/uncertainty.toml"}[name],
-                 m[f"C1-{name}"]))
-for label, on, v in rows:
-    def f(k):
-        x = v.get(k)
-        return "—" if x is None else f"{x:.4g}"
-    print(f"| {label} | {on} | {v['status']} | {f('std_e1')} | {f('std_e1_after_1s')} | "
-          f"{f('max_abs_e1_after_1s')} |")
+import numpy as np
+print("| C1 gains | status on the true rig | σ(e1) [m] | σ(e1), t ≥ 1 s [m] | max abs e1, t ≥ 1 s [m] |"
+      " σ(e1) over 5 sensor seeds [m] | max abs e1, t ≥ 1 s, over 5 seeds [m] |")
+print("|---|---|---|---|---|---|---|")
+def f(x):
+    return "—" if x is None else f"{x:.4g}"
+for label, name, key in (("the rig's own", "nominal", "C1"),
+                         ("tuned on the nominal rig", "nominal", "C1-nominal"),
+                         ("tuned on identified.toml", "identified", "C1-identified")):
+    v = json.load(open(f"on-rig-{name}/metrics.json"))["controllers"][key]
+    seeds = [json.load(open(f"on-rig-{name}-seed{s}/metrics.json"))["controllers"][key]
+             for s in range(1, 6)]
+    def span(k):
+        x = [r.get(k) for r in seeds]
+        if any(y is None for y in x):
+            return "—"
+        return f"{min(x):.4g} … {max(x):.4g} (mean {np.mean(x):.4g})"
+    print(f"| {label} | {v['status']} | {f(v.get('std_e1'))} | {f(v.get('std_e1_after_1s'))} | "
+          f"{f(v.get('max_abs_e1_after_1s'))} | {span('std_e1')} | {span('max_abs_e1_after_1s')} |")
 PYEOF
