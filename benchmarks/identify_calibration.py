@@ -19,9 +19,15 @@ to the true positions.
 the records of seeds A and B compared column by column, and where in the record the kt
 column differs most.
 
+``fdstep STEP SEEDS``: the acceptance study's fit of the comma-separated SEEDS (10 s records,
+with the pressures) with the Jacobian's finite-difference step ``ehss.apps._identify.FD_STEP``
+set to STEP instead of 1e-6, and each key's z: whether the intervals' width depends on the
+scale at which the Jacobian is taken.
+
     python benchmarks/identify_calibration.py truth 20 10
     python benchmarks/identify_calibration.py linear 150 10
     python benchmarks/identify_calibration.py jacobian 3 5
+    python benchmarks/identify_calibration.py fdstep 1e-4 12,17
 """
 
 import sys
@@ -195,9 +201,24 @@ def jacobians(a: int, b: int, duration: float = 10.0) -> None:
               f"{Jb[i, 0]:.4g} (seed {b})")
 
 
+def fd_step(step: float, seeds: list[int]) -> None:
+    """The study's fit of ``seeds`` with FD_STEP = ``step``; each key's z, s²."""
+    from ehss.apps._identify_bench import study_seed
+
+    ident.FD_STEP = step
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            r = study_seed(seed, 10.0, False, Path(tmp))
+            print(f"step {step:g} seed {seed}: "
+                  + " ".join(f"{k.split('.')[1]} z {r['z'][k]:+.2f}" for k in KEYS)
+                  + f" | s² {r['s2']:.3f}, {r['evaluations']} simulations", flush=True)
+
+
 if __name__ == "__main__":
     mode = sys.argv[1]
-    if mode == "jacobian":
+    if mode == "fdstep":
+        fd_step(float(sys.argv[2]), [int(x) for x in sys.argv[3].split(",")])
+    elif mode == "jacobian":
         jacobians(int(sys.argv[2]), int(sys.argv[3]))
     else:
         {"truth": truth_started, "linear": linear}[mode](int(sys.argv[2]), float(sys.argv[3]))
