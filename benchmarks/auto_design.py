@@ -31,14 +31,19 @@ AXES = ("axis25", "axis63", "press100")
 VARIANTS = {"rise-fd": "rise", "smc-fd": "smc", "arc-fd": "arc"}
 
 
-def scenario(name: str, duration: float, fd_tau: tuple[float, ...] = (),
-             drop: tuple[str, ...] = ()) -> Any:
+def raw(name: str) -> tuple[dict[str, Any], Path | None]:
+    """The scenario file ``name`` (an axis of ``examples/axes`` or a bundled scenario) as a
+    dict, and the folder its relative paths are read from."""
     if name in AXES:
         path = ROOT / "examples" / "axes" / f"{name}.toml"
-        data, base = tomllib.loads(path.read_text("utf-8")), path.parent
-    else:
-        text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
-        data, base = tomllib.loads(text), None
+        return tomllib.loads(path.read_text("utf-8")), path.parent
+    text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
+    return tomllib.loads(text), None
+
+
+def scenario(name: str, duration: float, fd_tau: tuple[float, ...] = (),
+             drop: tuple[str, ...] = ()) -> Any:
+    data, base = raw(name)
     for section in drop:
         data.pop(section, None)
     sim = dict(data.get("simulation", {}))

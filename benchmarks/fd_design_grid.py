@@ -21,32 +21,21 @@ gain derived from it (ARC's ε2, ε3, Γd1, Γd2) follows as in the design.
 from __future__ import annotations
 
 import argparse
-import tomllib
-from importlib import resources
-from pathlib import Path
 from typing import Any
+
+from auto_design import AXES, raw  # this folder's (the script's directory is on sys.path)
 
 from ehss.control import _arc, _smc
 from ehss.control._design import loop_checks
 from ehss.files._scenario import bundled_scenarios, scenario_from_dict
 from ehss.sim._simulate import simulate
 
-ROOT = Path(__file__).resolve().parents[1]
-AXES = ("axis25", "axis63", "press100")
 FD = "filtered_difference"
-
-
-def _raw(name: str) -> tuple[dict[str, Any], Path | None]:
-    if name in AXES:
-        path = ROOT / "examples" / "axes" / f"{name}.toml"
-        return tomllib.loads(path.read_text("utf-8")), path.parent
-    text = (resources.files("ehss") / "scenarios" / f"{name}.toml").read_text("utf-8")
-    return tomllib.loads(text), None
 
 
 def worst(name: str, ctrls: dict[str, dict[str, Any]]) -> dict[str, float]:
     """The largest check ratio of each controller of ``ctrls`` on scenario ``name``."""
-    data, base = _raw(name)
+    data, base = raw(name)
     sim = dict(data.get("simulation", {}))
     sim["duration"] = 8.0 if name in AXES else 6.0
     sim["output_period"] = sim.get("control_period", 1e-4)
@@ -64,7 +53,7 @@ def worst(name: str, ctrls: dict[str, dict[str, Any]]) -> dict[str, float]:
 
 
 def omega_n(name: str) -> float:
-    data, base = _raw(name)
+    data, base = raw(name)
     data["controllers"] = {"ol": {"type": "open_loop"}}
     return scenario_from_dict(data, name, base).nominal_axis.omega_n
 
