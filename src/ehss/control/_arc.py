@@ -58,7 +58,8 @@ slower, k2 = 0.3·m·ωn and k3 = ωn/6 (ε2, ε3 by the same rule): the velocit
 by the filter, and with the measured velocity's k2, k3 the loop chatters on the 63 mm axis
 (80 Hz valve) and on the press (RMS of u above ωn/2 at 34 % and 41 % of u_max), at any of the
 filters 1/(3·ωn) … 1/(10·ωn).  Measured (benchmarks/fd_design_grid.py, docs/controllers.md):
-k2 from 0.24 to 0.36·m·ωn and k3 from ωn/8 to ωn/4 pass on every axis of the docs.
+on every axis of the docs k2 = 0.24 … 0.36·m·ωn pass with k3 = ωn/8 or ωn/6, and with
+k3 = ωn/4 up to k2 = 0.3·m·ωn.
 """
 
 from __future__ import annotations

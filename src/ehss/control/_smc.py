@@ -42,8 +42,8 @@ so it must be short, and 1 µm encoder steps through it still stay small.  With 
 difference the layer's pole is 0.75·ωn instead (φ = K/(0.75·ωn)): the filter's lag leaves an
 error of the cancelled velocity terms in ṡ that the layer's linear gain K/φ must dominate.
 Measured (benchmarks/fd_design_grid.py, docs/controllers.md): at ωn/2 the 63 mm axis's loop
-(80 Hz valve) runs into the valve's limits, from 0.6·ωn up it is stable on every axis of the
-docs; at ωn the 25 mm axis and the press chatter with a shorter or longer filter.
+(80 Hz valve) runs into the valve's limits; from 0.6·ωn to 0.85·ωn it is stable on every axis
+of the docs at λ = ωn/8 … ωn/16 (at λ = ωn/6 only 0.75·ωn is); at ωn an axis fails at every λ.
 """
 
 from __future__ import annotations
