@@ -436,6 +436,16 @@ class Replay:
         self.window_n = np.maximum(np.bincount(self.window_of, minlength=len(self.starts)), 1)
         self.x0 = self._initial(sc)
 
+    def window_means(self, x: FloatArray) -> FloatArray:
+        """Per recorded sample, the mean of ``x`` (one value per recorded sample) over the
+        sample's window."""
+        return (np.bincount(self.window_of, x) / self.window_n)[self.window_of]
+
+    def without_offsets(self, x: FloatArray) -> FloatArray:
+        """``x`` less its mean over each window: the position's window offsets projected
+        out, as the fit does."""
+        return x - self.window_means(x)
+
     def _initial(self, sc: Scenario) -> tuple[float, float, float, float]:
         """(y, v, P1, P2) at the record's start: measured where recorded; v by a local
         polynomial fit of y when not; P1, P2 from the scenario's initial state when not."""
@@ -593,7 +603,7 @@ def _residual(r: Replay, sc: Scenario, sigma: dict[str, float],
         if c in r.exp.channels:
             res = (sim[c] - r.exp.channels[c][r.keep]) / sigma[c]
             if c == "y":  # each window's position offset projected out
-                res = res - (np.bincount(r.window_of, res) / r.window_n)[r.window_of]
+                res = r.without_offsets(res)
             parts.append(res)
     return np.concatenate(parts)
 
@@ -981,7 +991,7 @@ def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
                 x = sim[c][:, None]
                 if c == "y":  # the continuous trajectory (above)
                     off = sim[c] - r.exp.channels[c][r.keep]
-                    x = x - (np.bincount(r.window_of, off) / r.window_n)[r.window_of][:, None]
+                    x = x - r.window_means(off)[:, None]
                 sd, q = noise[c]
                 d = rng.uniform(-0.5 * q, 0.5 * q, size=(1, nb))
                 xd = x + d
@@ -1130,7 +1140,7 @@ def _fitted_residual(r: Replay, c: str, res: FloatArray) -> FloatArray:
     the measured y, projected out of the fit) removed."""
     if c != "y":
         return res
-    return res - (np.bincount(r.window_of, res) / r.window_n)[r.window_of]
+    return r.without_offsets(res)
 
 
 def _figures(fit: Fit, directory: Path) -> list[str]:
