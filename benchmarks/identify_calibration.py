@@ -1,6 +1,6 @@
 """Are the 95 % intervals of ehss identify calibrated?  (docs/identification.md, issue 17)
 
-Two checks on the acceptance study's records (benchmarks/identify_seeds.py: the "rig", the
+Checks on the acceptance study's records (benchmarks/identify_seeds.py: the "rig", the
 designed experiment, each seed its own noise seed and encoder phase):
 
 ``truth SEEDS DURATION``: each seed's seven keys fitted *from the true values* (no false valley,
@@ -24,10 +24,25 @@ with the pressures) with the Jacobian's finite-difference step ``ehss.apps._iden
 set to STEP instead of 1e-6, and each key's z: whether the intervals' width depends on the
 scale at which the Jacobian is taken.
 
+``phase SEEDS DURATION``: per record, at the truth, the linearized error with the record's
+own Jacobian over the sensor bootstrap's σ (one encoder phase per record, and one per window),
+with the record's encoder phase δ; z's spread over the records.  ``trueresets``: the same
+with the windows reset to the true positions (no reset error); ``exotrue``: the same on
+records whose controller read the true position (the sensors' errors made afterwards, so
+independent of the trajectory), windows reset to the true positions; ``window SEEDS DURATION
+W``: windows of W s.  ``channels SEEDS DURATION``: the position's and the pressures' rows
+apart.
+
+``centre SEED DRAWS``: the experiment bootstrap of one record taken about the estimates and
+about the truth, each with the fitted and with the true initial state.
+
     python benchmarks/identify_calibration.py truth 20 10
     python benchmarks/identify_calibration.py linear 150 10
     python benchmarks/identify_calibration.py jacobian 3 5
     python benchmarks/identify_calibration.py fdstep 1e-4 12,17
+    python benchmarks/identify_calibration.py phase 60 10
+    python benchmarks/identify_calibration.py exotrue 30 10
+    python benchmarks/identify_calibration.py centre 1 64
 """
 
 import sys
@@ -201,6 +216,210 @@ def jacobians(a: int, b: int, duration: float = 10.0) -> None:
               f"{Jb[i, 0]:.4g} (seed {b})")
 
 
+def record_exogenous(seed: int, duration: float, directory: Path):
+    """:func:`record`, but the experiment's controller reads the true position (the loop
+    sees no sensor error): the sensors' readings are made afterwards, as the rig makes them
+    (noise, then the rig's quantizer), from the record's true columns, so the sensors' errors
+    are independent of the trajectory."""
+    import tomllib
+
+    from ehss.files._io import write_csv
+    from ehss.files._scenario import scenario_from_dict
+    from ehss.model._rig import quantize
+    from ehss.sim._simulate import simulate
+
+    truth, _, _, csv = record(seed, duration, directory)
+    d = tomllib.loads((csv.parent / "design.toml").read_text("utf-8"))
+    d["true_plant"] = {**d["plant"], **{k.split(".")[1]: v for k, v in STUDY_TRUTH.items()
+                                         if k.startswith("plant.")}}
+    for section in ("friction", "valve"):
+        d[section].update({k.split(".")[1]: v for k, v in STUDY_TRUTH.items()
+                           if k.startswith(section + ".")})
+    rng = np.random.default_rng(seed)
+    shift = float(rng.uniform(0.0, 1e-6, size=2)[0])
+    d["reference"]["expr"] = f"{shift!r} + {d['reference']['expr']}"
+    d["initial"]["y"] = d["initial"]["y"] + shift
+    s = d["sensors"]
+    qy, sp, qp = s["position_resolution"], s["pressure_noise"], s["pressure_resolution"]
+    del d["sensors"]
+    res = simulate(scenario_from_dict(d), next(iter(d["controllers"])))
+    q = np.vectorize(getattr(quantize, "py_func", quantize))
+    noise = np.random.default_rng([seed, 7])
+    data = res.data
+    data["y_meas"] = q(data["x1"], qy)
+    for c in ("P1", "P2"):
+        data[c + "_meas"] = q(data[c] + sp * noise.standard_normal(len(data[c])), qp)
+    res.units.update({"y_meas": "m", "P1_meas": "Pa", "P2_meas": "Pa"})
+    write_csv(res, csv)
+    exp = ident.read_experiment(csv, truth, ident.parse_columns(COLUMNS))
+    true = {"y": data["x1"], "v": data["x2"], "P1": data["P1"], "P2": data["P2"]}
+    return truth, exp, true, csv
+
+
+def phases(seeds: int, duration: float, exogenous: bool = False,
+           true_resets: bool = False, window: float = WINDOW) -> None:
+    """Per record, at the truth: the linearized error Δ = −(JᵀJ)⁻¹Jᵀr (J by central
+    differences at the record's own trajectory) over the sensor bootstrap's σ, with one
+    encoder phase per record and with one per window; z's spread over the records.
+    ``exogenous``: the records of :func:`record_exogenous`."""
+    tmp = Path(tempfile.mkdtemp())
+    Z: dict[str, list[np.ndarray]] = {"record": [], "window": []}
+    for seed in range(1, seeds + 1):
+        truth, exp, true, _ = (record_exogenous if exogenous else record)(seed, duration, tmp)
+        params = ident.parse_estimate(",".join(KEYS), None, truth)
+        sigma = ident.noise_levels([exp], truth)
+        rp = ident.Replay(exp, truth, window)
+        if true_resets:
+            rp.y_reset = np.interp(np.array(rp.starts) * rp.Ts, exp.t, true["y"])
+        xs = np.array([(true["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
+                       (true["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
+                       (true["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
+
+        def res(x, rp=rp, params=params, truth=truth, sigma=sigma):
+            vals = {p.key: p.from_x(float(xi))
+                    for p, xi in zip(params, x[:len(KEYS)], strict=True)}
+            r = ident._residual(rp, ident.apply(truth, vals), sigma, x[len(KEYS):])
+            assert r is not None
+            return r
+
+        xt = np.r_[np.zeros(len(KEYS)), xs]
+        n = xt.size
+        r_t = res(xt)
+        J = np.empty((r_t.size, n))
+        for i in range(n):
+            e = np.zeros(n)
+            e[i] = ident.FD_STEP
+            J[:, i] = (res(xt + e) - res(xt - e)) / (2 * ident.FD_STEP)
+        delta = -(np.linalg.pinv(J.T @ J) @ (J.T @ r_t))[:len(KEYS)]
+        sim = rp.run(truth, xs)
+        R = None if true_resets else [ident.reset_jacobian(rp, truth, sigma, xs)]
+        line = []
+        for ph in ("record", "window"):
+            c = ident.sensor_covariance(J, [rp], [sim], sigma, truth.sensors,
+                                        np.random.default_rng(0), 200, R, phase=ph)
+            z = delta / np.sqrt(np.diag(c))[:len(KEYS)]
+            Z[ph].append(z)
+            line.append(f"{ph}: " + " ".join(f"{k.split('.')[1]} {v:+.2f}"
+                                            for k, v in zip(KEYS, z, strict=True)))
+        shift = float(np.random.default_rng(seed).uniform(0.0, 1e-6, size=2)[0])
+        print(f"seed {seed:2d} δ {shift * 1e6:.3f} µm z " + " | ".join(line), flush=True)
+    for ph, zs in Z.items():
+        A = np.array(zs)
+        print(f"one phase per {ph}: z std " + " ".join(
+            f"{k.split('.')[1]} {A[:, j].std(ddof=1):.2f}" for j, k in enumerate(KEYS))
+            + " | |z| > 1.96: " + " ".join(
+            f"{k.split('.')[1]} {int((abs(A[:, j]) > 1.96).sum())}" for j, k in enumerate(KEYS)))
+
+
+def channels(seeds: int, duration: float) -> None:
+    """Per record, at the truth: the linearized error split into what the position's rows
+    and what the pressures' rows contribute, each over the sensor bootstrap's σ of that
+    channel alone (the other sensors' errors set to zero), with the bootstrap about the
+    fitted (here: true-parameter) replay and about the record's true trajectory."""
+    import dataclasses
+
+    tmp = Path(tempfile.mkdtemp())
+    Z: dict[str, list[np.ndarray]] = {}
+    for seed in range(1, seeds + 1):
+        truth, exp, true, _ = record(seed, duration, tmp)
+        params = ident.parse_estimate(",".join(KEYS), None, truth)
+        sigma = ident.noise_levels([exp], truth)
+        rp = ident.Replay(exp, truth, WINDOW)
+        xs = np.array([(true["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
+                       (true["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
+                       (true["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
+
+        def res(x, rp=rp, params=params, truth=truth, sigma=sigma):
+            vals = {p.key: p.from_x(float(xi))
+                    for p, xi in zip(params, x[:len(KEYS)], strict=True)}
+            r = ident._residual(rp, ident.apply(truth, vals), sigma, x[len(KEYS):])
+            assert r is not None
+            return r
+
+        xt = np.r_[np.zeros(len(KEYS)), xs]
+        n = xt.size
+        r_t = res(xt)
+        J = np.empty((r_t.size, n))
+        for i in range(n):
+            e = np.zeros(n)
+            e[i] = ident.FD_STEP
+            J[:, i] = (res(xt + e) - res(xt - e)) / (2 * ident.FD_STEP)
+        G = np.linalg.pinv(J.T @ J) @ J.T
+        ny = int(rp.keep.sum())
+        sim = rp.run(truth, xs)
+        tsim = {c: true[c][rp.keep] for c in ("y", "P1", "P2", "v")}
+        R = ident.reset_jacobian(rp, truth, sigma, xs)
+        s0 = truth.sensors
+        only = {"y": dataclasses.replace(s0, pressure_noise=0.0, pressure_resolution=0.0),
+                "P": dataclasses.replace(s0, position_noise=0.0, position_resolution=0.0)}
+        rows = {"y": slice(0, ny), "P": slice(ny, None)}
+        line = []
+        for ch in ("y", "P"):
+            rr = np.zeros_like(r_t)
+            rr[rows[ch]] = r_t[rows[ch]]
+            d = -(G @ rr)[:len(KEYS)]
+            for name, trj in (("replay", sim), ("true", tsim)):
+                c = ident.sensor_covariance(J, [rp], [trj], sigma, only[ch],
+                                            np.random.default_rng(0), 200, [R])
+                z = d / np.sqrt(np.diag(c))[:len(KEYS)]
+                Z.setdefault(f"{ch} about the {name} trajectory", []).append(z)
+            line.append(f"{ch}: " + " ".join(f"{k.split('.')[1]} {v:+.2f}"
+                                            for k, v in zip(KEYS, z, strict=True)))
+        print(f"seed {seed:2d} z " + " | ".join(line), flush=True)
+    for name, zs in Z.items():
+        A = np.array(zs)
+        print(f"{name}: z std " + " ".join(
+            f"{k.split('.')[1]} {A[:, j].std(ddof=1):.2f}" for j, k in enumerate(KEYS))
+            + " | mean " + " ".join(
+            f"{k.split('.')[1]} {A[:, j].mean():+.2f}" for j, k in enumerate(KEYS)))
+
+
+def centre(seed: int, draws: int) -> None:
+    """The experiment bootstrap (:func:`ehss.apps._identify.experiment_covariance`, without
+    the draws' spread of truths) of one study record taken about four points: the fit's
+    estimates and initial state, the estimates with the true initial state, the truth with
+    the fitted initial state, and the truth with its own: how much σ depends on where the
+    bootstrap is centred."""
+    tmp = Path(tempfile.mkdtemp())
+    truth, exp, true, csv = record(seed, 10.0, tmp)
+    base = load_scenario(csv.parent / "design.toml")
+    got = {}
+    orig = ident.experiment_covariance
+
+    def spy(*a, **k):
+        got["args"] = a
+        return orig(*a, **k)
+
+    ident.experiment_covariance = spy
+    try:
+        ident.identify([csv], base, ",".join(KEYS), columns=COLUMNS, window=WINDOW)
+    finally:
+        ident.experiment_covariance = orig
+    replays, scenario_of, x, npar, sigma, window = got["args"][:6]
+    rp = replays[0]
+    xs_true = np.array([(true["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
+                        (true["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
+                        (true["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
+    params = ident.parse_estimate(",".join(KEYS), None, base)
+    x_true = np.array([p.to_x(STUDY_TRUTH[p.key]) for p in params])
+    sd_white = np.sqrt(np.diag(np.linalg.pinv(got["args"][-1].T @ got["args"][-1])))
+    print(f"seed {seed}: estimates − truth in σ_white: " + " ".join(
+        f"{k.split('.')[1]} {(x[j] - x_true[j]) / sd_white[j]:+.2f}" for j, k in enumerate(KEYS))
+        + "; initial v, P1, P2 fitted − true: " + ", ".join(
+        f"{(a - b) * sc:.3g}" for a, b, sc in zip(x[npar:], xs_true, ident.START_SCALE,
+                                                  strict=True)))
+    for name, xx in (("estimates, fitted initial state", x),
+                     ("estimates, true initial state", np.r_[x[:npar], xs_true]),
+                     ("truth, fitted initial state", np.r_[x_true, x[npar:]]),
+                     ("truth, true initial state", np.r_[x_true, xs_true])):
+        cov, _ = orig(replays, scenario_of, xx, npar, sigma, window, np.random.default_rng(0),
+                      draws, [0])
+        sd = np.sqrt(np.diag(cov))[:npar]
+        print(f"about the {name}: σ " + " ".join(f"{k.split('.')[1]} {v:.3g}"
+                                                 for k, v in zip(KEYS, sd, strict=True)),
+              flush=True)
+
+
 def fd_step(step: float, seeds: list[int]) -> None:
     """The study's fit of ``seeds`` with FD_STEP = ``step``; each key's z, s²."""
     from ehss.apps._identify_bench import study_seed
@@ -218,7 +437,15 @@ if __name__ == "__main__":
     mode = sys.argv[1]
     if mode == "fdstep":
         fd_step(float(sys.argv[2]), [int(x) for x in sys.argv[3].split(",")])
+    elif mode == "centre":
+        centre(int(sys.argv[2]), int(sys.argv[3]))
     elif mode == "jacobian":
         jacobians(int(sys.argv[2]), int(sys.argv[3]))
     else:
-        {"truth": truth_started, "linear": linear}[mode](int(sys.argv[2]), float(sys.argv[3]))
+        {"truth": truth_started, "linear": linear, "phase": phases,
+         "channels": channels,
+         "exogenous": lambda n, d: phases(n, d, True),
+         "trueresets": lambda n, d: phases(n, d, False, True),
+         "exotrue": lambda n, d: phases(n, d, True, True),
+         "window": lambda n, d: phases(n, d, False, False, float(sys.argv[4])),
+         }[mode](int(sys.argv[2]), float(sys.argv[3]))

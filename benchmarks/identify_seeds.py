@@ -10,7 +10,11 @@ relative errors, z = (estimate − truth)/σ per seed and key (in the search var
 mean and standard deviation over the seeds (0 and 1 for calibrated intervals), the residual
 variance s² and the second starts of each fit, and the smallest validation fits.
 
-    python benchmarks/identify_seeds.py [SEEDS] [DURATION_S] [--position-only]
+``--jitter J``: each repetition its own truth, every value multiplied by exp(J·n), n ~ N(0, 1)
+(``ehss.apps._identify_bench.study_truth``): the coverage over truth points near the rig's
+rather than at one (docs/identification.md, "Calibration").
+
+    python benchmarks/identify_seeds.py [SEEDS] [DURATION_S] [--position-only] [--jitter J]
 """
 
 import sys
@@ -20,14 +24,15 @@ from pathlib import Path
 from ehss.apps._identify_bench import STUDY_TRUTH, study_seed, study_summary
 
 
-def main(seeds: int, duration: float, position_only: bool) -> None:
+def main(seeds: int, duration: float, position_only: bool, jitter: float) -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(1, seeds + 1):
-            r = study_seed(seed, duration, position_only, Path(tmp))
+            r = study_seed(seed, duration, position_only, Path(tmp), jitter)
             rows.append(r)
             cells = []
-            for k, v in STUDY_TRUTH.items():
+            for k in STUDY_TRUTH:
+                v = r["truth"][k]
                 lo, hi = r["ci95"][k]
                 mark = "in" if lo <= v <= hi else "OUT"
                 cells.append(f"{k.split('.')[1]} {r['values'][k] / v - 1:+.1e} "
@@ -50,6 +55,12 @@ def main(seeds: int, duration: float, position_only: bool) -> None:
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    argv = sys.argv[1:]
+    jit = 0.0
+    if "--jitter" in argv:
+        i = argv.index("--jitter")
+        jit = float(argv[i + 1])
+        del argv[i:i + 2]
+    args = [a for a in argv if not a.startswith("--")]
     main(int(args[0]) if args else 20, float(args[1]) if len(args) > 1 else 10.0,
-         "--position-only" in sys.argv)
+         "--position-only" in argv, jit)

@@ -80,12 +80,42 @@ def test_noisy_truth_within_the_intervals(records, name):
     d["sensors"] = SENSORS
     base = scenario_from_dict(d)
     fit = identify([records[name]], base, KEYS, columns="y=y_meas,P1=P1_meas,P2=P2_meas")
+    # the base holds the record's controller and sensors: the experiment's bootstrap
+    assert fit.covariance == "experiment bootstrap (64 draws)"
     assert fit.sigma["y"] == pytest.approx(1e-6 / np.sqrt(12))
     assert 0.5 < fit.residual_variance < 2.0
     for k, v in TRUTH.items():
         lo, hi = fit.ci95[k]
         assert lo <= v <= hi, (k, lo, v, hi)
         assert fit.values[k] == pytest.approx(v, rel=2e-3)
+
+
+def test_interval_methods_and_their_fallback(records):
+    """The experiment bootstrap only for the experiment's own controller: with C3's gains
+    lowered twentyfold the scenario's closed loop no longer reproduces the recorded u, so the
+    intervals fall back to the sensor bootstrap and say why; --intervals experiment then
+    refuses (one line) and the other methods give intervals of the same order."""
+    from ehss.apps._identify import IdentifyError
+
+    d = _base_dict()
+    d["sensors"] = SENSORS
+    cols = "y=y_meas,P1=P1_meas,P2=P2_meas"
+    own = identify([records["noisy"]], scenario_from_dict(d), KEYS, columns=cols)
+    d["controllers"] = {"C3": {"type": "pi", "kp": 5.0, "ki": 1.0}}
+    other = scenario_from_dict(d)
+    fit = identify([records["noisy"]], other, KEYS, columns=cols)
+    assert fit.covariance.startswith("sensor bootstrap (200 draws); not the experiment "
+                                     "bootstrap: ")
+    assert "reproduces the recorded u at a fit of" in fit.covariance
+    with pytest.raises(IdentifyError, match="^--intervals experiment: .*not its experiment"):
+        identify([records["noisy"]], other, KEYS, columns=cols, intervals="experiment")
+    sand = identify([records["noisy"]], other, KEYS, columns=cols, intervals="sandwich")
+    assert sand.covariance == "Newey-West"
+    for k in TRUTH:
+        w = {f.covariance: np.log(f.ci95[k][1] / f.ci95[k][0]) for f in (own, fit, sand)}
+        assert max(w.values()) < 3 * min(w.values()), (k, w)
+    with pytest.raises(IdentifyError, match="^--intervals bogus: one of auto, experiment"):
+        identify([records["noisy"]], other, KEYS, columns=cols, intervals="bogus")
 
 
 def test_reset_jacobian_predicts_the_replay(records):

@@ -743,6 +743,11 @@ def identify(
         help="write the estimates into this scenario for identified.toml (default: "
         "--scenario), e.g. the benchmark's when --scenario is the designed experiment")
     ] = None,
+    intervals: Annotated[str, typer.Option(
+        help="the intervals' covariance: experiment (a bootstrap of the closed-loop "
+        "experiment: the scenario holds its one controller and [sensors]), sensors (the "
+        "sensor model on the fitted trajectory), sandwich (Newey-West), auto (the first "
+        "that applies)")] = "auto",
     duration: Annotated[float, typer.Option(help="design: the experiment's length, s")] = 20.0,
     amplitude: Annotated[float | None, typer.Option(
         help="design: the reference's peak excursion from the stroke's centre, m")] = None,
@@ -790,7 +795,7 @@ def identify(
         try:
             fit = identify(files, sc, estimate, bounds=bounds, columns=columns,
                            drop_nan=drop_nan, validate=validate or (), noise=given or None,
-                           window=window, apply_to=target,
+                           window=window, apply_to=target, intervals=intervals,
                            progress=lambda n: bar.update(task, n=n))
         except IdentifyError as exc:
             bar.stop()

@@ -25,11 +25,15 @@ docs/identification.md:
   fitted on its first START_RECORD seconds first; a fit that ends far above the noise level
   (RESTART_S2) or at a bound is started again with the parameters that moved by more than
   RESTART_FACTOR put back at their starts, the lower cost kept (a false valley);
-* the 95 % intervals come from the Jacobian at the optimum: with the base's ``[sensors]``,
-  the linearized bootstrap over the sensor model of :func:`sensor_covariance` (the encoder's
-  quantization error is a fixed function of the position, correlated over the whole record;
-  the windows' reset to the measured position carried through :func:`reset_jacobian`);
-  without, the time-series sandwich of :func:`hac_covariance` (Newey–West);
+* the 95 % intervals come from linearizations at the optimum: where the base scenario holds
+  the experiment's one controller and ``[sensors]``, the linearized bootstrap of the whole
+  closed-loop experiment of :func:`experiment_covariance` (in closed loop the sensors'
+  errors move the trajectory and with it the Jacobian); else, with ``[sensors]``, the
+  linearized bootstrap over the sensor model on the fitted trajectory of
+  :func:`sensor_covariance` (the encoder's quantization error is a fixed function of the
+  position, correlated over the whole record; the windows' reset to the measured position
+  carried through :func:`reset_jacobian`); without, the time-series sandwich of
+  :func:`hac_covariance` (Newey–West);
   ``s² = ‖r‖²/(N − p − windows)``, the residual variance, is reported (the weights are the
   noise levels, so s² ≈ 1 when the model and the noise levels are right).
 """
@@ -67,6 +71,14 @@ DEFAULT_FACTOR = 10.0
 DELAY_SCAN = 2
 #: the scales of the estimated corrections of each record's initial v (m/s), P1, P2 (Pa)
 START_SCALE = (1e-3, 1e5, 1e5)
+#: the covariances of identify's intervals (``intervals``; "auto": the first that applies)
+INTERVALS = ("auto", "experiment", "sensors", "sandwich")
+#: draws of :func:`experiment_covariance` (identify's default): the relative error of a
+#: standard deviation from B draws is about 1/√(2B), 9 % at 64
+EXPERIMENT_DRAWS = 64
+#: the smallest fit (%) of the recorded u by the scenario's controller in closed loop at the
+#: estimates for :func:`experiment_covariance` to take the record as that controller's
+EXPERIMENT_U_FIT = 90.0
 
 
 class IdentifyError(ValueError):
@@ -398,9 +410,13 @@ class Replay:
         from the record's start), the true plant's model.
     window : float
         Length of the windows at whose starts the position is set to the measured one, s.
+    inputs : SimulationInputs, optional
+        The reference and disturbances on the replay's grids (those of another replay of a
+        record as long: :func:`experiment_covariance` replays many); default: evaluated.
     """
 
-    def __init__(self, exp: Experiment, sc: Scenario, window: float) -> None:
+    def __init__(self, exp: Experiment, sc: Scenario, window: float,
+                 inputs: Any = None) -> None:
         from ..control._open_loop import OpenLoopInput
         from ..files._scenario import SimulationSettings
         from ..sim._simulate import prepare
@@ -417,7 +433,9 @@ class Replay:
             sc, simulation=SimulationSettings(duration=n * Ts, control_period=Ts,
                                               plant_step=s.plant_step, output_period=Ts),
             sensors=None, controllers={"replay": OpenLoopInput()})
-        inputs = prepare(self.sc)
+        if inputs is None or inputs.ref.shape[1] != n + 1:
+            inputs = prepare(self.sc)
+        self.inputs = inputs  # the reference and disturbances on the replay's grids
         self.ref, self.dist = inputs.ref, inputs.dist
         tk = np.arange(n + 1) * Ts
         # u held from each recorded time to the next (the sample at t_k itself included)
@@ -661,6 +679,8 @@ def identify(
     progress: Callable[[int], None] | None = None,
     bootstrap: int = 200,
     bootstrap_seed: int = 0,
+    experiment_draws: int = EXPERIMENT_DRAWS,
+    intervals: str = "auto",
 ) -> Fit:
     """Estimate ``estimate``'s keys of ``base`` from the records ``files``.
 
@@ -692,10 +712,18 @@ def identify(
     progress : callable, optional
         Called with the number of simulations so far.
     bootstrap : int
-        Draws of :func:`sensor_covariance` when ``base`` has ``[sensors]``; 0: the Newey–West
-        sandwich of :func:`hac_covariance` instead.
+        Draws of :func:`sensor_covariance` when ``base`` has ``[sensors]`` and the experiment
+        bootstrap does not apply; 0: the Newey–West sandwich of :func:`hac_covariance`
+        instead.
     bootstrap_seed : int
         Seed of the bootstrap's ``numpy.random.Generator``.
+    experiment_draws : int
+        Draws of :func:`experiment_covariance`.
+    intervals : {"auto", "experiment", "sensors", "sandwich"}
+        The covariance of the 95 % intervals: ``experiment``, :func:`experiment_covariance`
+        (the scenario holds the experiment's controller and ``[sensors]``); ``sensors``,
+        :func:`sensor_covariance`; ``sandwich``, :func:`hac_covariance`; ``auto``, the first
+        of these that applies.
 
     Raises
     ------
@@ -709,6 +737,15 @@ def identify(
         raise IdentifyError("give at least one record (DATA.csv)")
     if not (window > 0 and math.isfinite(window)):
         raise IdentifyError(f"--window {window}: must be a positive number of seconds")
+    if intervals not in INTERVALS:
+        raise IdentifyError(f"--intervals {intervals}: one of {', '.join(INTERVALS)}")
+    if intervals in ("experiment", "sensors") and base.sensors is None:
+        raise IdentifyError(f"--intervals {intervals}: the scenario {base.name} has no "
+                            "[sensors] to draw from")
+    if intervals == "experiment" and len(base.controllers) != 1:
+        raise IdentifyError(f"--intervals experiment: the scenario {base.name} has "
+                            f"{len(base.controllers)} controllers; give the experiment's "
+                            "scenario (ehss identify design writes it with its one)")
     cols = parse_columns(columns)
     params = parse_estimate(estimate, bounds, base)
     if apply_to is not None:
@@ -871,7 +908,26 @@ def identify(
     if n_par:
         jtj = jac.T @ jac
         rank = np.linalg.matrix_rank(jtj)
-        if bootstrap > 0 and _sensors_err(base, replays):
+        cov = None
+        why_not = ""
+        if (intervals in ("auto", "experiment") and experiment_draws > 0
+                and _sensors_err(base, replays)):
+            t_r = time.perf_counter()
+
+            def scenario_of(z: FloatArray) -> Scenario:
+                return apply(base, _repair(base, values_of(np.r_[z, x[npar:]], fixed))[0])
+
+            cov_e, why_not = experiment_covariance(
+                replays, scenario_of, x, npar, sigma, window,
+                np.random.default_rng(bootstrap_seed), experiment_draws, count, jac, progress)
+            sim_time[0] += time.perf_counter() - t_r
+            if cov_e is not None:
+                cov = cov_e[:n_par, :n_par]
+                cov_method = f"experiment bootstrap ({experiment_draws} draws)"
+            elif intervals == "experiment":
+                raise IdentifyError(f"--intervals experiment: {why_not}")
+        if (cov is None and intervals != "sandwich" and bootstrap > 0
+                and _sensors_err(base, replays)):
             t_r = time.perf_counter()
             rjacs = [reset_jacobian(r, final, sigma, x[npar + 3 * i:npar + 3 * i + 3])
                      for i, r in enumerate(replays)]
@@ -880,8 +936,9 @@ def identify(
             cov = sensor_covariance(jac, replays, sims, sigma, base.sensors,
                                     np.random.default_rng(bootstrap_seed),
                                     bootstrap, rjacs)[:n_par, :n_par]
-            cov_method = f"sensor bootstrap ({bootstrap} draws)"
-        else:
+            cov_method = f"sensor bootstrap ({bootstrap} draws)" + (
+                f"; not the experiment bootstrap: {why_not}" if why_not else "")
+        elif cov is None:
             cov = hac_covariance(jac, fun)[:n_par, :n_par]
             cov_method = "Newey-West"
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -941,7 +998,8 @@ def _quantize_ufunc() -> Any:
 def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
                       sims: Sequence[dict[str, FloatArray] | None], sigma: dict[str, float],
                       sensors: Any, rng: np.random.Generator, draws: int,
-                      reset_jacs: Sequence[FloatArray] | None = None) -> FloatArray:
+                      reset_jacs: Sequence[FloatArray] | None = None,
+                      phase: str = "record") -> FloatArray:
     """The covariance of a least-squares estimate whose errors are the sensors' own: a
     linearized parametric bootstrap over the sensor model (``[sensors]``: noise, then
     mid-tread quantization).
@@ -954,7 +1012,8 @@ def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
     errors ``ε`` at the windows' starts, which the replay starts each window from, add
     ``−R ε`` to it (what the reset carries into the replay beyond the projected offset).  The
     draw is mapped through the Gauss–Newton step ``Δ = (JᵀJ)⁻¹ Jᵀ e``; the covariance is the
-    mean of ``Δ Δᵀ`` over the draws.
+    mean of ``Δ Δᵀ`` over the draws.  ``phase="window"`` draws the quantizer's phase per
+    window instead of per record (benchmarks/identify_calibration.py compares the two).
 
     The position the encoder quantizes is the continuous trajectory: the replay's ``y`` less
     each window's offset from the measurement (the replay's own ``y`` jumps at every window
@@ -993,7 +1052,10 @@ def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
                     off = sim[c] - r.exp.channels[c][r.keep]
                     x = x - r.window_means(off)[:, None]
                 sd, q = noise[c]
-                d = rng.uniform(-0.5 * q, 0.5 * q, size=(1, nb))
+                if phase == "window":
+                    d = rng.uniform(-0.5 * q, 0.5 * q, size=(len(r.starts), nb))[r.window_of]
+                else:
+                    d = rng.uniform(-0.5 * q, 0.5 * q, size=(1, nb))
                 xd = x + d
                 meas = xd + sd * rng.standard_normal((len(x), nb)) if sd > 0 else xd
                 err = (q_of(meas, q) - xd) / sigma[c]
@@ -1017,6 +1079,143 @@ def sensor_covariance(jac: FloatArray, replays: Sequence[Replay],
         delta = inv @ (jac.T @ e)
         acc += delta @ delta.T
     return np.asarray(acc / draws)
+
+
+
+
+def experiment_covariance(replays: Sequence[Replay], scenario_of: Callable[[FloatArray], Scenario],
+                          x: FloatArray, npar: int, sigma: dict[str, float], window: float,
+                          rng: np.random.Generator, draws: int, count: list[int],
+                          jac: FloatArray | None = None,
+                          progress: Callable[[int], None] | None = None
+                          ) -> tuple[FloatArray | None, str]:
+    """The covariance of the estimates over repetitions of the closed-loop experiment: a
+    linearized parametric bootstrap of the whole experiment.
+
+    Each draw takes a truth ``θ_b ~ N(θ̂, (JᵀJ)⁻¹)`` about the estimates, the records'
+    initial states with them (``jac``: the fit's Jacobian; without it, ``θ_b = θ̂``); runs
+    the scenario's controller (its only one) in closed loop on the model at ``θ_b``, with
+    the scenario's sensors (a new noise seed) and the experiment moved by
+    ``δ ~ U(−q/2, q/2)`` against the encoder's grid (its phase, which no record knows), once
+    per record; replays the draw's readings as the fit replays the records (the windows
+    reset to the draw's readings, its initial state known); and maps its residual at
+    ``θ_b`` through the Gauss–Newton step of its *own* Jacobian (forward differences, the
+    fit's), ``Δ = −(JᵀJ)⁻¹ Jᵀ r``.  The covariance is the mean of ``Δ Δᵀ``.
+
+    Why, where :func:`sensor_covariance` holds the trajectory fixed: in closed loop the
+    sensors' errors drive the trajectory (the controller reads them) and with it the
+    replay's sensitivity; the encoder's error is a fixed function of the position, so how
+    the errors of distant parts of a record add up depends on where the trajectory sits
+    against the encoder's grid, to a fraction of a count.  A change of the parameters by
+    one standard deviation moves the trajectory by about that much: the spread of the
+    estimates, taken at one parameter point, changes by a third between the truth and an
+    estimate one or two standard deviations away, and as much with the initial state (up to
+    1.8 times in σ; docs/identification.md, "Calibration").  Drawing each draw's truth from
+    the estimates' own uncertainty averages over the points the truth may be at.
+
+    Returns (covariance over the search variables, parameters then initial states; None
+    where it does not apply) and the reason it does not: the scenario has not exactly one
+    controller or no ``[sensors]``, or that controller in closed loop at the estimates
+    reproduces a record's u with a fit below EXPERIMENT_U_FIT (the record is not that
+    controller's experiment).
+    """
+    from ..files._scenario import SimulationSettings
+    from ..sim._simulate import SimulationInputs, simulate
+
+    final = scenario_of(x[:npar])
+    if final.sensors is None:
+        return None, "the scenario has no [sensors]"
+    if len(final.controllers) != 1:
+        return None, (f"the scenario has {len(final.controllers)} controllers, not the one "
+                      "of the experiment")
+    ctrl = next(iter(final.controllers))
+    q = final.sensors.position_resolution
+
+    def run(r: Replay, sc: Scenario, start: FloatArray, shift: float,
+            seed: int) -> tuple[Experiment, FloatArray] | None:
+        """The experiment of record ``r`` on ``sc``: the draw's record, its true start."""
+        s = sc.simulation
+        sc_r = dataclasses.replace(sc, simulation=SimulationSettings(
+            duration=r.n * r.Ts, control_period=r.Ts, plant_step=s.plant_step,
+            output_period=r.Ts))
+        ref = r.inputs.ref.copy()
+        ref[0] += shift
+        y0, v0, P10, P20 = r.x0
+        x0 = (y0 + shift, v0 + start[0] * START_SCALE[0], P10 + start[1] * START_SCALE[1],
+              P20 + start[2] * START_SCALE[2])
+        res = simulate(sc_r, ctrl, inputs=SimulationInputs(ref, r.inputs.dist,
+                                                            r.inputs.t_samples),
+                       initial=x0, sensor_seed=seed)
+        count[0] += 1
+        if res.status != "ok":
+            return None
+        d = res.data
+        # each recorded time reads the last sample at or before it (a logger's hold)
+        idx = np.clip(np.searchsorted(d["t"], r.exp.t + 1e-9 * r.Ts, side="right") - 1, 0,
+                      len(d["t"]) - 1)
+        chans = {c: np.asarray(d[c + "_meas"])[idx] for c in r.exp.channels if c in FITTED}
+        exp = Experiment(f"{r.exp.name} (draw)", r.exp.t, np.asarray(d["u"])[idx], chans)
+        return exp, np.array(x0)
+
+    starts = x[npar:]
+    for i, r in enumerate(replays):
+        got = run(r, final, starts[3 * i:3 * i + 3], 0.0, int(rng.integers(2**62)))
+        if got is None:
+            return None, "the experiment at the estimates failed in closed loop"
+        fit_u = nrmse_fit(r.exp.u[r.keep], got[0].u[r.keep])
+        if not fit_u >= EXPERIMENT_U_FIT:
+            return None, (f"{r.exp.name}: the scenario's controller {ctrl} reproduces the "
+                          f"recorded u at a fit of {fit_u:.1f} % only (< {EXPERIMENT_U_FIT:g} "
+                          "%): not its experiment")
+    n_col = len(x)
+    acc = np.zeros((n_col, n_col))
+    # each draw's truth: from N(x, (JᵀJ)⁻¹) over the parameters (the fit's Jacobian, the
+    # residuals in units of their noise); see the docstring
+    L = None
+    if jac is not None:
+        cov0 = np.linalg.pinv(jac.T @ jac)
+        w, V = np.linalg.eigh(0.5 * (cov0 + cov0.T))
+        L = V * np.sqrt(np.maximum(w, 0.0))
+    for _ in range(draws):
+        reps, xs = [], []
+        x_b = x + (L @ rng.standard_normal(n_col) if L is not None else 0.0)
+        try:
+            truth_b = scenario_of(x_b[:npar])
+        except ValueError:  # a draw outside the scenario's valid values: the estimates
+            x_b = x.copy()
+            truth_b = final
+        xb_par = x_b[:npar]
+        for i, r in enumerate(replays):
+            got = run(r, truth_b, x_b[npar + 3 * i:npar + 3 * i + 3],
+                      float(rng.uniform(-0.5 * q, 0.5 * q)), int(rng.integers(2**62)))
+            if got is None:
+                return None, "a draw of the experiment at the estimates failed in closed loop"
+            exp, x0 = got
+            rb = Replay(exp, final, window, r.inputs)
+            reps.append(rb)
+            xs.append((x0[1:] - np.array(rb.x0[1:])) / np.array(START_SCALE))
+        xb = np.r_[xb_par, np.concatenate(xs)]
+
+        def res_at(z: FloatArray, reps: list[Replay] = reps) -> FloatArray | None:
+            count[0] += 1
+            return _stack(reps, scenario_of(z[:npar]), sigma, z[npar:])
+
+        r0 = res_at(xb)
+        if r0 is None:
+            return None, "a draw's replay at the estimates failed"
+        J = np.empty((r0.size, n_col))
+        for k in range(n_col):
+            xk = xb.copy()
+            xk[k] += FD_STEP
+            rk = res_at(xk)
+            if rk is None:
+                return None, "a draw's replay failed"
+            J[:, k] = (rk - r0) / FD_STEP
+        delta = np.linalg.lstsq(J, r0, rcond=None)[0]
+        acc += np.outer(delta, delta)
+        if progress is not None:
+            progress(count[0])
+    return acc / draws, ""
 
 
 def hac_covariance(jac: FloatArray, res: FloatArray, lags: int | None = None) -> FloatArray:

@@ -105,13 +105,27 @@ STUDY_TRUTH = {"plant.kt": 1.15e-8, "plant.beta_e": 8.0e8, "plant.Ct": 2e-12, "p
                "friction.coulomb": 120.0, "friction.static": 180.0, "valve.omega": 550.0}
 
 
+def study_truth(seed: int, jitter: float) -> dict[str, float]:
+    """The "rig"'s true values of repetition ``seed``: STUDY_TRUTH, each multiplied by
+    exp(jitter·n), n ~ N(0, 1) from ``numpy.random.default_rng([seed, 17])`` (jitter 0:
+    STUDY_TRUTH itself)."""
+    import numpy as np
+
+    if jitter == 0.0:
+        return dict(STUDY_TRUTH)
+    n = np.random.default_rng([seed, 17]).standard_normal(len(STUDY_TRUTH))
+    return {k: v * float(np.exp(jitter * x)) for (k, v), x in zip(STUDY_TRUTH.items(), n,
+                                                                  strict=True)}
+
+
 def study_seed(seed: int, duration: float, position_only: bool,
-               directory: Path) -> dict[str, Any]:
+               directory: Path, jitter: float = 0.0) -> dict[str, Any]:
     """One repetition of the acceptance study: a record and a validation record of the "rig"
     (STUDY_TRUTH) through the designed experiment, each with its own sensor noise seed and its
     own encoder phase (the experiment moved by δ ~ U(0, 1 µm), drawn from
     ``numpy.random.default_rng(seed)``: without it every seed's encoder reading is the same,
-    docs/identification.md); the seven keys identified from the rig's values."""
+    docs/identification.md); the seven keys identified from the rig's values.  ``jitter``:
+    the truth of :func:`study_truth` instead of STUDY_TRUTH (each repetition its own)."""
     import numpy as np
 
     from ..files._scenario import load_scenario
@@ -123,16 +137,17 @@ def study_seed(seed: int, duration: float, position_only: bool,
     est_dir, val_dir = directory / f"est-{seed}", directory / f"val-{seed}"
     est_dir.mkdir(parents=True, exist_ok=True)
     val_dir.mkdir(parents=True, exist_ok=True)
-    design_toml, csv = rig_record(est_dir, duration, STUDY_TRUTH, seed, shift)
-    _, vcsv = rig_record(val_dir, duration, STUDY_TRUTH, seed + 1000, vshift)
+    truth = study_truth(seed, jitter)
+    design_toml, csv = rig_record(est_dir, duration, truth, seed, shift)
+    _, vcsv = rig_record(val_dir, duration, truth, seed + 1000, vshift)
     columns = "y=y_meas,P1=,P2=" if position_only else "y=y_meas,P1=P1_meas,P2=P2_meas"
     fit = identify([csv], load_scenario(design_toml), ",".join(STUDY_TRUTH), columns=columns,
                    validate=[vcsv], window=WINDOW_POSITION if position_only else WINDOW)
-    return {"seed": seed, "values": fit.values, "ci95": fit.ci95,
+    return {"seed": seed, "truth": truth, "values": fit.values, "ci95": fit.ci95,
             "identifiable": fit.identifiable, "fit": fit.fit,
             "validation_fit": fit.validation_fit or {}, "evaluations": fit.evaluations,
             "seconds": fit.seconds, "s2": fit.residual_variance, "restarts": fit.restarts,
-            "z": {p.key: study_z(p, fit.values[p.key], fit.ci95[p.key], STUDY_TRUTH[p.key])
+            "z": {p.key: study_z(p, fit.values[p.key], fit.ci95[p.key], truth[p.key])
                   for p in fit.parameters}}
 
 
@@ -150,12 +165,15 @@ def study_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     import numpy as np
 
     out: dict[str, Any] = {"coverage": {}, "identifiable": {}, "max_rel_error": {}}
-    for k, v in STUDY_TRUTH.items():
+    for k in STUDY_TRUTH:
+        def truth(r: dict[str, Any], k: str = k) -> float:
+            return float(r.get("truth", STUDY_TRUTH)[k])
+
         ident = [r for r in rows if r["identifiable"][k]]
         out["identifiable"][k] = len(ident)
-        out["coverage"][k] = (sum(r["ci95"][k][0] <= v <= r["ci95"][k][1] for r in ident)
-                              / len(ident)) if ident else float("nan")
-        out["max_rel_error"][k] = max(abs(r["values"][k] / v - 1.0) for r in rows)
+        out["coverage"][k] = (sum(r["ci95"][k][0] <= truth(r) <= r["ci95"][k][1]
+                                  for r in ident) / len(ident)) if ident else float("nan")
+        out["max_rel_error"][k] = max(abs(r["values"][k] / truth(r) - 1.0) for r in rows)
         z = np.array([r["z"][k] for r in rows], dtype=float)
         out["z_mean"] = {**out.get("z_mean", {}), k: float(np.mean(z))}
         out["z_std"] = {**out.get("z_std", {}), k: float(np.std(z, ddof=1)) if len(z) > 1

@@ -1,0 +1,44 @@
+"""Pool the z's of several outputs of benchmarks/identify_seeds.py (docs/identification.md,
+"Calibration"): per key and over all, how many are beyond ±1.96, their standard deviation and
+root mean square, and how many key-studies (one key over one output's seeds) have the truth
+inside fewer than 90 % of the time, against what exactly calibrated intervals give.
+
+    python benchmarks/identify_pool.py OUT1.txt OUT2.txt ...
+"""
+
+import re
+import sys
+
+import numpy as np
+from scipy.stats import binom
+
+KEYS = ["kt", "beta_e", "Ct", "B", "coulomb", "static", "omega"]
+
+
+def zs(path: str) -> np.ndarray:
+    rows = [[float(re.search(rf"\b{k} ([+-][0-9.]+)", line).group(1)) for k in KEYS]
+            for line in open(path, encoding="utf-8") if line.strip().startswith("z:")]
+    return np.array(rows)
+
+
+def main(paths: list[str]) -> None:
+    studies = [zs(p) for p in paths]
+    allz = np.vstack(studies)
+    for j, k in enumerate(KEYS):
+        z = allz[:, j]
+        print(f"{k}: {int((abs(z) > 1.96).sum())} of {len(z)} beyond ±1.96, z std "
+              f"{z.std(ddof=1):.2f}")
+    print(f"all: {int((abs(allz) > 1.96).sum())} of {allz.size} beyond ±1.96 "
+          f"({(abs(allz) > 1.96).mean():.1%}), rms {np.sqrt((allz ** 2).mean()):.3f}")
+    n = [len(s) for s in studies]
+    low = sum(int((abs(s[:, j]) <= 1.96).sum() < np.ceil(0.9 * len(s)))
+              for s in studies for j in range(len(KEYS)))
+    p = float(np.mean([binom.cdf(int(np.ceil(0.9 * m)) - 1, m, 0.95) for m in n]))
+    kstudies = len(studies) * len(KEYS)
+    print(f"key-studies below 90 %: {low} of {kstudies}; with calibrated intervals "
+          f"{kstudies * p:.1f} expected, {low} or more with probability "
+          f"{binom.sf(low - 1, kstudies, p):.2f}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
