@@ -116,6 +116,12 @@ def test_interval_methods_and_their_fallback(records):
         assert max(w.values()) < 3 * min(w.values()), (k, w)
     with pytest.raises(IdentifyError, match="^--intervals bogus: one of auto, experiment"):
         identify([records["noisy"]], other, KEYS, columns=cols, intervals="bogus")
+    d["sensors"] = {**SENSORS, "position_resolution": 0.0, "pressure_noise": 0.0,
+                    "pressure_resolution": 0.0}
+    with pytest.raises(IdentifyError, match=r"^--intervals sensors: the scenario's \[sensors\] "
+                                            "give the records' fitted channels no error"):
+        identify([records["noisy"]], scenario_from_dict(d), KEYS, columns=cols,
+                 intervals="sensors")
 
 
 def test_reset_jacobian_predicts_the_replay(records):

@@ -761,6 +761,9 @@ def identify(
                                 "positive standard deviation")
     sigma = noise_levels(exps, base, noise)
     replays = [Replay(e, base, window) for e in exps]
+    if intervals in ("experiment", "sensors") and not _sensors_err(base, replays):
+        raise IdentifyError(f"--intervals {intervals}: the scenario's [sensors] give the "
+                            "records' fitted channels no error (noise or resolution) to draw")
     # a record longer than START_RECORD is fitted on its first START_RECORD seconds first: from
     # a start far from the truth, the whole record's cost has valleys a short one has not (a
     # 20 s record stalled at B = 800 N s/m, ω = 309 rad/s from the rig's values), and a
