@@ -256,6 +256,39 @@ def record_exogenous(seed: int, duration: float, directory: Path):
     return truth, exp, true, csv
 
 
+def at_truth(rec, window: float, true_resets: bool = False):
+    """One record (:func:`record`'s or :func:`record_exogenous`'s) at its truth: the
+    scenario, the true columns, the replay (windows reset to the true positions with
+    ``true_resets``), the noise levels, the true initial-state corrections, the residual at
+    the truth and its Jacobian by central differences (the seven keys, then the initial v,
+    P1, P2)."""
+    truth, exp, true, _ = rec
+    params = ident.parse_estimate(",".join(KEYS), None, truth)
+    sigma = ident.noise_levels([exp], truth)
+    rp = ident.Replay(exp, truth, window)
+    if true_resets:
+        rp.y_reset = np.interp(np.array(rp.starts) * rp.Ts, exp.t, true["y"])
+    xs = np.array([(true["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
+                   (true["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
+                   (true["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
+
+    def res(x):
+        vals = {p.key: p.from_x(float(xi)) for p, xi in zip(params, x[:len(KEYS)], strict=True)}
+        r = ident._residual(rp, ident.apply(truth, vals), sigma, x[len(KEYS):])
+        assert r is not None
+        return r
+
+    xt = np.r_[np.zeros(len(KEYS)), xs]
+    n = xt.size
+    r_t = res(xt)
+    J = np.empty((r_t.size, n))
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = ident.FD_STEP
+        J[:, i] = (res(xt + e) - res(xt - e)) / (2 * ident.FD_STEP)
+    return truth, true, rp, sigma, xs, r_t, J
+
+
 def phases(seeds: int, duration: float, exogenous: bool = False,
            true_resets: bool = False, window: float = WINDOW) -> None:
     """Per record, at the truth: the linearized error Δ = −(JᵀJ)⁻¹Jᵀr (J by central
@@ -265,31 +298,9 @@ def phases(seeds: int, duration: float, exogenous: bool = False,
     tmp = Path(tempfile.mkdtemp())
     Z: dict[str, list[np.ndarray]] = {"record": [], "window": []}
     for seed in range(1, seeds + 1):
-        truth, exp, true, _ = (record_exogenous if exogenous else record)(seed, duration, tmp)
-        params = ident.parse_estimate(",".join(KEYS), None, truth)
-        sigma = ident.noise_levels([exp], truth)
-        rp = ident.Replay(exp, truth, window)
-        if true_resets:
-            rp.y_reset = np.interp(np.array(rp.starts) * rp.Ts, exp.t, true["y"])
-        xs = np.array([(true["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
-                       (true["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
-                       (true["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
-
-        def res(x, rp=rp, params=params, truth=truth, sigma=sigma):
-            vals = {p.key: p.from_x(float(xi))
-                    for p, xi in zip(params, x[:len(KEYS)], strict=True)}
-            r = ident._residual(rp, ident.apply(truth, vals), sigma, x[len(KEYS):])
-            assert r is not None
-            return r
-
-        xt = np.r_[np.zeros(len(KEYS)), xs]
-        n = xt.size
-        r_t = res(xt)
-        J = np.empty((r_t.size, n))
-        for i in range(n):
-            e = np.zeros(n)
-            e[i] = ident.FD_STEP
-            J[:, i] = (res(xt + e) - res(xt - e)) / (2 * ident.FD_STEP)
+        truth, true, rp, sigma, xs, r_t, J = at_truth(
+            (record_exogenous if exogenous else record)(seed, duration, tmp), window,
+            true_resets)
         delta = -(np.linalg.pinv(J.T @ J) @ (J.T @ r_t))[:len(KEYS)]
         sim = rp.run(truth, xs)
         R = None if true_resets else [ident.reset_jacobian(rp, truth, sigma, xs)]
@@ -321,29 +332,7 @@ def channels(seeds: int, duration: float) -> None:
     tmp = Path(tempfile.mkdtemp())
     Z: dict[str, list[np.ndarray]] = {}
     for seed in range(1, seeds + 1):
-        truth, exp, true, _ = record(seed, duration, tmp)
-        params = ident.parse_estimate(",".join(KEYS), None, truth)
-        sigma = ident.noise_levels([exp], truth)
-        rp = ident.Replay(exp, truth, WINDOW)
-        xs = np.array([(true["v"][0] - rp.x0[1]) / ident.START_SCALE[0],
-                       (true["P1"][0] - rp.x0[2]) / ident.START_SCALE[1],
-                       (true["P2"][0] - rp.x0[3]) / ident.START_SCALE[2]])
-
-        def res(x, rp=rp, params=params, truth=truth, sigma=sigma):
-            vals = {p.key: p.from_x(float(xi))
-                    for p, xi in zip(params, x[:len(KEYS)], strict=True)}
-            r = ident._residual(rp, ident.apply(truth, vals), sigma, x[len(KEYS):])
-            assert r is not None
-            return r
-
-        xt = np.r_[np.zeros(len(KEYS)), xs]
-        n = xt.size
-        r_t = res(xt)
-        J = np.empty((r_t.size, n))
-        for i in range(n):
-            e = np.zeros(n)
-            e[i] = ident.FD_STEP
-            J[:, i] = (res(xt + e) - res(xt - e)) / (2 * ident.FD_STEP)
+        truth, true, rp, sigma, xs, r_t, J = at_truth(record(seed, duration, tmp), WINDOW)
         G = np.linalg.pinv(J.T @ J) @ J.T
         ny = int(rp.keep.sum())
         sim = rp.run(truth, xs)

@@ -918,7 +918,7 @@ def identify(
             t_r = time.perf_counter()
 
             def scenario_of(z: FloatArray) -> Scenario:
-                return apply(base, _repair(base, values_of(np.r_[z, x[npar:]], fixed))[0])
+                return apply(base, _repair(base, values_of(z, fixed))[0])
 
             cov_e, why_not = experiment_covariance(
                 replays, scenario_of, x, npar, sigma, window,
@@ -1187,7 +1187,6 @@ def experiment_covariance(replays: Sequence[Replay], scenario_of: Callable[[Floa
         except ValueError:  # a draw outside the scenario's valid values: the estimates
             x_b = x.copy()
             truth_b = final
-        xb_par = x_b[:npar]
         for i, r in enumerate(replays):
             got = run(r, truth_b, x_b[npar + 3 * i:npar + 3 * i + 3],
                       float(rng.uniform(-0.5 * q, 0.5 * q)), int(rng.integers(2**62)))
@@ -1197,7 +1196,7 @@ def experiment_covariance(replays: Sequence[Replay], scenario_of: Callable[[Floa
             rb = Replay(exp, final, window, r.inputs)
             reps.append(rb)
             xs.append((x0[1:] - np.array(rb.x0[1:])) / np.array(START_SCALE))
-        xb = np.r_[xb_par, np.concatenate(xs)]
+        xb = np.r_[x_b[:npar], np.concatenate(xs)]
 
         def res_at(z: FloatArray, reps: list[Replay] = reps) -> FloatArray | None:
             count[0] += 1
