@@ -124,6 +124,35 @@ def test_interval_methods_and_their_fallback(records):
                  intervals="sensors")
 
 
+def test_experiment_bootstrap_outside_the_valid_values_falls_back(records, monkeypatch):
+    """A draw of the experiment bootstrap whose finite-difference step leaves the scenario's
+    valid values (as ω at its RK4 limit of 0.5/plant_step did on seed 21 of the acceptance
+    study: a traceback) fails that bootstrap, which says why; the intervals come from the
+    sensor bootstrap."""
+    import ehss.apps._identify as ident
+
+    orig = ident.experiment_covariance
+
+    def strict(replays, scenario_of, x, *args, **kwargs):
+        def valid_below(z):  # the first key's valid values end at the estimate
+            if z[0] > x[0] + 0.5 * ident.FD_STEP:
+                raise ValueError("beyond the valid values")
+            return scenario_of(z)
+
+        return orig(replays, valid_below, x, *args, **kwargs)
+
+    monkeypatch.setattr(ident, "experiment_covariance", strict)
+    d = _base_dict()
+    d["sensors"] = SENSORS
+    fit = identify([records["noisy"]], scenario_from_dict(d), KEYS,
+                   columns="y=y_meas,P1=P1_meas,P2=P2_meas")
+    assert fit.covariance == ("sensor bootstrap (200 draws); not the experiment bootstrap: a "
+                              "draw's perturbed replay failed (outside the scenario's valid "
+                              "values, or diverging)"), fit.covariance
+    for k, v in TRUTH.items():
+        assert fit.ci95[k][0] <= v <= fit.ci95[k][1], k
+
+
 def test_reset_jacobian_predicts_the_replay(records):
     """reset_jacobian: what a change of the windows' start positions does to the residuals,
     against replays run again from the changed positions; it is not only the window offsets
@@ -318,6 +347,26 @@ def test_position_only(records):
     assert set(fit2.fit) == {"y"}
     for k, v in TRUTH.items():
         assert fit.values[k] == pytest.approx(v, rel=1e-4), k
+
+
+def test_third_start_leaves_seed_21s_valley(tmp_path):
+    """Seed 21 of the acceptance study (the pressures, 10 s): the first fit from the rig's
+    values ends with B at its bound and ω at its valid limit (5000 rad/s), the second start
+    falls back into a valley (s² ≈ 8), the third — the runaway keys held at their starts while
+    the others settle — reaches the noise level and the truth (intervals by the sandwich: the
+    fit is what is tested)."""
+    from ehss.apps._identify_bench import STUDY_TRUTH, WINDOW, rig_record
+
+    rng = np.random.default_rng(21)
+    shift = float(rng.uniform(0.0, 1e-6, size=2)[0])
+    design_toml, csv = rig_record(tmp_path, 10.0, STUDY_TRUTH, 21, shift)
+    fit = identify([csv], load_scenario(design_toml), ",".join(STUDY_TRUTH),
+                   columns="y=y_meas,P1=P1_meas,P2=P2_meas", window=WINDOW,
+                   intervals="sandwich")
+    assert len(fit.restarts) == 2 and "held at their starts, then freed" in fit.restarts[1]
+    assert fit.residual_variance < 1.05, fit.restarts
+    for k, v in STUDY_TRUTH.items():
+        assert abs(fit.values[k] / v - 1.0) < 0.02, (k, fit.values)
 
 
 def test_acceptance_study_two_seeds():

@@ -894,6 +894,25 @@ def identify(
                             f"{res.cost:.6g}")
             if res2.cost < res.cost:
                 res = res2
+            # a third start when the second also ended far above the noise level (a valley
+            # the second start falls back into: seed 21 of the acceptance study, ω at its
+            # valid limit of 5000 rad/s and B at its bound both times): the parameters that
+            # are then away from their starts by more than RESTART_FACTOR are put back and
+            # held there while the others settle over the stages, then all are freed
+            held = np.abs(res.x[:npar]) > math.log(RESTART_FACTOR)
+            if 2.0 * float(res.cost) / dof > RESTART_S2 and held.any():
+                x3 = res.x.copy()
+                x3[:npar][held] = 0.0
+                others = np.setdiff1d(every, np.flatnonzero(held))
+                for stage in stages:
+                    x3, _ = fit_stage(x3, fixed, stage, others)
+                for stage in stages:
+                    x3, res3 = fit_stage(x3, fixed, stage, every)
+                names = ", ".join(p.key for p, m in zip(conts, held, strict=True) if m)
+                restarts.append(f"{names} held at their starts, then freed: cost "
+                                f"{res3.cost:.6g} against {res.cost:.6g}")
+                if res3.cost < res.cost:
+                    res = res3
         x, cost, jac, fun = res.x, float(res.cost), res.jac, res.fun
         if best is None or cost < best[1]:
             best = (x, cost, jac, fun, fixed)
@@ -1200,7 +1219,11 @@ def experiment_covariance(replays: Sequence[Replay], scenario_of: Callable[[Floa
 
         def res_at(z: FloatArray, reps: list[Replay] = reps) -> FloatArray | None:
             count[0] += 1
-            return _stack(reps, scenario_of(z[:npar]), sigma, z[npar:])
+            try:
+                sc_z = scenario_of(z[:npar])
+            except (ValueError, ScenarioError):  # a perturbed draw outside the valid values
+                return None
+            return _stack(reps, sc_z, sigma, z[npar:])
 
         r0 = res_at(xb)
         if r0 is None:
@@ -1211,7 +1234,8 @@ def experiment_covariance(replays: Sequence[Replay], scenario_of: Callable[[Floa
             xk[k] += FD_STEP
             rk = res_at(xk)
             if rk is None:
-                return None, "a draw's replay failed"
+                return None, ("a draw's perturbed replay failed (outside the scenario's "
+                              "valid values, or diverging)")
             J[:, k] = (rk - r0) / FD_STEP
         delta = np.linalg.lstsq(J, r0, rcond=None)[0]
         acc += np.outer(delta, delta)
