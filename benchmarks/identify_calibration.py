@@ -33,6 +33,12 @@ independent of the trajectory), windows reset to the true positions; ``window SE
 W``: windows of W s.  ``channels SEEDS DURATION``: the position's and the pressures' rows
 apart.
 
+``ditherlinear A W SEEDS [FIRST]``: the ``phase`` check (record phase only) on the study's
+records made with a dither added to the design's reference — A m of sin(W·t), W in rad/s
+(A = 0: without) — with the spread of the linearized errors themselves.  ``ditherfit A W
+SEEDS``: the acceptance study (benchmarks/identify_seeds.py, with the pressures) on those
+records.  The dither was tried and not adopted (docs/identification.md, "Calibration").
+
 ``centre SEED DRAWS``: the experiment bootstrap of one record taken about the estimates and
 about the truth, each with the fitted and with the true initial state.
 
@@ -43,6 +49,8 @@ about the truth, each with the fitted and with the true initial state.
     python benchmarks/identify_calibration.py phase 60 10
     python benchmarks/identify_calibration.py exotrue 30 10
     python benchmarks/identify_calibration.py centre 1 64
+    python benchmarks/identify_calibration.py ditherlinear 0.01 146.4 20
+    python benchmarks/identify_calibration.py ditherfit 0.0100399 146.05 11
 """
 
 import sys
@@ -409,6 +417,49 @@ def centre(seed: int, draws: int) -> None:
               flush=True)
 
 
+def with_dither(amplitude: float, omega: float) -> None:
+    """From here on, ``ehss identify design``'s reference carries a dither: ``amplitude`` m of
+    ``sin(omega·t)`` (rad/s) inside the multisine's fade-in (tried, not adopted:
+    docs/identification.md, "Calibration")."""
+    orig = ident.design_reference
+
+    def dithered(sc, amplitude_m):
+        expr, centre, info = orig(sc, amplitude_m)
+        assert expr.endswith("))")
+        return expr[:-1] + f" + {amplitude:.6g}*sin({omega:.6g}*t))", centre, info
+
+    ident.design_reference = dithered
+
+
+def dither_linear(amplitude: float, omega: float, seeds: int, first: int) -> None:
+    """Seeds ``first`` … of the study's records made with the dither of :func:`with_dither`
+    (``amplitude`` 0: without), at the truth: the linearized error Δ (the record's own
+    Jacobian) over the sensor bootstrap's σ (one encoder phase per record); Δ's spread over
+    the records (in the search variables), z's spread, how many beyond ±1.96."""
+    if amplitude > 0:
+        with_dither(amplitude, omega)
+    tmp = Path(tempfile.mkdtemp())
+    D, Z = [], []
+    for seed in range(first, first + seeds):
+        truth, true, rp, sigma, xs, r_t, J = at_truth(record(seed, 10.0, tmp), WINDOW)
+        nk = len(KEYS)
+        delta = -(np.linalg.pinv(J.T @ J) @ (J.T @ r_t))[:nk]
+        sim = rp.run(truth, xs)
+        R = [ident.reset_jacobian(rp, truth, sigma, xs)]
+        c = ident.sensor_covariance(J, [rp], [sim], sigma, truth.sensors,
+                                    np.random.default_rng(0), 200, R, phase="record")
+        z = delta / np.sqrt(np.diag(c))[:nk]
+        D.append(delta)
+        Z.append(z)
+        print(f"seed {seed:2d} z " + " ".join(f"{k.split('.')[1]} {v:+.2f}"
+                                            for k, v in zip(KEYS, z, strict=True)), flush=True)
+    A, B = np.array(D), np.array(Z)
+    for name, f in (("spread of Δ", lambda j: f"{A[:, j].std(ddof=1):.2e}"),
+                    ("z std", lambda j: f"{B[:, j].std(ddof=1):.2f}"),
+                    ("|z| > 1.96", lambda j: f"{int((abs(B[:, j]) > 1.96).sum())}")):
+        print(f"{name}: " + " ".join(f"{k.split('.')[1]} {f(j)}" for j, k in enumerate(KEYS)))
+
+
 def fd_step(step: float, seeds: list[int]) -> None:
     """The study's fit of ``seeds`` with FD_STEP = ``step``; each key's z, s²."""
     from ehss.apps._identify_bench import study_seed
@@ -426,6 +477,14 @@ if __name__ == "__main__":
     mode = sys.argv[1]
     if mode == "fdstep":
         fd_step(float(sys.argv[2]), [int(x) for x in sys.argv[3].split(",")])
+    elif mode == "ditherlinear":
+        dither_linear(float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]),
+                      int(sys.argv[5]) if len(sys.argv) > 5 else 1)
+    elif mode == "ditherfit":
+        from identify_seeds import main as study
+
+        with_dither(float(sys.argv[2]), float(sys.argv[3]))
+        study(int(sys.argv[4]), 10.0, False, 0.0)
     elif mode == "centre":
         centre(int(sys.argv[2]), int(sys.argv[3]))
     elif mode == "jacobian":

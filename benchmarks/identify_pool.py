@@ -1,7 +1,10 @@
 """Pool the z's of several outputs of benchmarks/identify_seeds.py (docs/identification.md,
-"Calibration"): per key and over all, how many are beyond ±1.96, their standard deviation and
-root mean square, and how many key-studies (one key over one output's seeds) have the truth
-inside fewer than 90 % of the time, against what exactly calibrated intervals give.
+"Calibration"): per key and over all, how many are beyond ±1.96, their standard deviation (with
+the range that 95 % of the standard deviations of as many draws of a true 1 fall in) and root
+mean square, and how many key-studies (one key over one output's seeds) have the truth inside
+fewer than 90 % of the time, against what exactly calibrated intervals give; and how often a
+study of 20 seeds has every one of its seven keys inside at least 90 % of the time with exactly
+calibrated intervals, were the keys independent.
 
     python benchmarks/identify_pool.py OUT1.txt OUT2.txt ...
 """
@@ -10,7 +13,7 @@ import re
 import sys
 
 import numpy as np
-from scipy.stats import binom
+from scipy.stats import binom, chi2
 
 KEYS = ["kt", "beta_e", "Ct", "B", "coulomb", "static", "omega"]
 
@@ -26,8 +29,9 @@ def main(paths: list[str]) -> None:
     allz = np.vstack(studies)
     for j, k in enumerate(KEYS):
         z = allz[:, j]
+        lo, hi = np.sqrt(chi2.ppf([0.025, 0.975], len(z) - 1) / (len(z) - 1))
         print(f"{k}: {int((abs(z) > 1.96).sum())} of {len(z)} beyond ±1.96, z std "
-              f"{z.std(ddof=1):.2f}")
+              f"{z.std(ddof=1):.2f} (calibrated: {lo:.2f} … {hi:.2f})")
     print(f"all: {int((abs(allz) > 1.96).sum())} of {allz.size} beyond ±1.96 "
           f"({(abs(allz) > 1.96).mean():.1%}), rms {np.sqrt((allz ** 2).mean()):.3f}")
     n = [len(s) for s in studies]
@@ -38,6 +42,9 @@ def main(paths: list[str]) -> None:
     print(f"key-studies below 90 %: {low} of {kstudies}; with calibrated intervals "
           f"{kstudies * p:.1f} expected, {low} or more with probability "
           f"{binom.sf(low - 1, kstudies, p):.2f}")
+    one = float(binom.sf(17, 20, 0.95))
+    print(f"a key inside on at least 18 of 20 seeds: probability {one:.4f} with calibrated "
+          f"intervals; all seven keys of a study: {one ** len(KEYS):.2f} were they independent")
 
 
 if __name__ == "__main__":

@@ -8,13 +8,18 @@ from the rig's values, with the pressures or from the position only; and reports
 each truth is inside its 95 % interval where the key was reported identifiable, the largest
 relative errors, z = (estimate − truth)/σ per seed and key (in the search variable) with its
 mean and standard deviation over the seeds (0 and 1 for calibrated intervals), the residual
-variance s² and the second starts of each fit, and the smallest validation fits.
+variance s² and the second starts of each fit, why a key was reported not identifiable, and the
+smallest validation fits.
+
+``--first N``: seeds N, N + 1, … instead of 1, 2, … (more repetitions of the same study, for
+the calibration beyond the acceptance study's 20; docs/identification.md).
 
 ``--jitter J``: each repetition its own truth, every value multiplied by exp(J·n), n ~ N(0, 1)
 (``ehss.apps._identify_bench.study_truth``): the coverage over truth points near the rig's
 rather than at one (docs/identification.md, "Calibration").
 
     python benchmarks/identify_seeds.py [SEEDS] [DURATION_S] [--position-only] [--jitter J]
+        [--first N]
 """
 
 import sys
@@ -24,10 +29,11 @@ from pathlib import Path
 from ehss.apps._identify_bench import STUDY_TRUTH, study_seed, study_summary
 
 
-def main(seeds: int, duration: float, position_only: bool, jitter: float) -> None:
+def main(seeds: int, duration: float, position_only: bool, jitter: float,
+         first: int = 1) -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in range(1, seeds + 1):
+        for seed in range(first, first + seeds):
             r = study_seed(seed, duration, position_only, Path(tmp), jitter)
             rows.append(r)
             cells = []
@@ -44,6 +50,9 @@ def main(seeds: int, duration: float, position_only: bool, jitter: float) -> Non
             print(f"         z: {zs} | s2 {r['s2']:.4f}"
                   + (f" | second start: {'; '.join(r['restarts'])}" if r["restarts"] else ""),
                   flush=True)
+            for k in STUDY_TRUTH:
+                if not r["identifiable"][k]:
+                    print(f"         {k} not identifiable: {r['reasons'][k]}", flush=True)
     s = study_summary(rows)
     for k in STUDY_TRUTH:
         print(f"{k}: identifiable in {s['identifiable'][k]} of {seeds}, truth inside its "
@@ -56,11 +65,15 @@ def main(seeds: int, duration: float, position_only: bool, jitter: float) -> Non
 
 if __name__ == "__main__":
     argv = sys.argv[1:]
-    jit = 0.0
+    jit, first = 0.0, 1
+    if "--first" in argv:
+        i = argv.index("--first")
+        first = int(argv[i + 1])
+        del argv[i:i + 2]
     if "--jitter" in argv:
         i = argv.index("--jitter")
         jit = float(argv[i + 1])
         del argv[i:i + 2]
     args = [a for a in argv if not a.startswith("--")]
     main(int(args[0]) if args else 20, float(args[1]) if len(args) > 1 else 10.0,
-         "--position-only" in argv, jit)
+         "--position-only" in argv, jit, first)

@@ -144,7 +144,7 @@ def study_seed(seed: int, duration: float, position_only: bool,
     fit = identify([csv], load_scenario(design_toml), ",".join(STUDY_TRUTH), columns=columns,
                    validate=[vcsv], window=WINDOW_POSITION if position_only else WINDOW)
     return {"seed": seed, "truth": truth, "values": fit.values, "ci95": fit.ci95,
-            "identifiable": fit.identifiable, "fit": fit.fit,
+            "identifiable": fit.identifiable, "reasons": fit.reasons, "fit": fit.fit,
             "validation_fit": fit.validation_fit or {}, "evaluations": fit.evaluations,
             "seconds": fit.seconds, "s2": fit.residual_variance, "restarts": fit.restarts,
             "z": {p.key: study_z(p, fit.values[p.key], fit.ci95[p.key], truth[p.key])
