@@ -125,32 +125,41 @@ def test_interval_methods_and_their_fallback(records):
 
 
 def test_experiment_bootstrap_outside_the_valid_values_falls_back(records, monkeypatch):
-    """A draw of the experiment bootstrap whose finite-difference step leaves the scenario's
-    valid values (as ω at its RK4 limit of 0.5/plant_step did on seed 21 of the acceptance
-    study: a traceback) fails that bootstrap, which says why; the intervals come from the
-    sensor bootstrap."""
+    """The experiment bootstrap's finite-difference steps at a limit of the scenario's valid
+    values (as ω at its RK4 limit of 0.5/plant_step on seed 21 of the acceptance study, which
+    gave a traceback): with the first key valid only up to its estimate the steps go
+    backwards and the bootstrap stands; valid only at its estimate, that bootstrap fails and
+    says why, and the intervals come from the sensor bootstrap."""
     import ehss.apps._identify as ident
 
     orig = ident.experiment_covariance
+    limit = {}
 
     def strict(replays, scenario_of, x, *args, **kwargs):
-        def valid_below(z):  # the first key's valid values end at the estimate
-            if z[0] > x[0] + 0.5 * ident.FD_STEP:
+        def valid(z):
+            if z[0] > x[0] + 0.5 * ident.FD_STEP or (
+                    limit["both"] and z[0] < x[0] - 0.5 * ident.FD_STEP):
                 raise ValueError("beyond the valid values")
             return scenario_of(z)
 
-        return orig(replays, valid_below, x, *args, **kwargs)
+        return orig(replays, valid, x, *args, **kwargs)
 
     monkeypatch.setattr(ident, "experiment_covariance", strict)
     d = _base_dict()
     d["sensors"] = SENSORS
-    fit = identify([records["noisy"]], scenario_from_dict(d), KEYS,
-                   columns="y=y_meas,P1=P1_meas,P2=P2_meas")
+    base = scenario_from_dict(d)
+    cols = "y=y_meas,P1=P1_meas,P2=P2_meas"
+    limit["both"] = False
+    up = identify([records["noisy"]], base, KEYS, columns=cols)
+    assert up.covariance == "experiment bootstrap (64 draws)", up.covariance
+    limit["both"] = True
+    fit = identify([records["noisy"]], base, KEYS, columns=cols)
     assert fit.covariance == ("sensor bootstrap (200 draws); not the experiment bootstrap: a "
                               "draw's perturbed replay failed (outside the scenario's valid "
                               "values, or diverging)"), fit.covariance
-    for k, v in TRUTH.items():
-        assert fit.ci95[k][0] <= v <= fit.ci95[k][1], k
+    for f in (up, fit):
+        for k, v in TRUTH.items():
+            assert f.ci95[k][0] <= v <= f.ci95[k][1], (k, f.covariance)
 
 
 def test_reset_jacobian_predicts_the_replay(records):

@@ -24,7 +24,9 @@ docs/identification.md:
   1.4 % of their standard deviation (STOP_DECREASE); a record longer than START_RECORD is
   fitted on its first START_RECORD seconds first; a fit that ends far above the noise level
   (RESTART_S2) or at a bound is started again with the parameters that moved by more than
-  RESTART_FACTOR put back at their starts, the lower cost kept (a false valley);
+  RESTART_FACTOR put back at their starts, the lower cost kept (a false valley); if that also
+  ends far above the noise level, a third start holds those parameters at their starts while
+  the others settle, then frees them;
 * the 95 % intervals come from linearizations at the optimum: where the base scenario holds
   the experiment's one controller and ``[sensors]``, the linearized bootstrap of the whole
   closed-loop experiment of :func:`experiment_covariance` (in closed loop the sensors'
@@ -354,7 +356,7 @@ FD_STEP = 1e-6
 STOP_DECREASE = 1e-4
 #: a second start (see :func:`identify`) when the fit ends with the residual variance s² above
 #: this (the residuals are in units of their noise: s² ≈ 1 at the truth) or a parameter within
-#: RESTART_BOUND of a bound in its search variable
+#: RESTART_BOUND of a bound in its search variable; a third when the second also ends above it
 RESTART_S2 = 1.2
 RESTART_BOUND = 1e-3
 #: the second start puts back at their starts the parameters that moved by more than this factor
@@ -1230,13 +1232,18 @@ def experiment_covariance(replays: Sequence[Replay], scenario_of: Callable[[Floa
             return None, "a draw's replay at the estimates failed"
         J = np.empty((r0.size, n_col))
         for k in range(n_col):
-            xk = xb.copy()
-            xk[k] += FD_STEP
-            rk = res_at(xk)
+            # forward differences, backwards where the forward step leaves the valid values
+            # (an estimate at a limit, e.g. ω at 0.5/plant_step)
+            for h in (FD_STEP, -FD_STEP):
+                xk = xb.copy()
+                xk[k] += h
+                rk = res_at(xk)
+                if rk is not None:
+                    break
             if rk is None:
                 return None, ("a draw's perturbed replay failed (outside the scenario's "
                               "valid values, or diverging)")
-            J[:, k] = (rk - r0) / FD_STEP
+            J[:, k] = (rk - r0) / h
         delta = np.linalg.lstsq(J, r0, rcond=None)[0]
         acc += np.outer(delta, delta)
         if progress is not None:
@@ -1429,7 +1436,7 @@ def _report(fit: Fit, command: str, figs: list[str]) -> str:
              f"{fit.cost:.6g}; residual variance s² = {fit.residual_variance:.4g} (≈ 1 when "
              "the model and the noise levels are right).", "",
              f"Intervals: {fit.covariance} covariance (docs/identification.md).", "",
-             *([f"Second starts (s² or a bound): {'; '.join(fit.restarts)}.", ""]
+             *([f"Restarts (s² or a bound): {'; '.join(fit.restarts)}.", ""]
                if fit.restarts else []),
              "Noise levels that weight the channels: " + ", ".join(
                  f"{c} {v:.4g} {CHANNELS[c]}" for c, v in fit.sigma.items()) + ".", "",
