@@ -162,6 +162,27 @@ def test_experiment_bootstrap_outside_the_valid_values_falls_back(records, monke
             assert f.ci95[k][0] <= v <= f.ci95[k][1], (k, f.covariance)
 
 
+def test_a_fit_far_above_the_noise_reports_nothing_identifiable(records, tmp_path):
+    """Noise levels given ten times too low: the fit ends at s² ≈ 100, and no key is reported
+    identifiable (its interval would be a linearization about a fit that does not reach the
+    noise); the command says so in one line."""
+    noise = "y=1e-7,P1=1e3,P2=1e3"
+    fit = identify([records["noisy"]], load_scenario(records["base"]), KEYS,
+                   columns="y=y_meas,P1=P1_meas,P2=P2_meas", intervals="sandwich",
+                   noise={"y": 1e-7, "P1": 1e3, "P2": 1e3})
+    assert fit.residual_variance > 20, fit.residual_variance
+    assert not any(fit.identifiable.values())
+    assert all(r.startswith("the fit ended far above the noise level (s² = ")
+               for r in fit.reasons.values()), fit.reasons
+    code, text = _cli(["identify", str(records["noisy"]), "--scenario", str(records["base"]),
+                       "--estimate", KEYS, "--columns", "y=y_meas,P1=P1_meas,P2=P2_meas",
+                       "--intervals", "sandwich", "--noise", noise, "--out",
+                       str(tmp_path / "o")])
+    assert code == 0, text
+    assert "warning: the fit ended far above the noise level (s² = " in text
+    assert "no key is reported identifiable" in text
+
+
 def test_reset_jacobian_predicts_the_replay(records):
     """reset_jacobian: what a change of the windows' start positions does to the residuals,
     against replays run again from the changed positions; it is not only the window offsets

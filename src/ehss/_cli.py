@@ -757,7 +757,7 @@ def identify(
     DIR` writes the excitation experiment whose record `identify` reads."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from .apps._identify import IdentifyError, design, identify, write_outputs
+    from .apps._identify import RESTART_S2, IdentifyError, design, identify, write_outputs
 
     out_path = _out_dir(out)
     command = "ehss identify " + " ".join(sys.argv[2:])
@@ -806,6 +806,10 @@ def identify(
         flag = "" if fit.identifiable[p.key] else "  (not identifiable)"
         out_console.print(f"{p.key} = {fit.values[p.key]:.6g}  95 % [{lo:.6g}, {hi:.6g}]{flag}",
                           markup=False)
+    if fit.residual_variance > RESTART_S2:
+        out_console.print(f"warning: the fit ended far above the noise level (s² = "
+                          f"{fit.residual_variance:.4g} > {RESTART_S2:g}): no key is reported "
+                          "identifiable; see report.md", markup=False)
     fits = ", ".join(f"{c} {v:.2f} %" for c, v in fit.fit.items())
     out_console.print(f"fit: {fits}; {fit.evaluations} simulations, {fit.seconds:.1f} s; wrote "
                       f"{out_path}/identified.toml, estimates.json, uncertainty.toml, "

@@ -972,6 +972,11 @@ def identify(
             lo_x, hi_x = x[i] - 1.96 * sd[i], x[i] + 1.96 * sd[i]
             ci95[p.key] = (p.from_x(lo_x), p.from_x(hi_x))
             why = []
+            if s2 > RESTART_S2:  # every start ended there: the linearization is not the error
+                why.append(f"the fit ended far above the noise level (s² = {s2:.4g} > "
+                           f"{RESTART_S2:g}, its restarts included): a false valley, a model "
+                           "that does not fit the records or noise levels too low; start "
+                           "nearer (the base scenario's values) or check the model")
             if rank < n_par + n_start and sd[i] == 0.0:
                 why.append("the records do not inform it (the Jacobian has no rank for it)")
             if lo_x < p.to_x(p.lower) or hi_x > p.to_x(p.upper):
