@@ -297,6 +297,23 @@ def at_truth(rec, window: float, true_resets: bool = False):
     return truth, true, rp, sigma, xs, r_t, J
 
 
+def linear_error(rec, window: float, true_resets: bool = False,
+                 phases: tuple[str, ...] = ("record",)) -> tuple[np.ndarray, dict]:
+    """One record at its truth (:func:`at_truth`): the linearized error Δ = −(JᵀJ)⁻¹Jᵀr of
+    the keys, and its z over the sensor bootstrap's σ for each encoder-phase mode of
+    ``phases``."""
+    truth, true, rp, sigma, xs, r_t, J = at_truth(rec, window, true_resets)
+    delta = -(np.linalg.pinv(J.T @ J) @ (J.T @ r_t))[:len(KEYS)]
+    sim = rp.run(truth, xs)
+    R = None if true_resets else [ident.reset_jacobian(rp, truth, sigma, xs)]
+    zs = {}
+    for ph in phases:
+        c = ident.sensor_covariance(J, [rp], [sim], sigma, truth.sensors,
+                                    np.random.default_rng(0), 200, R, phase=ph)
+        zs[ph] = delta / np.sqrt(np.diag(c))[:len(KEYS)]
+    return delta, zs
+
+
 def phases(seeds: int, duration: float, exogenous: bool = False,
            true_resets: bool = False, window: float = WINDOW) -> None:
     """Per record, at the truth: the linearized error Δ = −(JᵀJ)⁻¹Jᵀr (J by central
@@ -306,17 +323,10 @@ def phases(seeds: int, duration: float, exogenous: bool = False,
     tmp = Path(tempfile.mkdtemp())
     Z: dict[str, list[np.ndarray]] = {"record": [], "window": []}
     for seed in range(1, seeds + 1):
-        truth, true, rp, sigma, xs, r_t, J = at_truth(
-            (record_exogenous if exogenous else record)(seed, duration, tmp), window,
-            true_resets)
-        delta = -(np.linalg.pinv(J.T @ J) @ (J.T @ r_t))[:len(KEYS)]
-        sim = rp.run(truth, xs)
-        R = None if true_resets else [ident.reset_jacobian(rp, truth, sigma, xs)]
+        _, zs = linear_error((record_exogenous if exogenous else record)(seed, duration, tmp),
+                             window, true_resets, ("record", "window"))
         line = []
-        for ph in ("record", "window"):
-            c = ident.sensor_covariance(J, [rp], [sim], sigma, truth.sensors,
-                                        np.random.default_rng(0), 200, R, phase=ph)
-            z = delta / np.sqrt(np.diag(c))[:len(KEYS)]
+        for ph, z in zs.items():
             Z[ph].append(z)
             line.append(f"{ph}: " + " ".join(f"{k.split('.')[1]} {v:+.2f}"
                                             for k, v in zip(KEYS, z, strict=True)))
@@ -441,14 +451,8 @@ def dither_linear(amplitude: float, omega: float, seeds: int, first: int) -> Non
     tmp = Path(tempfile.mkdtemp())
     D, Z = [], []
     for seed in range(first, first + seeds):
-        truth, true, rp, sigma, xs, r_t, J = at_truth(record(seed, 10.0, tmp), WINDOW)
-        nk = len(KEYS)
-        delta = -(np.linalg.pinv(J.T @ J) @ (J.T @ r_t))[:nk]
-        sim = rp.run(truth, xs)
-        R = [ident.reset_jacobian(rp, truth, sigma, xs)]
-        c = ident.sensor_covariance(J, [rp], [sim], sigma, truth.sensors,
-                                    np.random.default_rng(0), 200, R, phase="record")
-        z = delta / np.sqrt(np.diag(c))[:nk]
+        delta, zs = linear_error(record(seed, 10.0, tmp), WINDOW)
+        z = zs["record"]
         D.append(delta)
         Z.append(z)
         print(f"seed {seed:2d} z " + " ".join(f"{k.split('.')[1]} {v:+.2f}"

@@ -869,6 +869,25 @@ def identify(
                             callback=stop)
         return embed(res.x), res
 
+    def restart(res: Any, away: npt.NDArray[np.bool_], fixed: dict[str, float],
+                hold: bool) -> Any:
+        """A new start from ``res`` with the parameters ``away`` put back at their starts
+        (``hold``: held there over the stages while the others are fitted, then freed),
+        fitted over the stages as the first start was; recorded in ``restarts``; the result
+        of the lower cost."""
+        xr = res.x.copy()
+        xr[:npar][away] = 0.0
+        if hold:
+            others = np.setdiff1d(every, np.flatnonzero(away))
+            for stage in stages:
+                xr, _ = fit_stage(xr, fixed, stage, others)
+        for stage in stages:
+            xr, res_r = fit_stage(xr, fixed, stage, every)
+        names = ", ".join(p.key for p, m in zip(conts, away, strict=True) if m)
+        what = "held at their starts, then freed" if hold else "back at their starts"
+        restarts.append(f"{names} {what}: cost {res_r.cost:.6g} against {res.cost:.6g}")
+        return res_r if res_r.cost < res.cost else res
+
     # degrees of freedom: the residuals less the parameters, the initial states and the
     # projected window offsets
     n_off = sum(len(r.starts) for r in replays)
@@ -887,15 +906,7 @@ def identify(
                           < RESTART_BOUND)
         moved = np.abs(res.x[:npar]) > math.log(RESTART_FACTOR)
         if (2.0 * float(res.cost) / dof > RESTART_S2 or at_bound) and moved.any():
-            x2 = res.x.copy()
-            x2[:npar][moved] = 0.0
-            for stage in stages:
-                x2, res2 = fit_stage(x2, fixed, stage, every)
-            names = ", ".join(p.key for p, m in zip(conts, moved, strict=True) if m)
-            restarts.append(f"{names} back at their starts: cost {res2.cost:.6g} against "
-                            f"{res.cost:.6g}")
-            if res2.cost < res.cost:
-                res = res2
+            res = restart(res, moved, fixed, hold=False)
             # a third start when the second also ended far above the noise level (a valley
             # the second start falls back into: seed 21 of the acceptance study, ω at its
             # valid limit of 5000 rad/s and B at its bound both times): the parameters that
@@ -903,18 +914,7 @@ def identify(
             # held there while the others settle over the stages, then all are freed
             held = np.abs(res.x[:npar]) > math.log(RESTART_FACTOR)
             if 2.0 * float(res.cost) / dof > RESTART_S2 and held.any():
-                x3 = res.x.copy()
-                x3[:npar][held] = 0.0
-                others = np.setdiff1d(every, np.flatnonzero(held))
-                for stage in stages:
-                    x3, _ = fit_stage(x3, fixed, stage, others)
-                for stage in stages:
-                    x3, res3 = fit_stage(x3, fixed, stage, every)
-                names = ", ".join(p.key for p, m in zip(conts, held, strict=True) if m)
-                restarts.append(f"{names} held at their starts, then freed: cost "
-                                f"{res3.cost:.6g} against {res.cost:.6g}")
-                if res3.cost < res.cost:
-                    res = res3
+                res = restart(res, held, fixed, hold=True)
         x, cost, jac, fun = res.x, float(res.cost), res.jac, res.fun
         if best is None or cost < best[1]:
             best = (x, cost, jac, fun, fixed)
