@@ -281,12 +281,13 @@ def test_fault_limits_are_settings():
     p = sc.plant
     lo, hi = p.stroke_limits()
     top = p.Ps * p.A1 / p.A2  # chamber 2 intensified by chamber 1 at Ps
+    vmax = 2.0 * p.kt * p.u_max * np.sqrt(p.Ps - p.Pr) / min(p.A1, p.A2)
     assert scenario_measurement_limits(sc) == pytest.approx(
-        [lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo), -0.7e6, top + 0.7e6])
+        [lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo), -0.7e6, top + 0.7e6, vmax])
     sc = scenario_from_dict(paper_with((("sensors",), {"position_margin": 0.01,
                                                        "pressure_margin": 2e6})))
     assert scenario_measurement_limits(sc) == pytest.approx([lo - 0.01, hi + 0.01, -2e6,
-                                                             top + 2e6])
+                                                             top + 2e6, vmax])
     # with a cylinder, the stroke is 0 … stroke
     sc = scenario_from_dict(with_(AXIS63, (("sensors", "position_margin"), 0.002)))
     lim = scenario_measurement_limits(sc)

@@ -150,9 +150,11 @@ def test_documented_margins(paper):
     dy, dp = 0.05 * (hi - lo), 0.10 * (p.Ps - p.Pr)
     # the top of the pressure range is chamber 2 intensified: A1·Ps = A2·P2 (13.7 MPa here)
     top = p.Ps * p.A1 / p.A2
-    assert lim == pytest.approx([lo - dy, hi + dy, p.Pr - dp, top + dp])
+    # |v| up to twice the no-load bound kt·u_max·√(Ps − Pr)/min(A1, A2)
+    vmax = 2.0 * p.kt * p.u_max * math.sqrt(p.Ps - p.Pr) / min(p.A1, p.A2)
+    assert lim == pytest.approx([lo - dy, hi + dy, p.Pr - dp, top + dp, vmax])
     rt = ehss.RealTimeController(paper, "C1", position_margin=0.0, pressure_margin=1.0e5)
-    assert rt.limits == pytest.approx([lo, hi, p.Pr - 1e5, top + 1e5])
+    assert rt.limits == pytest.approx([lo, hi, p.Pr - 1e5, top + 1e5, vmax])
     # on the edge is accepted, beyond it is not
     assert measurement_fault(hi, 0.0, top + 1e5, 0.0, False, rt.limits) == FAULT_NONE
     assert measurement_fault(hi * (1 + 1e-12), 0.0, 1e6, 1e6, False, rt.limits) != FAULT_NONE
@@ -205,3 +207,60 @@ def test_funnel_exit_returns_the_safe_output(short):
     assert rt.step(0.0, xd0 + 0.17, P1, P2) == 0.5
     assert rt.status == "funnel_exit"
     assert np.array_equal(rt.state, before)
+
+
+def test_need_v_is_what_information_says_for_every_registered_type(paper):
+    """The one source of "reads v": every registered type's default configuration (and the
+    velocity options of those that have them) reads v exactly when its information() lists
+    it; RealTimeController refuses such a law without measured_velocity=True and the exported
+    C sets need_v to the same."""
+    from ehss.apps._export import controller_sources
+    from ehss.control._registry import information, registered_controllers
+    from ehss.sim._realtime import reads_measured_velocity
+
+    seen = {}
+    for tag, spec in registered_controllers().items():
+        cfgs = [spec.config()]
+        if "velocity" in getattr(spec.config, "__pydantic_fields__", {}):
+            options = spec.config.__pydantic_fields__["velocity"].annotation.__args__
+            cfgs = [spec.config(velocity=o) for o in options]
+        for cfg in cfgs:
+            reads = "v" in information(cfg).reads
+            assert reads_measured_velocity(cfg) is reads, (tag, cfg)
+            seen[(tag, getattr(cfg, "velocity", None))] = reads
+            if tag == "open_loop":
+                continue
+            sc = dataclasses.replace(paper, controllers={"X": cfg})
+            if reads:
+                with pytest.raises(ValueError, match="reads the measured velocity v"):
+                    ehss.RealTimeController(sc, "X")
+                ehss.RealTimeController(sc, "X", measured_velocity=True)
+            else:
+                ehss.RealTimeController(sc, "X")
+            exp = controller_sources(sc, "X")
+            assert exp.need_v is reads, (tag, cfg)
+            assert f"p->need_v = {int(reads)};" in exp.files[f"{exp.prefix}.c"]
+            said = "reads" if reads else "does not read"
+            assert f"The law {said} the measured velocity" in exp.files["README.md"]
+    # the laws the defect was about: SMC and ARC read v by default
+    assert seen[("smc", "measured")] and seen[("arc", "measured")]
+    assert not seen[("smc", "filtered_difference")]
+
+
+@pytest.mark.parametrize("name", ["C2", "SMC", "ARC"])
+def test_implausible_velocity_is_a_fault(paper, name):
+    """v = 1e6 m/s (a scaling slip of the velocity channel) is a fault for a law that reads v,
+    not a saturated command: the check is |v| ≤ twice the no-load bound."""
+    cfg = {"C2": paper.controllers["C2"],
+           "SMC": ehss.registered_controllers()["smc"].config(),
+           "ARC": ehss.registered_controllers()["arc"].config()}[name]
+    sc = dataclasses.replace(paper, controllers={name: cfg})
+    rt = ehss.RealTimeController(sc, name, measured_velocity=True)
+    y, v, P1, P2 = sc.initial_state()
+    assert math.isfinite(rt.step(0.0, y, P1, P2, v=v)) and rt.status == "ok"
+    vmax = rt.limits[4]
+    assert rt.step(sc.simulation.control_period, y, P1, P2, v=1e6) == 0.0
+    assert rt.status == "fault"
+    assert rt.message.startswith(f"v = 1000000.0 m/s is out of range ±{vmax:.6g} m/s")
+    rt.reset()
+    assert math.isfinite(rt.step(0.0, y, P1, P2, v=0.99 * vmax)) and rt.status == "ok"

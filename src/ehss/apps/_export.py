@@ -36,8 +36,9 @@ from ..model._plant import PLANT_DTYPE
 from ..sim._faults import (
     FAULT_INPUTS,
     FAULT_REASONS,
+    N_LIMITS,
     guarded_step_source,
-    measurement_limits,
+    scenario_measurement_limits,
 )
 from ..sim._realtime import reads_measured_velocity
 from ._ctranslate import Arr, F, Rec, Untranslatable, c_float, c_name, translate
@@ -205,8 +206,8 @@ def controller_sources(scenario: Scenario, name: str, *, reference: str = "insid
         cpt = Arr((int(cp.shape[0]),), True)
         gains_decl = ""
         gains_field = f"    double gains[{int(cp.shape[0])}];"
-    args = (cpt, Arr((n,)), Arr((n + 5,)), Rec(model_t, PLANT_DTYPE, True)) + (F,) * 11 + (
-        Arr((n_diag,)),)
+    args = (cpt, Arr((n,)), Arr((n + N_LIMITS + 1,)), Rec(model_t, PLANT_DTYPE, True)) + (
+        (F,) * 11) + (Arr((n_diag,)),)
     try:
         tr, root = translate(guarded_step_source, args, prefix, {},
                              {"controller_step": spec.step})
@@ -214,7 +215,7 @@ def controller_sources(scenario: Scenario, name: str, *, reference: str = "insid
         raise ExportError(f"controller {name} (type {spec.type!r}) cannot be exported: "
                           f"{exc}") from None
     need_v = reads_measured_velocity(cfg)
-    limits = measurement_limits(scenario.plant)
+    limits = scenario_measurement_limits(scenario)
     inside = reference == "inside"
     ref_c = ""
     if inside:
@@ -259,7 +260,8 @@ def controller_sources(scenario: Scenario, name: str, *, reference: str = "insid
         faults=faults, n_faults=len(FAULT_INPUTS), ref_decl="    double ref[4];\n" if inside
         else "", ref_call=f"    {prefix}_reference(t, ref);\n" if inside else "",
         call_ref=call_ref, u_ol=u_ol_c,
-        ref_def=(f"void {prefix}_reference(double t, double ref[4])\n{{\n{ref_c}\n}}\n\n"
+        ref_def=(f"void {prefix}_reference(double t, double ref[4])\n{{\n    (void)t;\n"
+                 f"{ref_c}\n}}\n\n"
                  if inside else ""),
         gains_arg="&p->gains" if cp.dtype.names else "p->gains",
         ref_sig=ref_args, root_ret=tr.ctype(root.ret),
@@ -306,14 +308,15 @@ typedef struct {{
     {p}_model_t model;
     double Ts;           /* control period, s */
     double safe_output;  /* the input in the fault state and at a funnel exit, V */
-    double limits[4];    /* accepted y_lo, y_hi (m), p_lo, p_hi (Pa) of the measurements */
-    int32_t need_v;      /* 1: the law reads the measured velocity v (checked finite) */
+    double limits[5];    /* accepted y_lo, y_hi (m), p_lo, p_hi (Pa), |v| max (m/s) */
+    int32_t need_v;      /* 1: the law reads the measured velocity v (checked finite and
+                            within +-limits[4]) */
 }} {p}_params_t;
 
 /* the controller's state: observers, integrals, filters, the fault latch */
 typedef struct {{
     double cs[{P}_N_STATE];       /* the law's state (zeros at t = 0) */
-    double guard[{P}_N_STATE + 5];  /* the state before the step | limits | need_v */
+    double guard[{P}_N_STATE + 6];  /* the state before the step | limits | need_v */
     double diag[{P}_N_DIAG];      /* the law's logged signals of the last step */
     int32_t status;               /* {P}_OK, {P}_FUNNEL (sticky) or {P}_FAULT (latched) */
     int32_t fault;                /* the fault code ({p}_fault_name), 0: none */
@@ -351,9 +354,9 @@ void {p}_default_params({p}_params_t *p)
     p->Ts = {Ts};
     p->safe_output = {safe};
     {{
-        const double lim[4] = {{{limits}}};
+        const double lim[5] = {{{limits}}};
         int i;
-        for (i = 0; i < 4; i++) {{
+        for (i = 0; i < 5; i++) {{
             p->limits[i] = lim[i];
         }}
     }}
@@ -367,10 +370,10 @@ void {p}_init({p}_state_t *s, const {p}_params_t *p)
         s->cs[i] = 0.0;
         s->guard[i] = 0.0;
     }}
-    for (i = 0; i < 4; i++) {{
+    for (i = 0; i < 5; i++) {{
         s->guard[{P}_N_STATE + i] = p->limits[i];
     }}
-    s->guard[{P}_N_STATE + 4] = p->need_v ? 1.0 : 0.0;
+    s->guard[{P}_N_STATE + 5] = p->need_v ? 1.0 : 0.0;
     for (i = 0; i < {P}_N_DIAG; i++) {{
         s->diag[i] = 0.0;
     }}
@@ -671,7 +674,7 @@ def plant_sources(scenario: Scenario, disturbances: str = "generated") -> PlantE
     if have_rig:
         rig = rg.pack_rig(scenario.valve, scenario.friction, scenario.end_stops,
                           scenario.sensors, scenario.computation,
-                          measurement_limits(scenario.plant))
+                          scenario_measurement_limits(scenario))
         rt = Rec(rig_t, rg.RIG_DTYPE, False)
         delay = int(rig["delay"][0])
         effects = int(rig["plant_effects"][0]) != 0
@@ -993,6 +996,7 @@ int {p}_advance_held({p}_state_t *s, const {p}_params_t *p, double u, double d1,
 _PLANT_GENERATED_C = """
 void {p}_disturbance(double t, double d[2])
 {{
+    (void)t;  /* an expression need not read t (a constant load) */
 {dist_c}
 }}
 
@@ -1013,6 +1017,7 @@ int {p}_advance({p}_state_t *s, const {p}_params_t *p, double u)
 _PLANT_STATE_C = """
 void {p}_disturbance(double t, double d[6])
 {{
+    (void)t;  /* an expression need not read t (a constant load) */
 {dist_c}
 }}
 

@@ -373,7 +373,7 @@ RIG_DTYPE = np.dtype([
     ("k_stop", np.float64), ("c_stop", np.float64), ("p_cav", np.float64),
     ("sensors", np.int64), ("sy", np.float64), ("qy", np.float64), ("sp", np.float64),
     ("qp", np.float64), ("sv", np.float64), ("qv", np.float64), ("v_lag", np.float64),
-    ("v_sensor", np.int64), ("fault_check", np.int64), ("meas_limits", np.float64, (4,)),
+    ("v_sensor", np.int64), ("fault_check", np.int64), ("meas_limits", np.float64, (5,)),
     ("delay", np.int64),
 ], align=True)
 

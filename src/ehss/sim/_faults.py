@@ -36,6 +36,7 @@ __all__ = [
     "guarded_step_at_source",
     "guarded_step_source",
     "measurement_fault",
+    "no_load_velocity",
     "measurement_limits",
     "scenario_measurement_limits",
 ]
@@ -43,17 +44,22 @@ __all__ = [
 # fault codes
 (FAULT_NONE, FAULT_Y_NONFINITE, FAULT_Y_RANGE, FAULT_V_NONFINITE, FAULT_P1_NONFINITE,
  FAULT_P1_RANGE, FAULT_P2_NONFINITE, FAULT_P2_RANGE, FAULT_U_NONFINITE,
- FAULT_REFERENCE_NONFINITE, FAULT_STATE_NONFINITE, FAULT_TIME) = range(12)
+ FAULT_REFERENCE_NONFINITE, FAULT_STATE_NONFINITE, FAULT_TIME, FAULT_V_RANGE) = range(13)
 #: the input (or output) a fault code is about
-FAULT_INPUTS = ("", "y", "y", "v", "P1", "P1", "P2", "P2", "u", "reference", "state", "t")
+FAULT_INPUTS = ("", "y", "y", "v", "P1", "P1", "P2", "P2", "u", "reference", "state", "t", "v")
 #: what is wrong with it (FAULT_TIME is a caller's error, not a fault of the axis: the
 #: real-time controller raises ValueError for it and changes nothing)
 FAULT_REASONS = ("", "not finite", "out of range", "not finite", "not finite", "out of range",
                  "not finite", "out of range", "not finite", "not finite", "not finite",
-                 "not a sample time of the reference table")
+                 "not a sample time of the reference table", "out of range")
 
 # layout of the limits array
-LIM_Y_LO, LIM_Y_HI, LIM_P_LO, LIM_P_HI = range(4)
+LIM_Y_LO, LIM_Y_HI, LIM_P_LO, LIM_P_HI, LIM_V = range(5)
+#: the number of entries of a limits array
+N_LIMITS = 5
+
+#: the accepted |v| as a multiple of the axis's no-load velocity bound at full input
+VELOCITY_LIMIT_FACTOR = 2.0
 
 #: default margin beyond the stroke, as a fraction of the stroke's length
 POSITION_MARGIN_FRACTION = 0.05
@@ -61,10 +67,21 @@ POSITION_MARGIN_FRACTION = 0.05
 PRESSURE_MARGIN_FRACTION = 0.10
 
 
+def no_load_velocity(plant: PlantParameters) -> float:
+    """An upper bound of the piston's speed at full input ±u_max with no load, m/s.
+
+    The flow (7), (8) through a fully open valve is at most kt·u_max·√(Ps − Pr) (the whole
+    supply-to-return drop across one metering edge); divided by the smaller area min(A1, A2)
+    it bounds the speed of either direction from above (the true no-load speed shares the
+    drop between the two edges, so it is lower).
+    """
+    return plant.kt * plant.u_max * math.sqrt(plant.Ps - plant.Pr) / min(plant.A1, plant.A2)
+
+
 def measurement_limits(plant: PlantParameters, position_margin: float | None = None,
                        pressure_margin: float | None = None,
                        stroke: tuple[float, float] | None = None) -> npt.NDArray[np.float64]:
-    """The accepted ranges of y and of P1, P2 for :func:`measurement_fault`.
+    """The accepted ranges of y, of P1, P2 and of |v| for :func:`measurement_fault`.
 
     Parameters
     ----------
@@ -84,8 +101,9 @@ def measurement_limits(plant: PlantParameters, position_margin: float | None = N
     Returns
     -------
     ndarray
-        ``[y_lo, y_hi, p_lo, p_hi]``: a sample is accepted when y_lo ≤ y ≤ y_hi and
-        p_lo ≤ P1, P2 ≤ p_hi (m, Pa).
+        ``[y_lo, y_hi, p_lo, p_hi, v_max]``: a sample is accepted when y_lo ≤ y ≤ y_hi,
+        p_lo ≤ P1, P2 ≤ p_hi (m, Pa) and, where the law reads the measured velocity,
+        |v| ≤ v_max (m/s): VELOCITY_LIMIT_FACTOR times :func:`no_load_velocity`.
     """
     lo, hi = plant.stroke_limits() if stroke is None else stroke
     dy = POSITION_MARGIN_FRACTION * (hi - lo) if position_margin is None else position_margin
@@ -95,7 +113,8 @@ def measurement_limits(plant: PlantParameters, position_margin: float | None = N
         if not (math.isfinite(val) and val >= 0.0):
             raise ValueError(f"{name} = {val!r}: must be finite and ≥ 0")
     p_top = plant.Ps * max(1.0, plant.A1 / plant.A2)
-    return np.array([lo - dy, hi + dy, plant.Pr - dp, p_top + dp], dtype=np.float64)
+    v_max = VELOCITY_LIMIT_FACTOR * no_load_velocity(plant)
+    return np.array([lo - dy, hi + dy, plant.Pr - dp, p_top + dp, v_max], dtype=np.float64)
 
 
 def scenario_measurement_limits(scenario: Scenario, position_margin: float | None = None,
@@ -126,6 +145,8 @@ def measurement_fault(y, v, P1, P2, need_v, limits):
         return FAULT_Y_RANGE
     if need_v and not math.isfinite(v):
         return FAULT_V_NONFINITE
+    if need_v and abs(v) > limits[LIM_V]:
+        return FAULT_V_RANGE
     if not math.isfinite(P1):
         return FAULT_P1_NONFINITE
     if P1 < limits[LIM_P_LO] or P1 > limits[LIM_P_HI]:
@@ -140,7 +161,7 @@ def measurement_fault(y, v, P1, P2, need_v, limits):
 def guard_array(n_state: int, limits: npt.NDArray[np.float64],
                 need_v: bool) -> npt.NDArray[np.float64]:
     """The scratch and settings of :func:`guarded_step` in one array (one argument less to
-    unbox per call from Python): ``[saved state (n_state) | limits (4) | need_v]``."""
+    unbox per call from Python): ``[saved state (n_state) | limits (N_LIMITS) | need_v]``."""
     return np.concatenate([np.zeros(n_state), np.asarray(limits, dtype=np.float64),
                            [1.0 if need_v else 0.0]])
 
@@ -156,7 +177,7 @@ def guarded_step_source(cp, cs, guard, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u
     the saved state).
     """
     n = cs.shape[0]
-    fault = measurement_fault(y, v, P1, P2, guard[n + 4] > 0.5, guard[n:n + 4])
+    fault = measurement_fault(y, v, P1, P2, guard[n + 5] > 0.5, guard[n:n + 5])
     if fault != FAULT_NONE:
         return math.nan, STEP_OK, fault
     if not (math.isfinite(xd) and math.isfinite(xd1) and math.isfinite(xd2)

@@ -27,7 +27,13 @@ from ..control._registry import STEP_FUNNEL, STEP_OK
 from ..model import _plant as pl
 from ..model import _rig as rg
 from ..model._plant import rk4_step
-from ._faults import FAULT_P1_RANGE, FAULT_V_NONFINITE, FAULT_Y_RANGE, measurement_fault
+from ._faults import (
+    FAULT_P1_RANGE,
+    FAULT_V_NONFINITE,
+    FAULT_V_RANGE,
+    FAULT_Y_RANGE,
+    measurement_fault,
+)
 
 #: the simulator's own logged series, the rows of the log before the controller's signals
 LOG_BASE = ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "delta1", "delta2",
@@ -291,7 +297,7 @@ def closed_loop_source(cp, cs, pt, pm, st, ref, u_ol, dist, scale1, scale2, Ts, 
             status, t_event = STATUS_MEASUREMENT, t
             if fault <= FAULT_Y_RANGE:
                 value_event = ym
-            elif fault == FAULT_V_NONFINITE:
+            elif fault == FAULT_V_NONFINITE or fault == FAULT_V_RANGE:
                 value_event = vm
             elif fault <= FAULT_P1_RANGE:
                 value_event = P1m

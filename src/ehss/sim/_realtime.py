@@ -14,8 +14,7 @@ import math
 import numpy as np
 
 from .._jit import entry, plain
-from ..control._controllers import PpfDesoRiseController, RiseController
-from ..control._registry import STEP_OK, controller_spec
+from ..control._registry import STEP_OK, controller_spec, information
 from ..files._scenario import Scenario
 from ._faults import (
     FAULT_INPUTS,
@@ -24,6 +23,7 @@ from ._faults import (
     FAULT_STATE_NONFINITE,
     FAULT_TIME,
     FAULT_U_NONFINITE,
+    N_LIMITS,
     guard_array,
     scenario_measurement_limits,
 )
@@ -35,19 +35,11 @@ _UNITS = {"y": "m", "v": "m/s", "P1": "Pa", "P2": "Pa", "u": "V", "reference": "
 
 
 def reads_measured_velocity(config: object) -> bool:
-    """Whether a controller configuration reads the measured velocity ``v``.
-
-    C2 (``type = "rise"``) reads it unless its ``velocity`` option names an estimate; C1 uses
-    ESO 1's x̂2 unless its ``velocity`` option is ``"measured"``; PI and open loop never do.
-    """
-    declared = getattr(config, "reads_velocity", None)  # a registered controller may say so
-    if declared is not None:
-        return bool(declared)
-    if isinstance(config, RiseController):
-        return getattr(config, "velocity", "measured") == "measured"
-    if isinstance(config, PpfDesoRiseController):
-        return getattr(config, "velocity", "eso") == "measured"
-    return False
+    """Whether a controller configuration reads the measured velocity ``v``: ``"v"`` among the
+    signals its registration's ``information()`` says the law reads (contract 1; a law without
+    ``information()`` is taken to read y, v, P1 and P2).  The one source of the real-time
+    controller's check, the exported C's ``need_v`` and its README."""
+    return "v" in information(config).reads
 
 
 class RealTimeController:
@@ -66,7 +58,8 @@ class RealTimeController:
     measured_velocity : bool
         The caller gives a measured velocity ``v`` (m/s) to every step.  Required (else
         ``ValueError`` here) for a configuration that reads it (:func:`reads_measured_velocity`:
-        C2 with its default ``velocity = "measured"``, C1 with ``velocity = "measured"``).
+        C2, SMC and ARC with their default ``velocity = "measured"``, C1 and BS-ESO with
+        ``velocity = "measured"``).
     safe_output : float
         The valve input returned in the fault state and at a funnel exit, V (default 0 V, the
         valve centred); finite and within ±u_max of the scenario's plant.
@@ -89,9 +82,10 @@ class RealTimeController:
 
     Notes
     -----
-    **Faults.**  A sample with a non-finite y, P1 or P2, a non-finite v when the controller
-    reads v, y outside ``[y_lo, y_hi]`` or a pressure outside ``[p_lo, p_hi]`` puts the
-    controller in the fault state: :meth:`step` returns ``safe_output``, ``status`` becomes
+    **Faults.**  A sample with a non-finite y, P1 or P2, a non-finite v or |v| above twice the
+    axis's no-load speed at full input when the controller reads v, y outside
+    ``[y_lo, y_hi]`` or a pressure outside ``[p_lo, p_hi]`` puts the controller in the fault
+    state: :meth:`step` returns ``safe_output``, ``status`` becomes
     ``"fault"`` and ``message`` names the input, its value and t.  The bad sample does not enter
     the law: the observers, integrals and filters keep the state of the last good sample.  A
     non-finite u or internal state from the law itself, or a non-finite reference given to
@@ -164,8 +158,9 @@ class RealTimeController:
 
     @property
     def limits(self) -> np.ndarray:
-        """The accepted ``[y_lo, y_hi, p_lo, p_hi]`` (m, Pa), margins applied (a copy)."""
-        return self._guard[self._n_state:self._n_state + 4].copy()
+        """The accepted ``[y_lo, y_hi, p_lo, p_hi, v_max]`` (m, Pa, m/s), margins applied (a
+        copy); |v| ≤ v_max is checked only for a law that reads v."""
+        return self._guard[self._n_state:self._n_state + N_LIMITS].copy()
 
     @property
     def state(self) -> np.ndarray:
@@ -231,8 +226,12 @@ class RealTimeController:
             lo, hi = self.limits[:2]
             self.message = (f"y = {values['y']!r} m is out of range [{lo:.6g}, {hi:.6g}] m "
                             f"(stroke ± position_margin) at t = {t:.6g} s")
+        elif name == "v" and reason == "out of range":
+            self.message = (f"v = {values['v']!r} m/s is out of range ±{self.limits[4]:.6g} m/s "
+                            "(twice the no-load speed at full input) at "
+                            f"t = {t:.6g} s")
         elif reason == "out of range":
-            lo, hi = self.limits[2:]
+            lo, hi = self.limits[2:4]
             self.message = (f"{name} = {values[name]!r} Pa is out of range [{lo:.6g}, {hi:.6g}]"
                             f" Pa ([Pr, Ps·max(1, A1/A2)] ± pressure_margin) at t = {t:.6g} s")
         else:
