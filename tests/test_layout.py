@@ -132,3 +132,61 @@ def test_the_check_finds_an_upward_import_of_every_kind():
     assert violations("ehss.model._rig", ok) == []
     # a new flat module outside the base is in no layer
     assert violations("ehss._new", "") != []
+
+
+# ---------------------------------------------------------------- the controller contract
+
+
+def controller_class_uses(module: str, source: str, names: set[str]) -> list[str]:
+    """One line per ``isinstance``/``issubclass`` test or ``type(x) is`` comparison of ``source``
+    that names a controller configuration class of ``names`` (plain or dotted): what ehss knows
+    of a controller comes through its registration (docs/architecture.md, "Contracts")."""
+    tree = ast.parse(source)
+    out = []
+
+    def named(node: ast.AST) -> list[str]:
+        if isinstance(node, ast.Tuple):
+            return [n for elt in node.elts for n in named(elt)]
+        if isinstance(node, ast.Name):
+            return [node.id]
+        if isinstance(node, ast.Attribute):
+            return [node.attr]
+        return []
+
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                and node.func.id in ("isinstance", "issubclass") and len(node.args) == 2):
+            hit = [n for n in named(node.args[1]) if n in names]
+        elif isinstance(node, ast.Compare) and any(isinstance(o, (ast.Is, ast.Eq, ast.In))
+                                                   for o in node.ops):
+            hit = [n for c in node.comparators for n in named(c) if n in names]
+            hit = hit if (isinstance(node.left, ast.Call) and isinstance(node.left.func, ast.Name)
+                          and node.left.func.id == "type") else []
+        else:
+            continue
+        out += [f"{module}:{node.lineno}: tests a value against {n}" for n in hit]
+    return out
+
+
+def _controller_class_names() -> set[str]:
+    from ehss.control._registry import registered_controllers
+
+    return {spec.config.__name__ for spec in registered_controllers().values()}
+
+
+def test_no_controller_class_is_tested_outside_control():
+    names = _controller_class_names()
+    assert {"PpfDesoRiseController", "SlidingModeController", "PIController"} <= names
+    bad = [v for name, path in _modules() if not name.startswith("ehss.control.")
+           for v in controller_class_uses(name, path.read_text("utf-8"), names)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_controller_class_check_finds_each_kind():
+    names = {"PpfDesoRiseController", "RiseController"}
+    for source in ("isinstance(c, PpfDesoRiseController)\n",
+                   "isinstance(c, (int, _c.RiseController))\n",
+                   "type(c) is RiseController\n",
+                   "issubclass(k, RiseController)\n"):
+        assert len(controller_class_uses("ehss.sim._x", source, names)) == 1, source
+    assert controller_class_uses("ehss.sim._x", "isinstance(c, float)\n", names) == []

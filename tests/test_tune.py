@@ -476,14 +476,18 @@ def test_every_default_space_is_complete():
     range pass the class's own validation."""
     from dataclasses import replace
 
-    from ehss.apps._tune import DEFAULT_BOUNDS, DELIBERATELY_FIXED, _numeric_fields
+    from ehss.apps._tune import _numeric_fields, default_space
+    from ehss.control._registry import registered_controllers
 
-    assert set(DEFAULT_BOUNDS) == set(DELIBERATELY_FIXED)
-    assert set(BASELINES.values()) <= {cls().type for cls in DEFAULT_BOUNDS}
-    for cls, space in DEFAULT_BOUNDS.items():
+    tuned = {tag: spec for tag, spec in registered_controllers().items()
+             if spec.tuning is not None}
+    assert set(BASELINES.values()) | {"ppf_deso_rise", "rise", "pi"} <= set(tuned)
+    for spec in tuned.values():
+        cls = spec.config
         cfg = cls()
+        space = default_space(cfg, "X")
         numeric = set(_numeric_fields(cfg))
-        fixed = DELIBERATELY_FIXED[cls]
+        fixed = spec.tuning.fixed
         assert set(space) | set(fixed) == numeric, cls.__name__
         assert not set(space) & set(fixed), cls.__name__
         assert all(fixed.values()), cls.__name__

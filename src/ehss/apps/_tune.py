@@ -32,13 +32,7 @@ from pydantic.dataclasses import dataclass
 
 from .. import _signals
 from .._params import CONFIG, Finite
-from ..control._adrc import AdrcController
-from ..control._arc import AdaptiveRobustController
-from ..control._backstepping_eso import BacksteppingEsoController
-from ..control._controllers import PpfDesoRiseController, RiseController
-from ..control._pi import PIController
-from ..control._pid_ff import PidFeedforwardController
-from ..control._smc import SlidingModeController
+from ..control._registry import controller_spec
 from ..files._scenario import Scenario, ScenarioError, _format_error
 from ._campaign import (
     _ADAPTER as _CAMPAIGN_ADAPTER,
@@ -54,8 +48,8 @@ from ._campaign import (
 )
 from ._cluster import close, local_cluster, quiet_dask
 
-__all__ = ["DEFAULT_BOUNDS", "DELIBERATELY_FIXED", "GainBound", "TuneError", "TuneObjective",
-           "TuneSettings", "prepare_tune", "robust_objective", "run_tune"]
+__all__ = ["GainBound", "TuneError", "TuneObjective", "TuneSettings", "default_space",
+           "prepare_tune", "robust_objective", "run_tune"]
 
 Text = Annotated[str, Strict()]
 
@@ -72,112 +66,6 @@ class GainBound:
     high: Finite
     log: Annotated[bool, Strict()] | None = None
 
-
-def _b(low: float, high: float, log: bool = True) -> GainBound:
-    return GainBound(low=low, high=high, log=log)
-
-
-#: The default search space per controller class (docs/tuning.md).  Every gain spans decades, so
-#: every range is log-uniform; the funnel (the performance specification, not a gain), the α̇2
-#: method and the observers' start are fixed.  Bounds keep the loop sampled well: the fastest
-#: pole the gains can ask for (ESO bandwidth 300 rad/s, k1 = 500 1/s) is far below the 10 kHz
-#: sample rate (π/Ts ≈ 3e4 rad/s).
-_RISE_BOUNDS = {
-    "k1": _b(5.0, 500.0),         # 1/s, position error (35); paper 60
-    "k2": _b(10.0, 2000.0),       # 1/s, velocity error (35); paper 200
-    "k3": _b(1.0, 300.0),         # 1/s, force error (42); paper 10
-    "kr1": _b(1.0, 300.0),        # (38); paper 30
-    "kr2": _b(1.0, 300.0),        # (42); paper 10
-    "ks": _b(0.1, 300.0),         # (38); paper 10
-    "beta1": _b(0.1, 1.0e4),      # N/s, sign gain of (38); paper 10
-    "beta2": _b(0.1, 1.0e5),      # N/s², sign gain of (42); paper 10
-}
-DEFAULT_BOUNDS: dict[type, dict[str, GainBound]] = {
-    PpfDesoRiseController: {
-        **_RISE_BOUNDS,
-        "we1": _b(1.0, 300.0),    # rad/s, ESO 1 bandwidth (26); paper 5
-        "we2": _b(1.0, 300.0),    # rad/s, ESO 2 bandwidth (27); paper 3
-    },
-    RiseController: dict(_RISE_BOUNDS),
-    PIController: {
-        "kp": _b(1.0, 3000.0),    # V/m; paper 10
-        "ki": _b(0.1, 3000.0),    # V/(m s); paper 2
-    },
-    # the five baselines (docs/controllers.md; each range justified in docs/tuning.md);
-    # ωh ≈ 370 rad/s is the hydraulic natural frequency of the default plant at mid-stroke
-    AdrcController: {
-        "wc": _b(2.0, 300.0),     # rad/s, tracking poles −ωc, up to ≈ 0.8 ωh; default 40
-        "wo": _b(20.0, 5000.0),   # rad/s, LESO poles −ωo, ωo·Ts ≤ 0.5 (Euler < 2); default 800
-    },
-    BacksteppingEsoController: {
-        "k1": _RISE_BOUNDS["k1"], "k2": _RISE_BOUNDS["k2"], "k3": _RISE_BOUNDS["k3"],
-        "we1": _b(1.0, 300.0),    # rad/s, ESO 1 bandwidth (26), as C1's; default 5
-        "we2": _b(1.0, 300.0),    # rad/s, ESO 2 bandwidth (27), as C1's; default 3
-    },
-    AdaptiveRobustController: {
-        "k1": _b(5.0, 500.0),          # 1/s, as C1's k1; default 60
-        "k2": _b(400.0, 8.0e4),        # N s/m, C1's k2 range × 40 kg; default 8000
-        "k3": _b(1.0, 300.0),          # 1/s, as C1's k3; default 10
-        "eps2": _b(10.0, 1.0e5),       # W, robust gain h2²/(4ε2) 4e5 … 40 N s/m; default 400
-        "eps3": _b(1.0e7, 1.0e11),     # N²/s, h3²/(4ε3) 300 … 0.03 1/s; default 2.5e8
-        "gamma_m": _b(2.0e2, 2.0e6),   # adaptation rates: default ×/÷ 100
-        "gamma_B": _b(2.0e3, 2.0e7),
-        "gamma_d1": _b(2.0e3, 2.0e7),
-        "gamma_d2": _b(2.0e1, 2.0e5),
-    },
-    SlidingModeController: {
-        "lam": _b(2.0, 300.0),    # rad/s, surface poles −λ, as ADRC's ωc; default 40
-        "K": _b(10.0, 1.0e5),     # m/s³, switching gain, |Δ2|/m = 125 inside; default 400
-        "phi": _b(0.01, 100.0),   # m/s², boundary layer, K/φ 0.1 … 1e7 rad/s; default 2
-    },
-    PidFeedforwardController: {
-        "kp": _b(10.0, 2.0e4),    # V/m, velocity-loop crossover Kq·kp 0.15 … 300 rad/s; 1000
-        "ki": _b(10.0, 1.0e5),    # V/(m s), integral corner ki/kp spans decades; default 5000
-        "kd": _b(0.01, 100.0),    # V s/m, derivative; default 5
-        "kf": _b(1.0e-5, 0.1),    # V/N, dynamic pressure feedback; default 1e-3
-    },
-}
-
-#: Numeric parameters of a configuration that are deliberately not in its default space (they
-#: stay at the scenario's value; a space file can still search them).  Together with
-#: :data:`DEFAULT_BOUNDS` they are every numeric parameter of the class (tests/test_tune.py).
-DELIBERATELY_FIXED: dict[type, dict[str, str]] = {
-    PpfDesoRiseController: {
-        **{g: "the funnel: the performance specification, not a gain"
-           for g in ("theta_upper", "theta_lower", "k_mu", "mu0", "mu_inf")},
-        "alpha2_dot_tau": "filter constant of the α̇2 method",
-        "alpha2_dot_wn": "filter constant of the α̇2 method",
-        "anti_windup_gain": "constant of the anti-windup variant (off by default)",
-    },
-    RiseController: {
-        "anti_windup_gain": "constant of the anti-windup variant (off by default)",
-        "alpha2_dot_tau": "filter constant of the α̇2 method",
-        "alpha2_dot_wn": "filter constant of the α̇2 method",
-        "velocity_tau": "filter constant of the velocity estimate",
-    },
-    PIController: {},
-    AdrcController: {
-        "b0": "the model's input gain (0: derived from the nominal plant), not a gain",
-        "y_nominal": "operating point of the nominal model, not a gain",
-    },
-    BacksteppingEsoController: {
-        "alpha2_dot_tau": "filter constant of the α̇2 method",
-        "alpha2_dot_wn": "filter constant of the α̇2 method",
-    },
-    AdaptiveRobustController: {
-        "delta1": "a bound of the uncertainty; the robust gain is searched through ε2",
-        "delta2": "a bound of the uncertainty; the robust gain is searched through ε3",
-        "velocity_tau": "filter constant of the velocity estimate",
-    },
-    SlidingModeController: {
-        "velocity_tau": "filter constant of the velocity estimate",
-    },
-    PidFeedforwardController: {
-        "tau_d": "filter constant of the derivative",
-        "Tt": "tracking time of the anti-windup",
-        "tau_f": "filter constant of the pressure feedback's high-pass",
-    },
-}
 
 STATISTICS = ("cvar95", "mean", "quantile:Q", "worst")
 METRICS = ("std_e1", "rms_e1", "max_abs_e1", "std_e1_after_1s", "max_abs_e1_after_1s")
@@ -439,13 +327,24 @@ class TuneSettings:
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def default_space(config: Any, controller: str) -> dict[str, GainBound]:
-    """The default search space of a controller configuration (:data:`DEFAULT_BOUNDS`)."""
-    try:
-        return dict(DEFAULT_BOUNDS[type(config)])
-    except KeyError:
-        raise TuneError(f"--controller {controller}: a {config.type!r} controller has no gains "
-                        "to tune") from None
+def default_space(config: Any, controller: str, *, required: bool = True
+                  ) -> dict[str, GainBound]:
+    """The default search space of a controller configuration: the ``tuning`` of its
+    registration (contract 5 of :mod:`ehss.control._registry`), log-uniform ranges.
+
+    Raises
+    ------
+    TuneError
+        When ``required`` and its registration declares no space (a ``--space`` file then
+        gives one).
+    """
+    tuning = controller_spec(config).tuning
+    if tuning is None or not tuning.bounds:
+        if not required:
+            return {}
+        raise TuneError(f"--controller {controller}: a {config.type!r} controller declares no "
+                        "default tuning space: give one with --space FILE (docs/tuning.md)")
+    return {g: GainBound(low=lo, high=hi, log=True) for g, (lo, hi) in tuning.bounds.items()}
 
 
 def _numeric_fields(config: Any) -> list[str]:
@@ -455,7 +354,7 @@ def _numeric_fields(config: Any) -> list[str]:
 
 def load_space(path: Path, config: Any, controller: str) -> dict[str, GainBound]:
     """The default space of ``config`` with the overrides of a space file (docs/tuning.md)."""
-    space = default_space(config, controller)
+    space = default_space(config, controller, required=False)
     try:
         data = tomllib.loads(path.read_text("utf-8"))
     except OSError as exc:

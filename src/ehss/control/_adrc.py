@@ -86,7 +86,7 @@ from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive, record
 from ..model import _plant as pl
 from ._design import NominalAxis
-from ._registry import STEP_OK, Information, register_controller
+from ._registry import STEP_OK, Information, TuningSpace, register_controller
 
 __all__ = ["AdrcController", "adrc_b0", "adrc_design", "leso_gains"]
 
@@ -221,6 +221,14 @@ def adrc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any
             "y_nominal": (axis.y_mid, "m")}
 
 
+#: the default search space of ``ehss tune`` (contract 5; docs/tuning.md), log-uniform;
+#: ωh ≈ 370 rad/s is the hydraulic natural frequency of the default plant at mid-stroke
+TUNING = TuningSpace(
+    bounds={"wc": (2.0, 300.0),     # rad/s, tracking poles −ωc, up to ≈ 0.8 ωh; default 40
+            "wo": (20.0, 5000.0)},  # rad/s, LESO poles −ωo, ωo·Ts ≤ 0.5 (Euler < 2); 800
+    fixed={"b0": "the model's input gain (0: derived from the nominal plant), not a gain",
+           "y_nominal": "operating point of the nominal model, not a gain"})
+
 register_controller(AdrcController, adrc_step, n_state=N_STATE, signals=ADRC_SIGNALS,
-                    design=adrc_design,
+                    design=adrc_design, tuning=TUNING,
                     units=("m/s", "N", "m/s^3"))

@@ -76,7 +76,7 @@ from .._jit import kernel
 from .._params import CONFIG, Finite, NonNegative, Positive, record
 from ..model._plant import force_term_f1, force_terms_f2_f3
 from ._design import NominalAxis
-from ._registry import STEP_OK, Information, register_controller
+from ._registry import STEP_OK, Information, TuningSpace, register_controller
 
 __all__ = ["AdaptiveRobustController", "arc_design"]
 
@@ -308,6 +308,21 @@ def arc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any,
         "velocity_tau": (1.0 / (10.0 * wn), "s")}
 
 
+#: the default search space of ``ehss tune`` (contract 5; docs/tuning.md), log-uniform
+TUNING = TuningSpace(
+    bounds={"k1": (5.0, 500.0),          # 1/s, as C1's k1; default 60
+            "k2": (400.0, 8.0e4),        # N s/m, C1's k2 range × 40 kg; default 8000
+            "k3": (1.0, 300.0),          # 1/s, as C1's k3; default 10
+            "eps2": (10.0, 1.0e5),       # W, robust gain h2²/(4ε2) 4e5 … 40 N s/m; default 400
+            "eps3": (1.0e7, 1.0e11),     # N²/s, h3²/(4ε3) 300 … 0.03 1/s; default 2.5e8
+            "gamma_m": (2.0e2, 2.0e6),   # adaptation rates: default ×/÷ 100
+            "gamma_B": (2.0e3, 2.0e7),
+            "gamma_d1": (2.0e3, 2.0e7),
+            "gamma_d2": (2.0e1, 2.0e5)},
+    fixed={"delta1": "a bound of the uncertainty; the robust gain is searched through ε2",
+           "delta2": "a bound of the uncertainty; the robust gain is searched through ε3",
+           "velocity_tau": "filter constant of the velocity estimate"})
+
 register_controller(AdaptiveRobustController, arc_step, n_state=N_STATE, signals=ARC_SIGNALS,
                     units=("N", "N/s", "m/s", "N", "N", "N/s", "kg", "N*s/m"),
-                    design=arc_design)
+                    design=arc_design, tuning=TUNING)

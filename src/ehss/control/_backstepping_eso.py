@@ -29,7 +29,7 @@ from pydantic.dataclasses import dataclass
 from .._params import CONFIG, Positive
 from . import _controllers as rc
 from ._design import NominalAxis
-from ._registry import Information, register_controller
+from ._registry import Information, TuningSpace, register_controller
 
 __all__ = ["BacksteppingEsoController", "backstepping_eso_design"]
 
@@ -97,6 +97,11 @@ def backstepping_eso_design(axis: NominalAxis,
     return rc.rise_family_design(axis, given, rise=False, observers=True)
 
 
+#: the default search space (contract 5): C1's ranges of k1 … k3 and of the ESOs' bandwidths
+TUNING = TuningSpace(
+    bounds={**{g: rc.RISE_BOUNDS[g] for g in ("k1", "k2", "k3")}, **rc.ESO_BOUNDS},
+    fixed=dict(rc.ALPHA2_FIXED))
+
 register_controller(BacksteppingEsoController, rc.rise_family_step, n_state=rc.N_STATE,
                     signals=rc.RISE_SIGNALS, units=rc.RISE_UNITS,
-                    design=backstepping_eso_design)  # no PPF: z1 = e1 in m
+                    design=backstepping_eso_design, tuning=TUNING)  # no PPF: z1 = e1 in m

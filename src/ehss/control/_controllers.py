@@ -53,7 +53,13 @@ from ..model._plant import force_term_f1, force_terms_f2_f3
 from ._design import NominalAxis
 from ._observers import eso1_gains, eso1_rhs, eso2_rhs
 from ._ppf import PrescribedPerformance, mu_derivatives, transform
-from ._registry import STEP_FUNNEL, STEP_OK, Information, register_controller
+from ._registry import (
+    STEP_FUNNEL,
+    STEP_OK,
+    Information,
+    TuningSpace,
+    register_controller,
+)
 
 __all__ = [
     "ALPHA2_DOT_METHODS",
@@ -253,6 +259,11 @@ class PpfDesoRiseController(_RiseGains):
             reads=("y", "v", "P1", "P2") if measured else ("y", "P1", "P2"),
             velocity="sensor" if measured else "ESO 1 (x̂2)", start="observer_init",
             prior=PAPER_PRIOR)
+
+    def signal_units(self) -> tuple[str, ...]:
+        """With the funnel z1 is the transformed error of (20), 1, and z2 = ż1 + k1 z1, 1/s;
+        without it (``ppf = false``) z1 = e1 in m (contract 6)."""
+        return PPF_RISE_UNITS if self.ppf else RISE_UNITS
 
 
 @dataclass(frozen=True, config=CONFIG)
@@ -529,7 +540,36 @@ def _c2_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any,
     return out
 
 
+#: the default search space of ``ehss tune`` (contract 5; docs/tuning.md): every gain spans
+#: decades, log-uniform; the fastest poles the bounds allow (ESO bandwidth 300 rad/s, k1 = 500
+#: 1/s) are far below the 10 kHz sample rate (π/Ts ≈ 3e4 rad/s)
+RISE_BOUNDS = {
+    "k1": (5.0, 500.0),         # 1/s, position error (35); paper 60
+    "k2": (10.0, 2000.0),       # 1/s, velocity error (35); paper 200
+    "k3": (1.0, 300.0),         # 1/s, force error (42); paper 10
+    "kr1": (1.0, 300.0),        # (38); paper 30
+    "kr2": (1.0, 300.0),        # (42); paper 10
+    "ks": (0.1, 300.0),         # (38); paper 10
+    "beta1": (0.1, 1.0e4),      # N/s, sign gain of (38); paper 10
+    "beta2": (0.1, 1.0e5),      # N/s², sign gain of (42); paper 10
+}
+#: the ESOs' bandwidths (26), (27), rad/s; paper 5 and 3
+ESO_BOUNDS = {"we1": (1.0, 300.0), "we2": (1.0, 300.0)}
+ALPHA2_FIXED = {"alpha2_dot_tau": "filter constant of the α̇2 method",
+                "alpha2_dot_wn": "filter constant of the α̇2 method"}
+C1_TUNING = TuningSpace(
+    bounds={**RISE_BOUNDS, **ESO_BOUNDS},
+    fixed={**{g: "the funnel: the performance specification, not a gain"
+              for g in ("theta_upper", "theta_lower", "k_mu", "mu0", "mu_inf")},
+           **ALPHA2_FIXED,
+           "anti_windup_gain": "constant of the anti-windup variant (off by default)"})
+C2_TUNING = TuningSpace(
+    bounds=dict(RISE_BOUNDS),
+    fixed={"anti_windup_gain": "constant of the anti-windup variant (off by default)",
+           **ALPHA2_FIXED,
+           "velocity_tau": "filter constant of the velocity estimate"})
 register_controller(PpfDesoRiseController, rise_family_step, n_state=N_STATE,
-                    signals=RISE_SIGNALS, units=PPF_RISE_UNITS, design=_c1_design)
+                    signals=RISE_SIGNALS, units=PPF_RISE_UNITS, design=_c1_design,
+                    tuning=C1_TUNING)
 register_controller(RiseController, rise_family_step, n_state=N_STATE, signals=RISE_SIGNALS,
-                    units=RISE_UNITS, design=_c2_design)
+                    units=RISE_UNITS, design=_c2_design, tuning=C2_TUNING)

@@ -28,7 +28,7 @@ from pydantic.dataclasses import dataclass
 from .._jit import kernel
 from .._params import CONFIG, NonNegative, record
 from ._design import NominalAxis
-from ._registry import STEP_OK, Information, register_controller
+from ._registry import STEP_OK, Information, TuningSpace, register_controller
 
 __all__ = ["PIController", "pi_design"]
 
@@ -81,4 +81,9 @@ def pi_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any, 
     return {"kp": (kp, "V/m"), "ki": (kp * wc / 2.0, "V/(m·s)")}
 
 
-register_controller(PIController, pi_step, n_state=1, design=pi_design)
+#: the default search space of ``ehss tune`` (contract 5; docs/tuning.md), log-uniform
+TUNING = TuningSpace(bounds={"kp": (1.0, 3000.0),    # V/m; paper 10
+                             "ki": (0.1, 3000.0)},   # V/(m s); paper 2
+                     fixed={})
+
+register_controller(PIController, pi_step, n_state=1, design=pi_design, tuning=TUNING)

@@ -47,7 +47,7 @@ from .._jit import kernel
 from .._params import CONFIG, NonNegative, Positive, record
 from ..model import _plant as pl
 from ._design import NominalAxis
-from ._registry import STEP_OK, Information, register_controller
+from ._registry import STEP_OK, Information, TuningSpace, register_controller
 
 __all__ = ["PidFeedforwardController", "pid_ff_design", "velocity_feedforward"]
 
@@ -182,5 +182,16 @@ def pid_ff_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[A
             "tau_f": (5.0 / axis.omega_h_min, "s")}
 
 
+#: the default search space of ``ehss tune`` (contract 5; docs/tuning.md), log-uniform
+TUNING = TuningSpace(
+    bounds={"kp": (10.0, 2.0e4),    # V/m, velocity-loop crossover Kq·kp 0.15 … 300 rad/s; 1000
+            "ki": (10.0, 1.0e5),    # V/(m s), integral corner ki/kp spans decades; default 5000
+            "kd": (0.01, 100.0),    # V s/m, derivative; default 5
+            "kf": (1.0e-5, 0.1)},   # V/N, dynamic pressure feedback; default 1e-3
+    fixed={"tau_d": "filter constant of the derivative",
+           "Tt": "tracking time of the anti-windup",
+           "tau_f": "filter constant of the pressure feedback's high-pass"})
+
 register_controller(PidFeedforwardController, pid_ff_step, n_state=N_STATE,
-                    signals=PID_FF_SIGNALS, units=("V", "V"), design=pid_ff_design)
+                    signals=PID_FF_SIGNALS, units=("V", "V"), design=pid_ff_design,
+                    tuning=TUNING)

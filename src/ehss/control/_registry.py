@@ -33,6 +33,13 @@ The contract (docs/architecture.md, "Contracts"), in the spirit of scipy's ``Ode
    if any), to a value and unit for every gain of the configuration.  Scenario files call it
    for ``design = "auto"``, and a gain the file gives wins (docs/scenarios.md); the module's
    docstring gives the formulas and why.  A controller without it refuses ``design = "auto"``.
+5. **Tuning space** (optional).  A :class:`TuningSpace`: the log-uniform range of every gain
+   ``ehss tune`` searches by default, and every other numeric field with the reason it is held
+   fixed; together they are every numeric field of the configuration (tests/test_tune.py).
+   Without it ``ehss tune`` needs a ``--space`` file.
+6. **Units by configuration** (optional).  ``signal_units() -> tuple of str`` on the
+   configuration, where a variant changes a signal's unit (C1 without its funnel: z1 in m
+   instead of the transformed error's 1); else the registration's ``units``.
 
 The simulator compiles one closed loop per step function (:mod:`ehss.sim._loops`), so the kernel,
 :func:`ehss.simulate`, scenario files (their ``type`` union is built from this registry), the
@@ -56,12 +63,14 @@ __all__ = [
     "STEP_OK",
     "ControllerSpec",
     "Information",
+    "TuningSpace",
     "information",
     "config_union",
     "controller_spec",
     "designed_gains",
     "register_controller",
     "registered_controllers",
+    "signal_units",
     "unregister_controller",
 ]
 
@@ -75,6 +84,31 @@ STANDARD_SIGNALS = ("x2_hat", "delta1_hat", "delta2_hat", "z1", "z2", "z3", "alp
 #: names a controller's signal may not take (the simulator's own columns)
 RESERVED = ("t", "x1d", "x1", "e1", "u", "P1", "P2", "x3", "x2", "delta1", "delta2",
             "ppf_lower", "ppf_upper", "xv", "friction", "y_meas", "P1_meas", "P2_meas")
+
+
+@dataclass(frozen=True)
+class TuningSpace:
+    """A controller's default search space for ``ehss tune`` (contract 5).
+
+    Attributes
+    ----------
+    bounds : dict
+        Gain name → ``(low, high)``, searched log-uniformly (every range spans a decade or
+        more, low > 0), in the gain's own SI unit.
+    fixed : dict
+        Every other numeric field → why it is not searched (a space file can still search it).
+    """
+
+    bounds: dict[str, tuple[float, float]]
+    fixed: dict[str, str]
+
+    def __post_init__(self) -> None:
+        both = sorted(set(self.bounds) & set(self.fixed))
+        if both:
+            raise ValueError(f"tuning space: {', '.join(both)} both searched and fixed")
+        for g, (lo, hi) in self.bounds.items():
+            if not 0.0 < lo < hi:
+                raise ValueError(f"tuning space: {g}: need 0 < low < high (got {lo}, {hi})")
 
 
 @dataclass(frozen=True)
@@ -97,6 +131,8 @@ class ControllerSpec:
         The SI unit of each signal (``"1"``: dimensionless; ``""``: not given).
     design : callable or None
         Its auto design (contract 4), or None.
+    tuning : TuningSpace or None
+        Its default search space (contract 5), or None.
     """
 
     type: str
@@ -106,6 +142,7 @@ class ControllerSpec:
     signals: tuple[str, ...]
     units: tuple[str, ...]
     design: Callable[..., dict[str, tuple[Any, str]]] | None = None
+    tuning: TuningSpace | None = None
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
@@ -126,6 +163,7 @@ def _type_tag(config: type) -> str:
 def register_controller(config: type, step: Any, *, n_state: int,
                         signals: tuple[str, ...] = (), units: tuple[str, ...] | None = None,
                         design: Callable[..., dict[str, tuple[Any, str]]] | None = None,
+                        tuning: TuningSpace | None = None,
                         replace: bool = False) -> ControllerSpec:
     """Register a controller (the one line a controller module adds).
 
@@ -143,6 +181,8 @@ def register_controller(config: type, step: Any, *, n_state: int,
         The SI unit of each signal (for file headers), as many as ``signals``.
     design : callable, optional
         Its auto design ``design(axis, given) -> {field: (value, unit)}`` (contract 4).
+    tuning : TuningSpace, optional
+        Its default search space for ``ehss tune`` (contract 5); its names must be fields.
     replace : bool
         Allow replacing a registered type of the same name.
 
@@ -170,7 +210,13 @@ def register_controller(config: type, step: Any, *, n_state: int,
         raise ValueError(f"{tag}: {len(units)} units for {len(signals)} signals")
     if design is not None and not callable(design):
         raise TypeError(f"{tag}: design must be a function design(axis, given)")
-    spec = ControllerSpec(tag, config, step, int(n_state), signals, units, design)
+    if tuning is not None:
+        fields = vars(config).get("__pydantic_fields__", {})
+        unknown = sorted((set(tuning.bounds) | set(tuning.fixed)) - set(fields))
+        if unknown:
+            raise ValueError(f"{tag}: its tuning space names {', '.join(unknown)}, not fields "
+                             f"of {config.__name__}")
+    spec = ControllerSpec(tag, config, step, int(n_state), signals, units, design, tuning)
     _REGISTRY[tag] = spec
     for listener in _LISTENERS:
         listener()
@@ -219,6 +265,13 @@ def information(config: Any) -> Information:
     """The :class:`Information` of a configuration (the default when it gives none)."""
     fn = getattr(config, "information", None)
     return fn() if callable(fn) else Information()
+
+
+def signal_units(config: Any) -> tuple[str, ...]:
+    """The units of a configuration's logged signals (contract 6: its ``signal_units()``,
+    else its registration's)."""
+    fn = getattr(config, "signal_units", None)
+    return tuple(fn()) if callable(fn) else controller_spec(config).units
 
 
 def registered_controllers() -> dict[str, ControllerSpec]:

@@ -59,7 +59,7 @@ from .._jit import kernel
 from .._params import CONFIG, Positive, record
 from ..model._plant import force_term_f1, force_terms_f2_f3
 from ._design import NominalAxis
-from ._registry import STEP_OK, Information, register_controller
+from ._registry import STEP_OK, Information, TuningSpace, register_controller
 
 __all__ = ["SlidingModeController", "smc_design"]
 
@@ -176,5 +176,12 @@ def smc_design(axis: NominalAxis, given: dict[str, Any]) -> dict[str, tuple[Any,
             "velocity_tau": (1.0 / (10.0 * wn), "s")}
 
 
+#: the default search space of ``ehss tune`` (contract 5; docs/tuning.md), log-uniform
+TUNING = TuningSpace(
+    bounds={"lam": (2.0, 300.0),   # rad/s, surface poles −λ, as ADRC's ωc; default 40
+            "K": (10.0, 1.0e5),    # m/s³, switching gain, |Δ2|/m = 125 inside; default 400
+            "phi": (0.01, 100.0)},  # m/s², boundary layer, K/φ 0.1 … 1e7 rad/s; default 2
+    fixed={"velocity_tau": "filter constant of the velocity estimate"})
+
 register_controller(SlidingModeController, smc_step, n_state=N_STATE, signals=SMC_SIGNALS,
-                    units=("m/s^2",), design=smc_design)
+                    units=("m/s^2",), design=smc_design, tuning=TUNING)

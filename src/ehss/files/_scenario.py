@@ -61,8 +61,12 @@ Text = Annotated[str, Strict()]
 ExprText = Annotated[str, Strict()] | Finite
 
 
-# importing the built-in controllers registers them, in this order (C1, C2, C3, open loop)
-for _module in ("ehss.control._controllers", "ehss.control._pi", "ehss.control._open_loop"):
+# importing the built-in controllers registers them, in this order (C1, C2, C3, open loop,
+# then the baselines of docs/controllers.md): every built-in type is known to a scenario file
+# whatever the caller imported first
+for _module in ("ehss.control._controllers", "ehss.control._pi", "ehss.control._open_loop",
+                "ehss.control._adrc", "ehss.control._arc", "ehss.control._backstepping_eso",
+                "ehss.control._pid_ff", "ehss.control._smc"):
     importlib.import_module(_module)
 
 #: the ``type`` union of ``[controllers.X]``, built from the controller registry (rebuilt with it)

@@ -15,8 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .._jit import plain
-from ..control._controllers import PpfDesoRiseController
-from ..control._registry import STANDARD_SIGNALS, controller_spec
+from ..control._registry import STANDARD_SIGNALS, controller_spec, signal_units
 from ..files._scenario import ControllerConfig, Scenario
 from ..inputs._program import Program
 from ..model._plant import PlantParameters
@@ -67,8 +66,6 @@ UNITS = {
     "delta2_hat": "N/s", "ppf_lower": "m", "ppf_upper": "m", "z1": "m", "z2": "m/s", "z3": "N",
     "alpha2": "N", "alpha2_dot": "N/s",
 }
-#: with the PPF (C1) z1 is the transformed error of (20), dimensionless, and z2 = ż1 + k1 z1
-PPF_UNITS = {**UNITS, "z1": "1", "z2": "1/s"}
 
 #: units of the numeric metrics of metrics.json, by name (windowed metrics: by their prefix)
 METRIC_UNITS = {
@@ -543,7 +540,7 @@ def simulate(
     metrics = _metrics(met, status_name, message, int(st[0]["k_end"]), s.control_period,
                        funnel_cfg is not None, t_event)
     return SimulationResult(scenario.name, controller, status_name, message, data, metrics,
-                            _units(cfg, spec.signals, spec.units))
+                            _units(cfg, spec.signals))
 
 
 def _run_polled(run: Callable[[], None], done: FloatArray, n: int,
@@ -589,13 +586,15 @@ def _columns(log: FloatArray, signals: tuple[str, ...],
             for name, row in _column_rows(signals, sections)}
 
 
-def _units(cfg: Any, signals: tuple[str, ...], units: tuple[str, ...]) -> dict[str, str]:
-    """The SI units of a run's columns: z1, z2 per law, the rig's, the controller's own."""
-    with_ppf = isinstance(cfg, PpfDesoRiseController) and getattr(cfg, "ppf", True)
-    out = dict(PPF_UNITS if with_ppf else UNITS)
+def _units(cfg: Any, signals: tuple[str, ...]) -> dict[str, str]:
+    """The SI units of a run's columns: the simulator's, the rig's, and the controller's own
+    signals as its registration (or configuration) states them (contracts 3 and 6: with the
+    PPF, C1's z1 is the transformed error of (20), 1, and z2 = ż1 + k1 z1, 1/s); a standard
+    signal whose unit the law leaves blank keeps the simulator's."""
+    out = dict(UNITS)
     out.update(kn.RIG_UNITS)
-    out.update({sig: unit for sig, unit in zip(signals, units, strict=True)
-                if sig not in STANDARD_SIGNALS})
+    out.update({sig: unit for sig, unit in zip(signals, signal_units(cfg), strict=True)
+                if unit or sig not in STANDARD_SIGNALS})
     return out
 
 
@@ -627,7 +626,7 @@ def series_layout(scenario: Scenario, controller: str = "C1", *,
     cfg = controller_config or scenario.controllers[controller]
     spec = controller_spec(cfg)
     columns = tuple(name for name, _ in _column_rows(spec.signals, scenario.rig_sections))
-    return columns, _units(cfg, spec.signals, spec.units)
+    return columns, _units(cfg, spec.signals)
 
 
 def _message(status: str, t: float, value: float, duration: float, fault: int = 0) -> str:
