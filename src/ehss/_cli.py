@@ -588,13 +588,6 @@ def benchmark(
             spec = user_benchmark(list(scenario), gains, load_benchmark(initialise=initialise))
         except BenchmarkError as exc:
             raise _fail(str(exc)) from None
-    try:
-        import pandas  # noqa: F401
-        import pyarrow  # noqa: F401
-    except ImportError:
-        raise _fail("ehss benchmark needs pandas and pyarrow: pip install 'ehss[campaign]'"
-                    ) from None
-
     def progress(done: int, total: int) -> None:
         if sys.stderr.isatty():
             print(f"\r{done}/{total} runs", end="", file=sys.stderr, flush=True)

@@ -145,11 +145,7 @@ def solve_continuous(scenario: str, duration: float, repeats: int) -> dict[str, 
         dt, sol = _median_time(run, repeats)
         out[f"solve_ivp_{method}"] = {"s": dt, "nfev": int(sol.nfev), "status": int(sol.status),
                                       "e1": (sol.y[0] - xd_eval).tolist()}
-    try:
-        import control as ct
-    except ImportError:  # pragma: no cover - the bench extra installs it
-        out["python_control"] = None
-        return out
+    import control as ct
     sys_ = ct.nlsys(lambda t, x, u, params: rhs(t, x), None, inputs=0, states=len(x0),
                     outputs=len(x0), name="ehss_c1")
 

@@ -763,12 +763,9 @@ def parse_formats(text: str) -> list[str]:
 
 
 def validation_problems(paths: Sequence[Path]) -> int | None:
-    """The number of problems ``fmpy.validate_fmu`` finds in ``paths`` (None: FMPy is not
-    installed)."""
-    try:
-        from fmpy.validation import validate_fmu
-    except ImportError:  # pragma: no cover - FMPy is a test dependency
-        return None
+    """The number of problems ``fmpy.validate_fmu`` finds in ``paths``."""
+    from fmpy.validation import validate_fmu
+
     return sum(len(validate_fmu(str(p))) for p in paths)
 
 

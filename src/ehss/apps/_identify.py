@@ -159,11 +159,7 @@ def read_experiment(path: str | Path, sc: Scenario, columns: dict[str, str] | No
         A missing column, a unit other than SI, a time that is missing or not strictly
         increasing, missing samples, or values whose range says the units are wrong.
     """
-    try:
-        import pandas as pd
-    except ImportError:  # pandas comes with the campaign extra, not with ehss itself
-        raise IdentifyError("reading records needs pandas: pip install 'ehss[campaign]'") \
-            from None
+    import pandas as pd
 
     p = Path(path)
     try:

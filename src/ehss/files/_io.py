@@ -47,12 +47,9 @@ def write_text(text: str, path: str | Path) -> Path:
 
 
 def _pyarrow() -> Any:
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        raise RuntimeError("--format parquet needs pyarrow: pip install 'ehss[parquet]' "
-                           "(or pip install pyarrow)") from None
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     return pa, pq
 
 
