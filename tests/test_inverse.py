@@ -32,6 +32,7 @@ def small_search(tmp_path_factory):
     return out, doc
 
 
+@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 def test_document_format(small_search):
     out, doc = small_search
     on_disk = json.loads((out / "inverse.json").read_text())
@@ -57,6 +58,7 @@ def test_duration_scan_replays_with_ehss_run(small_search, tmp_path):
     assert c13 == pytest.approx(rp["c1_vs_c3"], rel=1e-9, abs=1e-9)
 
 
+@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 def test_best_scenario_replays_with_ehss_run(small_search, tmp_path):
     out, doc = small_search
     b = doc["best"][0]
