@@ -202,6 +202,18 @@ def paper_with(*changes):
      "sensors.position_resolution: position_resolution = 1 m is 183 % of the stroke"),
     ((("plant", "A2"), 2e-3), "plant.A2: A2 = 0.002 m² exceeds A1 = 0.001257 m²"),
     ((("true_plant", "Ps"), 1e5), "true_plant.Ps: Ps = 100000 Pa is below 0.5 MPa"),
+    # the bore's area typed in mm²: a 63 m piston (it ran to diverged_volume, warned only)
+    ((("plant", "A1"), 3117.0), "plant.A1: A1 = 3117 m² is a piston of 63 m bore; no "
+                                "cylinder's is outside 5 mm … 1 m (A1 is in m²; in mm²? 3117 mm² "
+                                "= 0.003117 m²)"),
+    # a rod of 1 mm
+    ((("plant", "A2"), 1.2562e-3), "plant.A2: A2 = 0.0012562 m² leaves a rod of 1.01 mm"),
+    # a dead volume typed in cm³
+    ((("plant", "V01"), 100.0), "plant.V01: V01 = 100 m³ is more oil than any servo axis keeps "
+                                "(above 1 m³; V01 is in m³; in cm³? 100 cm³ = 0.0001 m³)"),
+    # a flow gain 1e4 times the paper's: a full stroke in 0.13 ms
+    ((("plant", "kt"), 1e-4), "plant.kt: plant.kt = 0.0001 m³/(s·V·√Pa) moves the piston over "
+                              "its stroke"),
 ])
 def test_impossible_is_refused(change, expected):
     with pytest.raises(ScenarioError) as info:
@@ -224,7 +236,6 @@ def test_reference_beyond_the_stops_is_refused():
     # the stroke typed in mm: V02 = 0.6299 m³
     ((("plant", "V02"), 0.6299), "plant.V02: V01/A1 + V02/A2 = 982.8 m, the chambers hold the "
                                  "oil of a cylinder longer than 10 m"),
-    ((("plant", "A1"), 3117.0), "plant.A1: A1 = 3117 m² is a piston of 63 m bore"),
     ((("plant", "Ps"), 8e7), "plant.Ps: Ps = 8e+07 Pa is above 70 MPa"),
     ((("sensors", "position_resolution"), 6e-3),
      "sensors.position_resolution: 0.006 m is 1.1 % of the stroke"),
@@ -235,13 +246,40 @@ def test_unusual_is_a_warning(change, expected):
     assert len(w) == 1 and expected in w[0], w
 
 
-def test_stroke_typed_in_mm_is_a_warning():
+def test_geometry_typed_in_mm_is_refused_and_names_the_data_sheet_key():
     d = with_(AXIS63, (("cylinder", "stroke"), 300.0), (("cylinder", "bore"), 63.0),
               (("cylinder", "rod"), 36.0), (("friction",), None), (("sensors",), None))
+    with pytest.raises(ScenarioError, match=r"cylinder\.bore: bore = 63 m: no cylinder's bore is "
+                                            r"outside 5 mm … 1 m \(bore is in m; in mm\? 63 mm "
+                                            r"= 0\.063 m\)"):
+        scenario_from_dict(d)
+    d = with_(AXIS63, (("cylinder", "stroke"), 300.0), (("friction",), None),
+              (("sensors",), None), (("reference", "expr"), "0.05"))
     w = scenario_from_dict(d).plausibility_warnings()
     assert w[0] == "cylinder.stroke: 300 m is longer than 10 m (the stroke is in m)"
-    assert w[1].startswith("plant.A1: A1 = 3117.25 m² is a piston of 63 m bore")
     assert scenario_from_dict(AXIS63).plausibility_warnings() == []
+
+
+@pytest.mark.parametrize("friction", [True, False])
+def test_rated_flow_typed_in_l_per_min_is_refused_with_friction_or_without(friction):
+    """25 L/min typed as 25 m³/s passed all 7 checks and ran 'ok' at 1e-4 V; with friction it
+    was reported as a LuGre relaxation rate of friction.coulomb.  Now one line, with or without
+    friction, naming the key and the slip."""
+    d = with_(AXIS63, (("valve", "rated_flow"), 25.0), *([] if friction else
+                                                          [(("friction",), None)]))
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(d, "a.toml")
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith("a.toml: valve.rated_flow: valve.rated_flow = 25 m³/s moves the "
+                          "piston over its stroke (0 … 0.3 m) in "), msg
+    assert "in L/min? 25 L/min = 0.000416667 m³/s" in msg, msg
+
+
+def test_supply_in_bar_below_the_return_names_the_unit():
+    with pytest.raises(ScenarioError, match=r"Ps must exceed Pr \(got Ps=210 Pa, Pr=300000 Pa\); "
+                                            r"pressures are in Pa: 210 bar = 2\.1e\+07 Pa"):
+        scenario_from_dict(paper_with((("plant", "Ps"), 210.0), (("plant", "Pr"), 0.3e6)))
 
 
 def test_paper_and_rig_have_no_warnings():
@@ -252,17 +290,16 @@ def test_paper_and_rig_have_no_warnings():
 def test_run_prints_warnings_and_exits_3_when_every_controller_stopped(tmp_path, monkeypatch,
                                                                        capsys):
     monkeypatch.chdir(tmp_path)
-    d = paper_with((("plant", "A1"), 3117.0))
-    d["controllers"] = {"C3": d["controllers"]["C3"]}
+    # unusual (a 7 mm bore, A2 to match) and a gain that makes the loop diverge
+    d = paper_with((("plant", "A1"), 3.8e-5), (("plant", "A2"), 1.5e-5))
+    d["controllers"] = {"C3": {**d["controllers"]["C3"], "kp": 1e9}}
     (tmp_path / "a.toml").write_text(tomli_w.dumps(d))
     code, _, err = cli(monkeypatch, capsys, "run", "a.toml", "--out", "o", "--no-csv")
     assert code == 3, err
     lines = err.splitlines()
-    assert any(ln.startswith("warning: plant.A1: A1 = 3117 m² is a piston of 63 m bore")
-               for ln in lines)
-    assert any(ln.startswith("warning: plant check failed: RK4 plant step stable") for ln in lines)
-    assert lines[-1].startswith("note: every controller's run stopped before the end (C3: "
-                                "diverged")
+    assert any(ln.startswith("warning: plant.A1: A1 = 3.8e-05 m² is a piston of 0.006956 m bore")
+               for ln in lines), lines
+    assert lines[-1].startswith("note: every controller's run stopped before the end (C3: "), lines
     assert lines[-1].endswith("exit status 3")
     doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert doc["settings"]["plausibility_warnings"][0].startswith("plant.A1:")

@@ -54,6 +54,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..files._scenario import Scenario, ScenarioError
+from ..files._vary import datasheet_notes, with_parameters
 from ._campaign import INTEGER_KEYS, _check_param
 
 __all__ = ["Experiment", "IdentifyError", "identify", "read_experiment"]
@@ -323,6 +324,10 @@ def parse_estimate(text: str, bounds_text: str | None, sc: Scenario) -> list[Par
         if why:
             raise IdentifyError(f"--estimate {key}: {why}")
         v0 = _value(sc, key)
+        try:  # a key the scenario cannot take a new value of (a cylinder's geometry)
+            with_parameters(sc, {key: v0})
+        except ValueError as exc:
+            raise IdentifyError(f"--estimate {key}: {str(exc).partition(': ')[2]}") from None
         if key in INTEGER_KEYS:
             lo, hi = bounds.get(key, (max(0.0, v0 - DELAY_SCAN), v0 + DELAY_SCAN))
             if lo != round(lo) or hi != round(hi) or lo < 0:
@@ -377,20 +382,12 @@ def _repair(sc: Scenario, values: dict[str, float]) -> tuple[dict[str, float], f
 
 
 def apply(sc: Scenario, values: dict[str, float]) -> Scenario:
-    """``sc`` with ``values`` written in: ``plant.KEY`` into the nominal ``[plant]`` and into
-    ``[true_plant]`` when the scenario has one, rig keys into their sections.  Validated as a
-    scenario file is (raises ``ValueError``/``ValidationError`` for an invalid combination)."""
-    plant = {k.split(".")[1]: v for k, v in values.items() if k.startswith("plant.")}
-    rig: dict[str, Any] = {}
-    for section in ESTIMABLE[1:]:
-        given = {k.split(".")[1]: (int(round(v)) if k in INTEGER_KEYS else v)
-                 for k, v in values.items() if k.split(".")[0] == section}
-        if given:
-            rig[section] = dataclasses.replace(getattr(sc, section), **given)
-    new_plant = dataclasses.replace(sc.plant, **plant) if plant else sc.plant
-    true_plant = (dataclasses.replace(sc.true_plant, **plant)
-                  if plant and sc.true_plant is not None else sc.true_plant)
-    return dataclasses.replace(sc, plant=new_plant, true_plant=true_plant, **rig)
+    """``sc`` with ``values`` written in (:func:`ehss.files._vary.with_parameters`): ``plant.KEY``
+    into the nominal ``[plant]`` and into ``[true_plant]`` when the scenario has one, rig keys
+    into their sections, each through the data-sheet or catalogue key the scenario gives it by
+    (``[valve] rated_flow`` for kt, ``phase_90_frequency`` for ω, …).  Validated as a scenario
+    file is (raises ``ValueError``/``ValidationError`` for an invalid combination)."""
+    return with_parameters(sc, values)
 
 
 # ---------------------------------------------------------------- the replay
@@ -604,6 +601,9 @@ class Fit:
     covariance: str = "Newey-West"
     simulation_seconds: float = 0.0
     restarts: list[str] = dataclasses.field(default_factory=list)
+    #: how identified.toml writes the estimates the target gives by a data sheet or catalogue
+    #: key (:func:`ehss.files._vary.datasheet_notes`)
+    notes: list[str] = dataclasses.field(default_factory=list)
 
 
 def _residual(r: Replay, sc: Scenario, sigma: dict[str, float],
@@ -751,6 +751,11 @@ def identify(
             missing = _check_param(p.key, apply_to)
             if missing:
                 raise IdentifyError(f"--apply-to {apply_to.name}: {p.key}: {missing}")
+            try:
+                with_parameters(apply_to, {p.key: _value(apply_to, p.key)})
+            except ValueError as exc:
+                raise IdentifyError(f"--apply-to {apply_to.name}: {p.key}: "
+                                    f"{str(exc).partition(': ')[2]}") from None
     exps = [read_experiment(f, base, cols, drop_nan) for f in files]
     vexps = [read_experiment(f, base, cols, drop_nan) for f in validate]
     for c, v in (noise or {}).items():
@@ -993,9 +998,10 @@ def identify(
     # the validation records start from their measured state (nothing of them is fitted)
     vres = [(r, r.run(final)) for r in (Replay(e, base, window) for e in vexps)]
     target = apply(apply_to, values) if apply_to is not None else final
+    notes = datasheet_notes(apply_to if apply_to is not None else base, values)
     return Fit(params, values, ci95, ident, reasons, corr, _fits(est), _fits(vres) if vres
                else None, cost, count[0], sigma, s2, final, target, est, vres,
-               time.perf_counter() - t0, cov_method, sim_time[0], restarts)
+               time.perf_counter() - t0, cov_method, sim_time[0], restarts, notes)
 
 
 def _sensors_err(sc: Scenario, replays: Sequence[Replay]) -> bool:
@@ -1349,7 +1355,7 @@ def write_outputs(fit: Fit, out: Path, command: str) -> list[Path]:
         data["name"] = f"{sc.name}-identified"
         data["description"] = f"{sc.description} (identified: {', '.join(fit.values)})".strip()
         header = f"# written by: {command}\n# the estimates (estimates.json) are in [plant] " \
-                 "and the rig's sections\n"
+                 "and the rig's sections\n" + "".join(f"# {n}\n" for n in fit.notes)
         write_text(header + tomli_w.dumps(data), tmp / "identified.toml")
         write_json(estimates_document(fit), tmp / "estimates.json")
         camp = uncertainty_campaign(fit)

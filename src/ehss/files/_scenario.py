@@ -435,6 +435,7 @@ class Scenario:
             if p.A2 > p.A1:
                 raise ValueError(f"[{key}.A2] A2 = {p.A2:g} m² exceeds A1 = {p.A1:g} m²: the "
                                  "annulus of a cylinder is the piston area less the rod's")
+            self._check_geometry(key, p)
         sen = self.sensors
         if sen is None:
             return
@@ -449,6 +450,67 @@ class Scenario:
                 raise ValueError(f"[sensors.{k}] {k} = {val:g} {unit} is {val / full * 100:.3g} "
                                  f"% of the {what} ({full:g} {unit}): a sensor needs more than "
                                  f"{1 / SENSOR_IMPOSSIBLE:.0f} steps over its range")
+
+    def _check_geometry(self, key: str, p: PlantParameters) -> None:
+        """Refuse a bore or rod outside DIAMETER_LIMITS, a flow rating whose full stroke takes
+        less than a millisecond or more than an hour, a dead volume above DEAD_VOLUME_MAX:
+        each names the key, the value, the likely unit slip and the nearest possible value."""
+        lo_d, hi_d = DIAMETER_LIMITS
+
+        def area_ok(a: float) -> bool:
+            return lo_d <= math.sqrt(4.0 * a / math.pi) <= hi_d
+
+        def length_ok(d: float) -> bool:
+            return lo_d <= d <= hi_d
+
+        cyl = self.cylinder
+        if cyl is not None and key == "plant":  # the geometry by its own keys
+            for name, d in (("bore", cyl.bore), ("rod", cyl.rod)):
+                if not length_ok(d):
+                    raise ValueError(
+                        f"[cylinder.{name}] {name} = {d:g} m: no cylinder's {name} is outside "
+                        f"{lo_d * 1e3:g} mm … {hi_d:g} m ({name} is in m"
+                        + (_slip(d, "m", (("mm", 1e-3), ("cm", 1e-2)), length_ok)
+                           or f"; the nearest possible is {min(max(d, lo_d), hi_d):g} m") + ")")
+        bore = math.sqrt(4.0 * p.A1 / math.pi)
+        if not area_ok(p.A1):
+            near = math.pi / 4.0 * min(max(bore, lo_d), hi_d) ** 2
+            raise ValueError(
+                f"[{key}.A1] A1 = {p.A1:g} m² is a piston of {bore:.4g} m bore; no cylinder's "
+                f"is outside {lo_d * 1e3:g} mm … {hi_d:g} m (A1 is in m²"
+                + (_slip(p.A1, "m²", (("mm²", 1e-6), ("cm²", 1e-4)), area_ok)
+                   or f"; the nearest possible is {near:.4g} m²") + ")")
+        if p.A2 < p.A1 and not area_ok(p.A1 - p.A2):
+            rod = math.sqrt(4.0 * (p.A1 - p.A2) / math.pi)
+            raise ValueError(
+                f"[{key}.A2] A2 = {p.A2:g} m² leaves a rod of {rod * 1e3:.3g} mm (A1 − A2 = "
+                f"{p.A1 - p.A2:.4g} m²); no rod is thinner than {lo_d * 1e3:g} mm (A2 is in m²;"
+                f" an equal-area cylinder has A2 = A1 = {p.A1:g} m²)")
+        for i, v0 in ((1, p.V01), (2, p.V02)):
+            if v0 > DEAD_VOLUME_MAX:
+                raise ValueError(
+                    f"[{key}.V0{i}] V0{i} = {v0:g} m³ is more oil than any servo axis keeps "
+                    f"(above {DEAD_VOLUME_MAX:g} m³; V0{i} is in m³"
+                    + _slip(v0, "m³", (("cm³", 1e-6), ("L", 1e-3)),
+                            lambda x: x <= DEAD_VOLUME_MAX) + ")")
+        a, b = self.stroke
+        t_lo, t_hi = STROKE_TIME_LIMITS
+        t_full = (b - a) * min(p.A1, p.A2) / (p.kt * p.u_max * math.sqrt(p.Ps - p.Pr))
+        if not t_lo <= t_full <= t_hi:
+            v = self.valve
+            rated = key == "plant" and v is not None and v.rated_flow is not None
+            what = (f"valve.rated_flow = {v.rated_flow:g} m³/s" if rated and v is not None
+                    and v.rated_flow is not None else f"{key}.kt = {p.kt:g} m³/(s·V·√Pa)")
+            hint = ""
+            if rated and v is not None and v.rated_flow is not None:
+                def rated_ok(q: float) -> bool:
+                    return t_lo <= t_full * v.rated_flow / q <= t_hi  # type: ignore[operator]
+                hint = _slip(v.rated_flow, "m³/s", (("L/min", 1e-3 / 60.0),
+                                                    ("L/s", 1e-3)), rated_ok)
+            raise ValueError(
+                f"[{'valve.rated_flow' if rated else key + '.kt'}] {what} moves the piston over "
+                f"its stroke ({a:g} … {b:g} m) in {t_full:.3g} s at full input, outside the "
+                f"{t_lo:g} s … {t_hi / 3600:g} h of any servo axis (a flow is in m³/s{hint})")
 
     @property
     def stroke(self) -> tuple[float, float]:
@@ -742,13 +804,32 @@ class Scenario:
         """The scenario as plain data (what a TOML file of it would hold): the ``[plant]`` keys
         that data-sheet sections give are left to them."""
         d: dict[str, Any] = _ADAPTER.dump_python(self, mode="json")
+        p = self.plant
+
+        def agrees(key: str, derived: float | None) -> bool:
+            return derived is not None and math.isclose(getattr(p, key), derived,
+                                                         rel_tol=1e-12)
+
+        # a [plant] value its data sheet no longer gives (a scenario varied by
+        # dataclasses.replace) is written as itself and the sheet's key left out, so that the
+        # file loads back to the same model (ehss.files._vary.with_parameters keeps them equal)
         drop = set()
         if self.cylinder is not None:
-            drop |= set(self.cylinder.plant_keys())
+            keys = self.cylinder.plant_keys()
+            if all(agrees(k, v) for k, v in keys.items()):
+                drop |= set(keys)
+            else:
+                d["cylinder"] = None
         if self.fluid is not None:
-            drop.add("beta_e")
+            if agrees("beta_e", self.fluid.beta_e(p.Ps, p.Pr)):
+                drop.add("beta_e")
+            else:
+                d["fluid"] = None
         if self.valve is not None and self.valve.rated_flow is not None:
-            drop.add("kt")
+            if agrees("kt", self.valve.flow_gain(p.u_max)):
+                drop.add("kt")
+            else:
+                d["valve"] = {**d["valve"], "rated_flow": None, "rated_input": None}
         d["plant"] = {k: v for k, v in d["plant"].items() if k not in drop}
         for name in self.controller_design:  # every gain is written; the record stays
             d["controllers"][name]["design"] = "auto"
@@ -804,6 +885,22 @@ SENSOR_UNUSUAL = 0.01
 SENSOR_IMPOSSIBLE = 0.1
 #: a piston bore (from A1) outside this range, m, is unusual (ISO 3320 bores: 8 … 500 mm)
 BORE_RANGE = (0.008, 1.0)
+#: a bore (from A1) or rod (from A1 − A2) outside this range, m, is refused: no cylinder has it
+DIAMETER_LIMITS = (0.005, 1.0)
+#: a full stroke at the no-load speed (ehss.sim._faults.no_load_velocity's bound) faster or
+#: slower than this, s, is refused: the valve's flow rating (kt) is a unit slip
+STROKE_TIME_LIMITS = (1e-3, 3600.0)
+#: a dead volume above this, m³, is refused (1000 L: no servo axis keeps that much oil)
+DEAD_VOLUME_MAX = 1.0
+
+
+def _slip(value: float, unit: str, slips: tuple[tuple[str, float], ...], ok: Any) -> str:
+    """The likely unit slip of ``value``: the first ``(unit name, factor to SI)`` of ``slips``
+    whose conversion ``ok`` accepts, as text (empty when none does)."""
+    for name, factor in slips:
+        if ok(value * factor):
+            return f"; in {name}? {value:g} {name} = {value * factor:.6g} {unit}"
+    return ""
 
 
 def _section(cls: Any, raw: Any, name: str) -> Any:

@@ -73,7 +73,10 @@ class PlantParameters:
     @model_validator(mode="after")
     def _check(self) -> PlantParameters:
         if self.Ps <= self.Pr:
-            raise ValueError(f"Ps must exceed Pr (got Ps={self.Ps:g} Pa, Pr={self.Pr:g} Pa)")
+            hint = (f"; pressures are in Pa: {self.Ps:g} bar = {self.Ps * 1e5:g} Pa, "
+                    f"{self.Ps:g} MPa = {self.Ps * 1e6:g} Pa" if self.Ps < 1e6 else "")
+            raise ValueError(f"Ps must exceed Pr (got Ps={self.Ps:g} Pa, Pr={self.Pr:g} Pa)"
+                             + hint)
         return self
 
     def pack(self) -> npt.NDArray[Any]:
