@@ -47,10 +47,14 @@ def compile_unit(scenario: str, tag: str) -> None:
     sc = dataclasses.replace(sc, simulation=sim, controllers={"X": spec.config()})
     ehss.simulate(sc, "X", log=False)
     if scenario == "paper":
-        rt = ehss.RealTimeController(sc, "X")
+        from ehss.sim._realtime import reads_measured_velocity
+
+        reads_v = reads_measured_velocity(sc.controllers["X"])
+        rt = ehss.RealTimeController(sc, "X", measured_velocity=reads_v)
         P = 0.5 * sc.plant.Ps
-        rt.step(0.0, 0.0, P, P)
-        rt.step_with_reference(sc.simulation.control_period, 0.0, P, P, 0.0, 0.0, 0.0, 0.0)
+        rt.step(0.0, 0.0, P, P, v=0.0)
+        rt.step_with_reference(sc.simulation.control_period, 0.0, P, P, 0.0, 0.0, 0.0, 0.0,
+                               v=0.0)
 
 
 def share(k: int, n: int) -> list[tuple[str, str]]:

@@ -487,7 +487,8 @@ def test_realtime_controller_reproduces_the_simulated_inputs(tmp_path):
     sc = ehss.scenario_from_dict(base)
     for name in BASELINES:
         r = ehss.simulate(sc, name)
-        rt = ehss.RealTimeController(sc, name)
+        reads_v = "v" in sc.controllers[name].information().reads  # SMC, ARC by default
+        rt = ehss.RealTimeController(sc, name, measured_velocity=reads_v)
         u = [rt.step(t, y, P1, P2, v) for t, y, P1, P2, v in
              zip(r.data["t"], r.data["x1"], r.data["P1"], r.data["P2"], r.data["x2"],
                  strict=True)]

@@ -218,6 +218,10 @@ def test_invalid_draws_are_failed_cases(small_spec, tmp_path):
     run_benchmark(tmp_path, quick=True, workers=1, spec=spec)
     t = pd.read_parquet(tmp_path / "results.parquet")
     assert set(t["status"]) == {"invalid_parameters"} and not t["completed"].any()
+    # one line naming the key, not pydantic's whole text with its link
+    for msg in t["message"]:
+        assert msg.startswith("B: ") and "greater than or equal to 0" in msg, msg
+        assert "\n" not in msg and "For further information" not in msg, msg
     assert "100.0" in (tmp_path / "leaderboard.md").read_text()  # the failed share, in %
 
 

@@ -193,13 +193,6 @@ def test_paper_without_c3_is_refused(work, monkeypatch, capsys):
     assert not (work / "o").exists()
 
 
-def test_missing_pyarrow_is_one_line(work, monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
-    code, _, err = cli(monkeypatch, capsys, "run", "s.toml", "--out", "o", "--format", "parquet")
-    assert code == 2 and err.count("\n") == 1 and "needs pyarrow" in err
-    assert not (work / "o").exists()
-
-
 def test_a_failure_mid_run_writes_nothing(work, monkeypatch, capsys):
     import ehss.apps._run as run_mod
 

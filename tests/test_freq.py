@@ -146,3 +146,74 @@ def test_paper_c1_completes_at_267_hz_where_an_abrupt_sine_leaves_its_funnel():
     abrupt = excited(sc, y0, (K0 + M) * sc.simulation.control_period,
                      f"{y0!r} + {a!r}*sin({w!r}*t)", "0")
     assert simulate(abrupt, "C1").status == "funnel_exit"
+
+
+def test_no_crossing_is_interpolated_across_invalid_points():
+    """The measured −3 dB point and −90° point are interpolated only between two neighbouring
+    valid points: a first-order lag sampled at 10 frequencies, the points around its corner
+    marked not valid (a limit cycle there, say), gives no bandwidth and says why; with every
+    point valid, the interpolated corner is within the grid's resolution of the analytic one."""
+    from ehss.apps.freq._report import summary_of
+
+    fc = 5.0
+    f = np.geomspace(0.5, 50.0, 10)
+    H = 1.0 / (1.0 + 1j * f / fc)
+    every = summary_of(f, H, 1.0 + 0j)
+    assert every["bandwidth_3db_hz"] == pytest.approx(fc, rel=0.1)
+    assert every["bandwidth_note"] is None
+    valid = np.ones(f.size, dtype=bool)
+    k = int(np.searchsorted(f, fc))
+    valid[k - 1:k + 2] = False  # the points around the corner
+    some = summary_of(f, H, 1.0 + 0j, valid)
+    assert some["bandwidth_3db_hz"] is None
+    assert "not valid: not interpolated" in some["bandwidth_note"]
+    assert some["peak_hz"] == f[0]  # the peak of the valid points only
+    assert summary_of(f, H, 1.0 + 0j, np.zeros(f.size, dtype=bool))["bandwidth_3db_hz"] is None
+
+
+@pytest.mark.parametrize("controller", ["C3", "C1"])
+def test_the_operating_point_is_the_loops_equilibrium_under_its_load(controller):
+    """The prediction's operating point is where the loop settles under the scenario's constant
+    load (Δ1 = −400 N, kept; the paper's time-varying (58) would be left out): the plant a
+    fixed point of the one-sample map (|F(x) − x| ≤ 1e-9 of each state's scale), at y0, at
+    rest, and in the force balance of (1) written here, A1·P1 − A2·P2 + Δ1 = 0, for C3 (PI);
+    for C1 (the nonlinear PPF-DESOs-RISE law) the same within the chatter its sign terms keep,
+    and the warnings say that it is no equilibrium and no smooth law."""
+    from ehss.apps.freq._linear import EQUILIBRIUM_TOL, PLANT_FIELDS, loads, operating_point
+
+    d = {**PAPER, "disturbance": {"delta1": "-400", "delta2": "0"}}
+    sc = scenario_from_dict(d)
+    assert loads(sc)[:2] == ("(1.0)*(-400)", "(1.0)*(0)")
+    assert loads(load_scenario("paper"))[0] == "0"  # (58) varies with t: left out
+    lm, hold = operating_point(sc, controller, Y0)
+    state = dict(zip(PLANT_FIELDS, lm.operating_state[:len(PLANT_FIELDS)], strict=True))
+    p = sc.plant
+    if controller == "C3":  # a smooth law: a fixed point, found before the longest hold
+        assert lm.equilibrium_residual <= EQUILIBRIUM_TOL and hold < 600.0, lm.warnings
+        assert not lm.warnings
+        tol_v, tol_f = 1e-7, 1e-3
+    else:  # the RISE sign terms keep the plant chattering by a sample's worth: said so
+        assert lm.equilibrium_residual > EQUILIBRIUM_TOL and hold == 600.0
+        assert any(w.startswith("the loop is not at an equilibrium") for w in lm.warnings)
+        assert any(w.startswith("the law is not smooth") for w in lm.warnings)
+        tol_v, tol_f = 1e-5, 1.0
+    assert state["y"] == pytest.approx(Y0, abs=1e-6)
+    assert abs(state["v"]) < tol_v
+    assert p.A1 * state["P1"] - p.A2 * state["P2"] == pytest.approx(400.0, abs=tol_f)
+
+
+def test_c3_on_paper_prediction_and_measurement_agree_at_default_settings(tmp_path):
+    """Issue 30's case: C3 on `paper` at the default settle time.  Linearised after a 2 s hold
+    the prediction was off by up to 10 dB and 95° (the PI's integral takes ~200 s to settle);
+    at the loop's equilibrium (held until it is there), the measured and predicted responses
+    agree within 1 dB and 5° at every point, and every point is valid."""
+    s = frequency_response(load_scenario("paper"), "C3", tmp_path / "f",
+                           frequencies="0.005,0.02,0.1,0.5,2")
+    assert s["valid_points"] == s["points"] == 5, s
+    assert not s["warnings"], s["warnings"]
+    rows = np.genfromtxt(tmp_path / "f" / "freq.csv", delimiter=",", names=True)
+    names = rows.dtype.names
+    mdb, pdb, mph, pph = (next(n for n in names if n.startswith(p)) for p in (
+        "measured_mag", "predicted_mag", "measured_phase", "predicted_phase"))
+    assert np.max(np.abs(rows[mdb] - rows[pdb])) < 1.0, (rows[mdb], rows[pdb])
+    assert np.max(np.abs(rows[mph] - rows[pph])) < 5.0, (rows[mph], rows[pph])

@@ -8,6 +8,7 @@ against the law recomputed here with numpy from the logged measurements.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 import numpy as np
@@ -18,7 +19,7 @@ from pydantic.dataclasses import dataclass
 
 import ehss
 from ehss._params import CONFIG, NonNegative, Positive
-from ehss.control._registry import STEP_OK, unregister_controller
+from ehss.control._registry import STEP_OK, Information, TuningSpace, unregister_controller
 from ehss.files._scenario import ScenarioError
 
 PD_DTYPE = np.dtype([("kp", np.float64), ("kd", np.float64), ("tau", np.float64)], align=True)
@@ -35,6 +36,24 @@ class FilteredPD:
 
     def pack(self) -> npt.NDArray[Any]:
         return np.array([(self.kp, self.kd, self.tau)], dtype=PD_DTYPE).view(np.recarray)
+
+    def information(self) -> Information:
+        """It reads the position only (its velocity: a filtered difference of e1)."""
+        return Information(reads=("y",), velocity="filtered difference of e1", start=None,
+                           prior="none")
+
+
+def pd_design(axis: Any, given: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """C3's crossover ωc = ζh·ωh,min: kp = ωc/Kq, kd = kp/ωh,min, τ = 1/(10 ωh,min)."""
+    wc = axis.zeta_h * axis.omega_h_min
+    kp = wc / axis.Kq
+    return {"kp": (kp, "V/m"), "kd": (kp / axis.omega_h_min, "V·s/m"),
+            "tau": (0.1 / axis.omega_h_min, "s")}
+
+
+#: its default tuning space, declared with its registration (contract 10)
+PD_TUNING = TuningSpace(bounds={"kp": (5.0, 500.0), "kd": (0.01, 5.0)},
+                        fixed={"tau": "filter constant of the difference, not a gain"})
 
 
 @njit(cache=True, nogil=True)
@@ -55,7 +74,8 @@ def filtered_pd_step(cp, cs, pm, t, y, v, P1, P2, xd, xd1, xd2, xd3, u_ol, Ts, d
 @pytest.fixture
 def registered():
     spec = ehss.register_controller(FilteredPD, filtered_pd_step, n_state=3,
-                                    signals=("e1_dot_filtered",), units=("m/s",))
+                                    signals=("e1_dot_filtered",), units=("m/s",),
+                                    design=pd_design, tuning=PD_TUNING)
     assert spec.units == ("m/s",)
     yield spec
     unregister_controller("test_filtered_pd")
@@ -121,6 +141,44 @@ def test_a_registered_controller_runs_from_a_file_through_every_path(registered,
                                    "sensors": {"position_resolution": 1e-6}})
     rr = ehss.simulate(rig, "PD")
     assert rr.ok and "y_meas" in rr.data
+
+
+def test_a_plugin_is_designed_tuned_exported_and_run_without_an_edit_of_ehss(registered,
+                                                                           tmp_path):
+    """Everything ehss knows of the plugin comes through its registration (its module above):
+    `design = "auto"` gives its designed gains, `ehss tune` its default space with the fixed
+    field left out, `ehss export` C and an FMU that reproduce the simulator (check.json), and
+    RealTimeController takes it without a velocity (its information() reads y only)."""
+    from ehss.apps._fmu import export_scenario
+    from ehss.apps._tune import prepare_tune, run_tune
+
+    path = tmp_path / "pd.toml"
+    path.write_text(SCENARIO.replace("kp = 60.0\nkd = 0.5\n", 'design = "auto"\n'))
+    sc = ehss.load_scenario(path)
+    axis = sc.nominal_axis
+    want = pd_design(axis, {})
+    for g, (v, _unit) in want.items():
+        assert getattr(sc.controllers["PD"], g) == pytest.approx(v, rel=1e-12), g
+    r = ehss.simulate(sc, "PD")
+    assert r.ok, r.message
+    # tuned on its registration's space
+    s = prepare_tune(str(path), "PD", samples=2, holdout_samples=2)
+    assert {g: (b.low, b.high) for g, b in s.space.items()} == PD_TUNING.bounds
+    assert set(s.fixed) == {"tau"}
+    summary = run_tune(s, tmp_path / "tune", trials=2, workers=0)
+    best = ehss.load_scenario(tmp_path / "tune" / "best.toml").controllers["PD"]
+    assert isinstance(best, FilteredPD)
+    for g, v in summary["best"]["gains"].items():
+        assert getattr(best, g) == v
+    # exported and checked against the simulator
+    short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, duration=0.1))
+    doc = export_scenario(short, "PD", tmp_path / "export", ["c", "fmu2"])
+    assert doc["check"]["max_abs_du"] == 0.0, doc["check"]
+    assert doc["check"]["fmu_validation_problems"] == 0
+    readme = (tmp_path / "export" / "c" / "README.md").read_text()
+    assert "The law does not read the measured velocity `v`." in readme
+    rt = ehss.RealTimeController(sc, "PD")
+    assert rt.step(0.0, 0.05, 1e6, 1e6) == pytest.approx(r.data["u"][0], abs=1e-12)
 
 
 def test_config_errors_name_the_key_and_unknown_types_list_the_registry(registered, tmp_path):

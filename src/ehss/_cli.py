@@ -267,8 +267,17 @@ def freq(
     for key in ("measured", "predicted"):
         m = s[key]
         peak = "–" if m["peak_db"] is None else f"{m['peak_db']:.3g} dB at {m['peak_hz']:.4g} Hz"
-        out_console.print(f"{key:9s}  −3 dB: {hz(m['bandwidth_3db_hz'])}  −90°: "
+        bw = hz(m["bandwidth_3db_hz"])
+        if m["bandwidth_3db_hz"] is None and m.get("bandwidth_note"):
+            bw += f" ({m['bandwidth_note']})"
+        out_console.print(f"{key:9s}  −3 dB: {bw}  −90°: "
                           f"{hz(m['phase_90_hz'])}  peak: {peak}", markup=False)
+    for w in s["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    if s["valid_points"] < s["points"]:
+        print(f"warning: {s['points'] - s['valid_points']} of {s['points']} points are not "
+              "valid (freq.csv's status): the measured numbers use the valid ones, and no "
+              "crossing is interpolated across an invalid one", file=sys.stderr)
     out_console.print(f"{s['valid_points']} of {s['points']} points valid; wrote "
                       f"{out_path}/freq.csv, summary.json, bode.png/.svg", markup=False)
 

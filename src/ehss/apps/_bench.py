@@ -475,7 +475,8 @@ def run_bench(out: Path, quick: bool = False,
     say("fine reference")
     py = _child("python", "paper", T, 1)
     say("solve_ivp and python-control, plain-Python law")
-    comp = _child("compiled", "paper", T, repeats)
+    # the same solvers with the law compiled (numba): not in --quick (a child that compiles)
+    comp = {} if quick else _child("compiled", "paper", T, repeats)
     say("solve_ivp and python-control, compiled law")
     for key, name in (("solve_ivp_RK45", "solve_ivp_rk45"), ("solve_ivp_LSODA", "solve_ivp_lsoda"),
                       ("python_control", "python_control")):
@@ -556,7 +557,7 @@ def run_bench(out: Path, quick: bool = False,
     # each the minimum of several cold runs where they are short (a 20 s run's wall time
     # varies by ±30 % from run to run here), one run from 2000 s on
     rows = ([_duration_run(d, 5 if d <= 20.0 else 3 if d <= 200.0 else 1)
-             for d in ((20.0, 200.0) if quick else (20.0, 200.0, 2000.0, 3600.0))]
+             for d in ((20.0, 60.0) if quick else (20.0, 200.0, 2000.0, 3600.0))]
             if Path("/proc/self/status").exists() else [])
     for row in rows:
         row["wall_per_simulated_s"] = row["wall_s"] / row["simulated_s"]
@@ -573,7 +574,7 @@ def run_bench(out: Path, quick: bool = False,
     # the campaign last: after its Dask workers free their memory, page faults in this VM
     # are slower for a while (measured: a 200 s run 2.1 ms/s before, 4.1-4.3 ms/s after), which
     # would charge the runs measured after it
-    res.update(_campaign_rates(6 if quick else 200))
+    res.update(_campaign_rates(4 if quick else 200))
     say("campaign")
     res["load_average_end"] = list(os.getloadavg())
     if doc is not None:

@@ -35,7 +35,7 @@ from .._params import CONFIG, Positive
 from ..control._registry import information, registered_controllers
 from ..files._scenario import Scenario, ScenarioError, _format_error, scenario_from_dict
 from ..sim._chatter import CHATTER_COLUMNS, chatter, tv_limit
-from ._campaign import Campaign, Distribution, case_scenario, case_values
+from ._campaign import Campaign, Distribution, case_scenario, case_values, draw_error_message
 
 __all__ = ["BenchmarkError", "BenchmarkSpec", "load_benchmark", "run_benchmark", "user_benchmark"]
 
@@ -396,7 +396,7 @@ def run_task(spec: BenchmarkSpec, task: tuple[str, str, int], factor: float,
     except (ValueError, ValidationError) as exc:
         nan = dict.fromkeys(METRICS, math.nan)
         return {**base, "status": "invalid_parameters",
-                "message": " ".join(str(exc).split())[:300], **nan, "completed": False,
+                "message": draw_error_message(exc), **nan, "completed": False,
                 **params}, None
     assert csc.sensors is not None  # every benchmark scenario has its measurement chain
     noise = np.random.SeedSequence(csc.sensors.seed, spawn_key=(case,))

@@ -212,6 +212,14 @@ def _rig_fields(section: str) -> dict[str, Any]:
     return {f.name: f for f in dataclasses.fields(cls)}
 
 
+def draw_error_message(exc: Exception) -> str:
+    """A case's invalid draw in one line: the scenario loader's key and problem for a
+    validation error (not pydantic's whole text and its link), else the error's text."""
+    if isinstance(exc, ValidationError):
+        return _format_error(exc)
+    return " ".join(str(exc).split())[:300]
+
+
 def _check_param(path: str, sc: Scenario) -> str | None:
     """Why ``path`` is not a parameter of the campaign's scenario (None if it is)."""
     parts = path.split(".")
@@ -418,7 +426,7 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int],
             csc = case_scenario(sc, values)
             problem = ""
         except (ValueError, ValidationError) as exc:
-            csc, problem = None, " ".join(str(exc).split())[:300]
+            csc, problem = None, draw_error_message(exc)
         for name in camp.controllers:
             row = {**base, "controller": name}
             if csc is None:
@@ -433,7 +441,7 @@ def run_cases(spec: dict[str, Any], cases: Sequence[int],
                 res = simulate(csc, name, inputs=inputs, log=tv_u, sensor_seed=noise_seed)
             except (ValueError, ValidationError) as exc:
                 rows.append({**row, "status": "invalid_parameters",
-                             "message": " ".join(str(exc).split())[:300],
+                             "message": draw_error_message(exc),
                              **dict.fromkeys(METRIC_COLUMNS)})
                 continue
             m = res.metrics

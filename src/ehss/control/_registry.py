@@ -33,13 +33,14 @@ The contract (docs/architecture.md, "Contracts"), in the spirit of scipy's ``Ode
    if any), to a value and unit for every gain of the configuration.  Scenario files call it
    for ``design = "auto"``, and a gain the file gives wins (docs/scenarios.md); the module's
    docstring gives the formulas and why.  A controller without it refuses ``design = "auto"``.
-5. **Tuning space** (optional).  A :class:`TuningSpace`: the log-uniform range of every gain
-   ``ehss tune`` searches by default, and every other numeric field with the reason it is held
-   fixed; together they are every numeric field of the configuration (tests/test_tune.py).
-   Without it ``ehss tune`` needs a ``--space`` file.
-6. **Units by configuration** (optional).  ``signal_units() -> tuple of str`` on the
-   configuration, where a variant changes a signal's unit (C1 without its funnel: z1 in m
-   instead of the transformed error's 1); else the registration's ``units``.
+5. **Tuning space** (optional; docs/architecture.md, contract 10).  A :class:`TuningSpace`:
+   the log-uniform range of every gain ``ehss tune`` searches by default, and every other
+   numeric field with the reason it is held fixed; together they are every numeric field of
+   the configuration (tests/test_tune.py).  Without it ``ehss tune`` needs a ``--space`` file.
+6. **Units by configuration** (optional; docs/architecture.md, contract 11).
+   ``signal_units() -> tuple of str`` on the configuration, where a variant changes a signal's
+   unit (C1 without its funnel: z1 in m instead of the transformed error's 1); else the
+   registration's ``units``.
 
 The simulator compiles one closed loop per step function (:mod:`ehss.sim._loops`), so the kernel,
 :func:`ehss.simulate`, scenario files (their ``type`` union is built from this registry), the

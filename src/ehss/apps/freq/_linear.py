@@ -20,7 +20,7 @@ differences straddle it and see their mean, as the first harmonic of a sine does
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -35,7 +35,7 @@ from ...sim._faults import scenario_measurement_limits
 from ...sim._loops import compiled
 from ...sim._simulate import prepare
 
-__all__ = ["LinearModel", "excited", "linearise"]
+__all__ = ["LinearModel", "excited", "linearise", "loads", "operating_point"]
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -47,19 +47,52 @@ _FLOOR = {"y": 1e-3, "v": 1e-3, "P1": 1e5, "P2": 1e5, "xv": 1e-3, "xvd": 1e-1, "
           "v_sens": 1e-3}
 #: the relative finite-difference step
 EPS = 1e-6
+#: the scaled residual |F(x) − x| below which the linearisation point is an equilibrium
+EQUILIBRIUM_TOL = 1e-9
+#: the first hold at y0 before the loop is linearised, s
+HOLD_S = 2.0
+#: the longest settling time derived from the slowest pole, s (a PI loop's integral mode on the
+#: paper's plant takes ~200 s; a sample of a 1e-4 s loop costs ~0.1 µs·n_sub)
+SETTLE_MAX = 600.0
+
+
+def loads(scenario: Scenario) -> tuple[str, str, list[str]]:
+    """The scenario's Δ1 and Δ2 that are loads, as expressions: those constant in time (gravity,
+    a constant force, a spring or damper that reads y, v with constant coefficients) set the
+    operating point and are kept; one that varies with t (an excitation, a file) is left out,
+    "0".  Also one line per Δ left out."""
+    d = scenario.disturbance
+    if d.file is not None:
+        return "0", "0", ["disturbance.file: left out (a signal of t, not a load)"]
+    exprs = scenario.disturbance_expressions
+    gains = scenario.disturbance_state_gains
+    out, notes = [], []
+    for i, (key, text, scale) in enumerate((("delta1", d.delta1, d.delta1_scale),
+                                           ("delta2", d.delta2, d.delta2_scale))):
+        own = [] if gains is None else list(gains[2 * i:2 * i + 2])
+        constant = all(not e.expr.free_symbols and not e.signals for e in [exprs[i], *own])
+        if text is None or not constant:
+            if text is not None:
+                notes.append(f"disturbance.{key} = {text!r}: left out (it varies with t)")
+            out.append("0")
+        else:
+            out.append(f"({scale!r})*({text})")
+    return out[0], out[1], notes
 
 
 def excited(scenario: Scenario, y0: float, duration: float, reference: str, delta1: str
             ) -> Scenario:
-    """``scenario`` held at ``y0``: at rest there at t = 0 (static pressures), reference
-    ``reference`` and force Δ1 ``delta1`` (expressions of t), Δ2 = 0, every sample logged.
-    The scenario's own disturbances are left out: the response is that of the loop."""
+    """``scenario`` held at ``y0``: at rest there at t = 0 (static pressures under its loads),
+    reference ``reference`` and a force ``delta1`` (expressions of t) added to its loads
+    (:func:`loads`: the Δ constant in time; one that varies with t is left out), every sample
+    logged."""
+    load1, load2, _ = loads(scenario)
     d = scenario.to_dict()
     d["simulation"] = {**d["simulation"], "duration": duration,
                        "output_period": scenario.simulation.control_period}
     d["initial"] = {"y": y0, "v": 0.0}
     d["reference"] = {"expr": reference}
-    d["disturbance"] = {"delta1": delta1, "delta2": "0"}
+    d["disturbance"] = {"delta1": f"{load1} + ({delta1})", "delta2": load2}
     return scenario_from_dict(d, f"{scenario.name} (frequency response)")
 
 
@@ -83,6 +116,15 @@ class LinearModel:
     smooth : float
         The largest relative change of the predicted responses when the finite-difference
         step is ten times larger (near 0: F is smooth there; large: a switching law, sign()).
+    equilibrium_residual : float
+        max |F(x) − x| over the plant's states at the linearisation point, each over its scale
+        (the larger of |x| and its floor): how far the axis is from rest there, per sample
+        (the law's own states are left out: a law's sign terms chatter by a sample's worth).
+    warnings : tuple of str
+        Why the prediction may not hold: not at an equilibrium, an unstable map (a pole
+        outside the unit circle), a law that is not smooth there.
+    operating_state : ndarray (n,)
+        The carried state where the loop is linearised (units of :attr:`states`).
     """
 
     A: FloatArray
@@ -93,8 +135,11 @@ class LinearModel:
     h: float
     u0: float
     smooth: float = 0.0
+    equilibrium_residual: float = 0.0
+    warnings: tuple[str, ...] = ()
+    operating_state: FloatArray = field(default_factory=lambda: np.zeros(0))
 
-    def settling_time(self, lo: float = 2.0, hi: float = 60.0) -> float:
+    def settling_time(self, lo: float = 2.0, hi: float = SETTLE_MAX) -> float:
         """Five time constants of the slowest decaying mode of A (|λ| < 1), s, within
         [``lo``, ``hi``]: how long a run from rest at the operating point is left to settle."""
         mag = np.abs(np.linalg.eigvals(self.A))
@@ -194,8 +239,15 @@ class _OneSample:
 
 
 def linearise(scenario: Scenario, controller: str, y0: float, settle: float) -> LinearModel:
-    """The loop of ``controller`` held at ``y0`` for ``settle`` s (reference y0, no
-    disturbance), then linearised over the next sample (see the module's docstring).
+    """The loop of ``controller`` at its operating point at ``y0`` (reference y0, the
+    scenario's loads, :func:`loads`), linearised over one sample (module docstring).
+
+    The loop is held at y0 for ``settle`` s from rest (the measurement's runs settle as long),
+    then linearised where it is; :attr:`LinearModel.equilibrium_residual` says how far that
+    is from a fixed point, and :attr:`LinearModel.warnings` says so above
+    ``EQUILIBRIUM_TOL``.  :func:`ehss.apps.freq._report.frequency_response` lengthens the hold
+    to the settling time of the slowest pole (a PI loop's integral on the paper's plant takes
+    ~200 s; linearised after a 2 s hold its prediction was off by up to 10 dB).
 
     Raises
     ------
@@ -216,7 +268,7 @@ def linearise(scenario: Scenario, controller: str, y0: float, settle: float) -> 
         raise RuntimeError(f"--controller {controller}: holding y0 = {y0:g} m the run stopped "
                            f"({kn.STATUS_NAMES[status]} at t = {float(st[0]['t_event']):.4g} s)")
     st0 = st.copy()
-    x0 = one.pack(st0, cs, ubuf, K)
+    x_held = one.pack(st0, cs, ubuf, K)
     names = PLANT_FIELDS + tuple(f"cs{i}" for i in range(one.spec.n_state)) + tuple(
         f"u_delayed{i}" for i in range(1, one.delay + 1))
     ref0 = np.ascontiguousarray(grids.ref[:, K:K + 1])
@@ -234,14 +286,31 @@ def linearise(scenario: Scenario, controller: str, y0: float, settle: float) -> 
         u_at.append(float(s[0]["u_prev"]))
         return one.pack(s, c, ub, K + 1)
 
-    def jacobians(scale: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        steps = np.array([scale * EPS * max(abs(x0[i]), _FLOOR.get(n, 1e-3))
-                          for i, n in enumerate(names)])
-        A = np.empty((x0.size, x0.size))
+    def scales(x: FloatArray) -> FloatArray:
+        return np.array([max(abs(x[i]), _FLOOR.get(n, 1e-3)) for i, n in enumerate(names)])
+
+    def state_jacobian(x: FloatArray, scale: float) -> FloatArray:
+        steps = scale * EPS * scales(x)
+        A = np.empty((x.size, x.size))
         for i, e in enumerate(steps):
-            dx = np.zeros(x0.size)
+            dx = np.zeros(x.size)
             dx[i] = e
-            A[:, i] = (F(x0 + dx, ref0, dist0) - F(x0 - dx, ref0, dist0)) / (2 * e)
+            A[:, i] = (F(x + dx, ref0, dist0) - F(x - dx, ref0, dist0)) / (2 * e)
+        return A
+
+    def residual(x: FloatArray) -> float:  # the plant's states: a law's sign terms may chatter
+        n = len(PLANT_FIELDS)
+        return float(np.max(np.abs(F(x, ref0, dist0)[:n] - x[:n]) / scales(x)[:n]))
+
+    x0, warnings = x_held, []
+    res_held = residual(x0)
+    if res_held > EQUILIBRIUM_TOL:
+        warnings.append(f"the loop is not at an equilibrium after the {K * Ts:g} s hold "
+                        f"(|F(x) − x| = {res_held:.3g} of the state's scale per sample): it "
+                        "is linearised where it is then, as the measurement's runs are")
+
+    def jacobians(scale: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        A = state_jacobian(x0, scale)
         B = np.empty((x0.size, 4))
         for i in range(4):
             e = scale * EPS * max(abs(ref0[i, 0]), 1e-3)
@@ -258,6 +327,7 @@ def linearise(scenario: Scenario, controller: str, y0: float, settle: float) -> 
             G[:, j] = (F(x0, ref0, dp) - F(x0, ref0, dm)) / (2 * e)
         return A, B, G
 
+    res0 = residual(x0)
     F(x0, ref0, dist0)
     u0 = u_at[-1]
     A, B, G = jacobians(1.0)
@@ -269,4 +339,36 @@ def linearise(scenario: Scenario, controller: str, y0: float, settle: float) -> 
         a = _response(A, B, G, Ts, h, f_probe, kind)
         b = _response(A10, B10, G10, Ts, h, f_probe, kind)
         dev = max(dev, float(np.max(np.abs(a - b) / np.maximum(np.abs(a), 1e-300))))
-    return LinearModel(A=A, B_ref=B, G_force=G, states=names, Ts=Ts, h=h, u0=u0, smooth=dev)
+    lam = float(np.max(np.abs(np.linalg.eigvals(A))))
+    if lam > 1.0 + 1e-9:
+        warnings.append(f"the linearised loop is unstable at the operating point (a pole at "
+                        f"|λ| = {lam:.8g} > 1): the prediction is not a steady response")
+    if dev >= 0.01:
+        warnings.append(f"the law is not smooth at the operating point (the prediction moves "
+                        f"by {dev:.3g} of itself with a 10× finite-difference step)")
+    return LinearModel(A=A, B_ref=B, G_force=G, states=names, Ts=Ts, h=h, u0=u0, smooth=dev,
+                       equilibrium_residual=res0, warnings=tuple(warnings),
+                       operating_state=x0.copy())
+
+
+def operating_point(scenario: Scenario, controller: str, y0: float,
+                    settle: float | None = None) -> tuple[LinearModel, float]:
+    """The loop linearised where the measurement's runs will be, and how long they settle, s.
+
+    With ``settle`` (s), after holding that long.  Without, the hold starts at ``HOLD_S`` and
+    doubles (or grows to the slowest pole's settling time, :meth:`LinearModel.settling_time`)
+    until the loop is at its equilibrium (``equilibrium_residual`` ≤ ``EQUILIBRIUM_TOL``) and
+    the hold is at least that settling time, up to ``SETTLE_MAX``.  The slowest linear pole
+    alone is not enough: on `paper` C3's prediction after its 5τ (96 s) missed a slow
+    nonlinear settling of the chamber pressures, and measured and predicted differed; at the
+    equilibrium (200 s) they agree within 0.001 dB.
+    """
+    if settle is not None:
+        return linearise(scenario, controller, y0, max(settle, HOLD_S)), settle
+    hold = HOLD_S
+    lm = linearise(scenario, controller, y0, hold)
+    while hold < SETTLE_MAX and (lm.equilibrium_residual > EQUILIBRIUM_TOL
+                                 or lm.settling_time() > 1.25 * hold):
+        hold = min(max(2.0 * hold, lm.settling_time()), SETTLE_MAX)
+        lm = linearise(scenario, controller, y0, hold)
+    return lm, hold

@@ -12,9 +12,11 @@ and not after the fade, tests/test_freq.py).  The frequency is moved to the near
 whole number of periods in a whole number M of samples; after the settling time, at full
 amplitude, the response is read over those M samples by a single-bin DFT,
 Y = Σ y_k e^{−jωt_k} and R likewise of the excitation as the loop received it (x1d, or Δ1 at
-the sample), H = Y/R.  ``fundamental_fraction`` is the share of the output's variance over the
-window that the fundamental carries (1: a clean sine; lower: harmonics of a nonlinearity,
-noise, an unsettled transient).
+the sample), H = Y/R, of the sine fitted by least squares beside a straight line (a slow mode
+still settling is no harmonic of the sine: its drift would leak into the bin).
+``fundamental_fraction`` is the sine's share of the output's variance over the window, the
+line taken out (1: a clean sine; lower: harmonics of a nonlinearity, noise, an unsettled
+transient that is not a drift).
 """
 
 from __future__ import annotations
@@ -88,6 +90,17 @@ def excitation(scenario: Scenario, y0: float, f_run: float, amplitude: float, ki
     return excited(scenario, y0, duration, ref, d1)
 
 
+def _sine_and_trend(t: FloatArray, y: FloatArray, f: float) -> tuple[FloatArray, FloatArray]:
+    """``y`` fitted (least squares) by a + b·t + c·cos(ωt) + d·sin(ωt): the sine c·cos + d·sin,
+    and what is left when the sine and the straight line are taken out."""
+    w = 2.0 * math.pi * f
+    tc = t - t.mean()
+    X = np.column_stack([np.ones_like(t), tc, np.cos(w * t), np.sin(w * t)])
+    coef = np.linalg.lstsq(X, y, rcond=None)[0]
+    sine = X[:, 2:] @ coef[2:]
+    return sine, y - X @ coef
+
+
 def measure(scenario: Scenario, controller: str, y0: float, freqs: FloatArray,
             amplitude: float, kind: str, settle: float, workers: int | None = None
             ) -> list[Measured]:
@@ -104,12 +117,15 @@ def measure(scenario: Scenario, controller: str, y0: float, freqs: FloatArray,
                             r.status)
         sl = slice(K0, K0 + M)
         t = r.time[sl]
-        y = r.position[sl]
-        x = r.reference[sl] if kind == "reference" else r.delta1[sl]
+        # the sine fitted with a straight line beside it: a slow mode still settling (a PI
+        # loop's integral) is no harmonic of the sine, and its drift would leak into the bin
+        y_sine, y_rest = _sine_and_trend(t, r.position[sl], f_run)
+        x_sine, _ = _sine_and_trend(t, r.reference[sl] if kind == "reference" else
+                                    r.delta1[sl], f_run)
         ph = np.exp(-1j * 2.0 * math.pi * f_run * t)
-        Y, R = complex(np.sum(y * ph)), complex(np.sum(x * ph))
-        var = float(np.var(y))
-        frac = min(1.0, 2.0 * abs(Y) ** 2 / M**2 / var) if var > 0 else 0.0
+        Y, R = complex(np.sum(y_sine * ph)), complex(np.sum(x_sine * ph))
+        sine, rest = float(np.var(y_sine)), float(np.var(y_rest))
+        frac = sine / (sine + rest) if sine + rest > 0 else 0.0
         return Measured(f_run, Y / R, float(t[0]), float(t[-1] + Ts), frac, r.status)
 
     n = workers or os.cpu_count() or 1

@@ -23,7 +23,7 @@ import numpy.typing as npt
 from ..._version import __version__
 from ...files._io import write_json, write_text
 from ...files._scenario import Scenario, did_you_mean
-from ._linear import linearise
+from ._linear import loads, operating_point
 from ._measure import MIN_FRACTION, MIN_PERIODS, MIN_WINDOW, Measured, measure, plan
 
 __all__ = ["DEFAULT_AMPLITUDE", "FreqError", "frequency_response", "parse_frequencies",
@@ -37,8 +37,6 @@ ComplexArray = npt.NDArray[np.complex128]
 DEFAULT_AMPLITUDE = 2e-4
 #: the default band: 12 log-spaced frequencies from 0.2 Hz to min(50 Hz, fs/10)
 DEFAULT_BAND = (0.2, 50.0, 12)
-#: the settling time of the held run the model is linearised after, s
-HOLD_S = 2.0
 INPUTS = ("reference", "force")
 UNITS = {"reference": "m/m", "force": "m/N"}
 
@@ -84,31 +82,54 @@ def parse_frequencies(frequencies: str | None, band: str | None, Ts: float) -> F
     return np.sort(f)
 
 
-def _crossing(f: FloatArray, y: FloatArray, level: float) -> float | None:
-    """The first f where ``y`` falls to ``level`` (linear in y over log f), or None."""
-    below = np.flatnonzero(y <= level)
-    if not below.size or below[0] == 0:
-        return None
+def _crossing(f: FloatArray, y: FloatArray, level: float,
+              valid: npt.NDArray[np.bool_] | None = None) -> tuple[float | None, str | None]:
+    """The first f where ``y`` falls to ``level`` (linear in y over log f) between two
+    neighbouring points, and why not where there is none.  With ``valid``, the points that are
+    not valid are skipped, and a crossing whose two bracketing valid points have an invalid
+    one between them is not interpolated: ``(None, reason)``."""
+    ok = np.ones(f.size, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    idx = np.flatnonzero(ok)
+    below = idx[y[idx] <= level]
+    if not below.size:
+        return None, "not reached in the band"
     i = int(below[0])
-    x0, x1 = math.log(f[i - 1]), math.log(f[i])
-    y0, y1 = y[i - 1], y[i]
-    return float(math.exp(x0 + (level - y0) / (y1 - y0) * (x1 - x0))) if y1 != y0 else float(f[i])
+    before = idx[idx < i]
+    if not before.size:
+        return None, f"already below at the first valid point ({f[i]:.4g} Hz)"
+    j = int(before[-1])
+    if i - j > 1:
+        return None, (f"between {f[j]:.4g} and {f[i]:.4g} Hz, across {i - j - 1} point(s) "
+                      "that are not valid: not interpolated")
+    x0, x1 = math.log(f[j]), math.log(f[i])
+    y0, y1 = y[j], y[i]
+    at = float(math.exp(x0 + (level - y0) / (y1 - y0) * (x1 - x0))) if y1 != y0 else float(f[i])
+    return at, None
 
 
-def summary_of(f: FloatArray, H: ComplexArray, h0: complex | None = None) -> dict[str, Any]:
+def summary_of(f: FloatArray, H: ComplexArray, h0: complex | None = None,
+               valid: npt.NDArray[np.bool_] | None = None) -> dict[str, Any]:
     """Bandwidth, −90° phase and peak of the response ``H`` at the frequencies ``f`` (sorted;
-    ``h0``: the reference level of the bandwidth, else the lowest frequency's value)."""
-    if f.size < 2:
+    ``h0``: the reference level of the bandwidth, else the lowest valid frequency's value;
+    ``valid``: which points count, default all).  A crossing is interpolated only between two
+    neighbouring valid points (``bandwidth_note``, ``phase_90_note`` say why there is none)."""
+    ok = np.ones(f.size, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    if int(np.sum(ok)) < 2:
         return {"bandwidth_3db_hz": None, "phase_90_hz": None, "peak_db": None,
-                "peak_hz": None}
-    mag = 20 * np.log10(np.maximum(np.abs(H), 1e-300))
-    ref = 20 * math.log10(max(abs(h0), 1e-300)) if h0 is not None else float(mag[0])
-    ph = np.degrees(np.unwrap(np.angle(H)))
-    ph -= 360.0 * round(float(ph[0]) / 360.0)  # the lowest frequency's phase in (−180, 180]
-    i = int(np.argmax(mag))
-    return {"bandwidth_3db_hz": _crossing(f, mag, ref - 3.0),
-            "phase_90_hz": _crossing(f, ph, -90.0),
-            "peak_db": float(mag[i]), "peak_hz": float(f[i]), "reference_level_db": ref}
+                "peak_hz": None, "bandwidth_note": "fewer than two valid points",
+                "phase_90_note": "fewer than two valid points"}
+    mag = np.full(f.size, math.nan)
+    ph = np.full(f.size, math.nan)
+    mag[ok] = 20 * np.log10(np.maximum(np.abs(H[ok]), 1e-300))
+    ph[ok] = _phase(H[ok])
+    first = int(np.flatnonzero(ok)[0])
+    ref = 20 * math.log10(max(abs(h0), 1e-300)) if h0 is not None else float(mag[first])
+    bw, bw_note = _crossing(f, mag, ref - 3.0, ok)
+    p90, p90_note = _crossing(f, ph, -90.0, ok)
+    i = int(np.nanargmax(mag))
+    return {"bandwidth_3db_hz": bw, "phase_90_hz": p90,
+            "peak_db": float(mag[i]), "peak_hz": float(f[i]), "reference_level_db": ref,
+            "bandwidth_note": bw_note, "phase_90_note": p90_note}
 
 
 def _phase(H: ComplexArray) -> FloatArray:
@@ -144,7 +165,7 @@ def frequency_response(
         raise FreqError(f"--amplitude {amplitude:g}: a positive number (m, or N for --input "
                         "force)")
     try:
-        lm = linearise(scenario, controller, y0, HOLD_S)
+        lm, hold = operating_point(scenario, controller, y0, settle)
     except RuntimeError as exc:
         raise FreqError(str(exc)) from None
     f_run = np.array([plan(f, Ts, 0.0)[0] for f in f_req])
@@ -162,7 +183,8 @@ def frequency_response(
                                                f"predicted loop by up to {reach:g} m)")
         raise FreqError(f"--amplitude {amplitude:g}: y0 ± {reach:g} m leaves the stroke "
                         f"{lo:g} .. {hi:g} m around y0 = {y0:g} m{what}")
-    t_settle = settle if settle is not None else lm.settling_time()
+    t_settle = settle if settle is not None else max(hold, lm.settling_time())
+    load1, load2, load_notes = loads(scenario)
     meas = measure(scenario, controller, y0, f_req, amplitude, kind, t_settle, workers)
     f = np.array([m.f for m in meas])
     Hp = lm.response(f, kind)
@@ -191,16 +213,20 @@ def frequency_response(
                     "the output's variance over the window",
         "points": int(f.size),
         "valid_points": int(np.sum(ok)),
-        "measured": summary_of(f[ok], Hm[ok], h0 if kind == "reference" else None),
+        "measured": summary_of(f, Hm, h0 if kind == "reference" else None, ok),
         "predicted": summary_of(f_dense, Hd, h0),
         "predicted_static_gain": abs(h_static),
+        "loads": {"delta1": load1, "delta2": load2, "left_out": load_notes},
         "prediction": {
             "model": "the compiled closed loop's one-sample map, central finite differences "
-                     "at the operating point (states: " + ", ".join(lm.states) + ")",
+                     "at the operating point: the loop held at y0 under the scenario's loads "
+                     "until it is at its equilibrium (states: " + ", ".join(lm.states) + ")",
+            "equilibrium_residual": lm.equilibrium_residual,
             "largest_pole_magnitude": float(np.max(np.abs(np.linalg.eigvals(lm.A)))),
             "step_sensitivity": lm.smooth,
             "smooth": bool(lm.smooth < 0.01),
         },
+        "warnings": list(lm.warnings),
     }
     _write(out, summary, meas, Hp, f_dense, Hd, kind)
     return summary
