@@ -290,19 +290,21 @@ def test_paper_and_rig_have_no_warnings():
 def test_run_prints_warnings_and_exits_3_when_every_controller_stopped(tmp_path, monkeypatch,
                                                                        capsys):
     monkeypatch.chdir(tmp_path)
-    # unusual (a 7 mm bore, A2 to match) and a gain that makes the loop diverge
-    d = paper_with((("plant", "A1"), 3.8e-5), (("plant", "A2"), 1.5e-5))
-    d["controllers"] = {"C3": {**d["controllers"]["C3"], "kp": 1e9}}
+    # unusual (a supply of 80 MPa), driven open loop at full input to the end of its stroke
+    # (no end stops): chamber 2's volume reaches zero, the run stops
+    d = paper_with((("plant", "Ps"), 8e7), (("simulation", "duration"), 2.0))
+    d["controllers"] = {"C3": {"type": "open_loop", "u": "10"}}
     (tmp_path / "a.toml").write_text(tomli_w.dumps(d))
     code, _, err = cli(monkeypatch, capsys, "run", "a.toml", "--out", "o", "--no-csv")
     assert code == 3, err
     lines = err.splitlines()
-    assert any(ln.startswith("warning: plant.A1: A1 = 3.8e-05 m² is a piston of 0.006956 m bore")
+    assert any(ln.startswith("warning: plant.Ps: Ps = 8e+07 Pa is above 70 MPa")
                for ln in lines), lines
-    assert lines[-1].startswith("note: every controller's run stopped before the end (C3: "), lines
+    assert lines[-1].startswith("note: every controller's run stopped before the end (C3: "
+                                "diverged_volume"), lines
     assert lines[-1].endswith("exit status 3")
     doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert doc["settings"]["plausibility_warnings"][0].startswith("plant.A1:")
+    assert doc["settings"]["plausibility_warnings"][0].startswith("plant.Ps:")
     # the V02 typed in mm: a warning from ehss plant too, which still exits 0 on its checks
     (tmp_path / "b.toml").write_text(tomli_w.dumps(paper_with((("plant", "V02"), 0.6299))))
     code, out, _ = cli(monkeypatch, capsys, "plant", "b.toml")

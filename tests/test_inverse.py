@@ -58,7 +58,6 @@ def test_duration_scan_replays_with_ehss_run(small_search, tmp_path):
     assert c13 == pytest.approx(rp["c1_vs_c3"], rel=1e-9, abs=1e-9)
 
 
-@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 def test_best_scenario_replays_with_ehss_run(small_search, tmp_path):
     out, doc = small_search
     b = doc["best"][0]

@@ -105,9 +105,11 @@ def test_bench_quick_writes_its_files(tmp_path):
     for key in ("paper_run_s", "realtime_factor", "compile_s", "speedup_vs_solve_ivp_rk45",
                 "speedup_vs_solve_ivp_lsoda", "speedup_vs_python_control", "max_abs_de1_ehss",
                 "max_abs_de1_solve_ivp_rk45", "max_abs_de1_python_control",
-                "batch_runs_per_s_1core", "batch_runs_per_s_2cores", "step_us",
-                "identify_s", "identify_simulations", "identify_simulation_s"):
+                "batch_runs_per_s_1core", "batch_runs_per_s_2cores", "step_us"):
         assert isinstance(doc[key], float) and math.isfinite(doc[key]) and doc[key] > 0, key
+    # --quick leaves out what takes longest (docs/performance.md): the full run has them
+    assert not {"identify_s", "campaign_cases", "duration_scaling"} & {
+        k for k, v in doc.items() if v not in (None, [])}
     md = (tmp_path / "bench.md").read_text()
     assert "ehss benchmark" in md
     # the machine beside the numbers, and the comparison with the documented run

@@ -231,7 +231,6 @@ def test_outputs(tuned):
                                                                    and not c["limit_cycle"])
 
 
-@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 def test_best_toml_reproduces_the_objective(tuned, tmp_path):
     """`ehss campaign` of the written replay campaigns (best.toml, start.toml on the same
     cases) gives the reported objectives exactly."""
@@ -248,7 +247,6 @@ def test_best_toml_reproduces_the_objective(tuned, tmp_path):
     assert not np.isin(a["plant.m"], b["plant.m"]).any()
 
 
-@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 def test_start_trial_equals_an_independent_run(tuned):
     """Trial 0 (the starting gains) scored from plain ehss.simulate runs of the drawn plants:
     σ(e1), the funnel and the chatter term's TV(u) per second against each case's limit."""
@@ -373,7 +371,6 @@ def test_resume_after_sigkill_of_the_cli(tmp_path):
 # ---------------------------------------------------------------- constraints, Pareto, Dask
 
 
-@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 def test_theorem2_conditions_are_constraints(files, tmp_path):
     """A space where kr2 > 1/(4 k3) fails for part of it: violating trials are reported, kept
     as they were drawn (not clipped) and never the best."""
@@ -395,7 +392,6 @@ def test_theorem2_conditions_are_constraints(files, tmp_path):
     assert "violate it" in (tmp_path / "o" / "report.md").read_text()
 
 
-@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 def test_all_infeasible_gives_no_best(files, tmp_path):
     space = tmp_path / "space.toml"
     space.write_text("[gains.k3]\nlow = 0.01\nhigh = 0.02\n[gains.kr2]\nlow = 0.01\n"
@@ -519,7 +515,6 @@ def baseline_files(tmp_path_factory):
     return f, _campaign(d, samples=2)
 
 
-@pytest.mark.search  # a sampler's trials: run again under a second BLAS kernel
 @pytest.mark.parametrize("name", list(BASELINES))
 def test_two_trial_tune_of_each_baseline(baseline_files, tmp_path, name):
     """A 2-trial tune of each baseline runs on its default space: the starting gains are the

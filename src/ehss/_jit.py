@@ -133,7 +133,10 @@ def install() -> None:
 
         @classmethod
         def from_function(cls, py_func, py_file):  # type: ignore[no-untyped-def]
-            if not Path(py_file).resolve().is_relative_to(_PKG):  # ehss and its layers
+            # ehss and its layers, and the loops ehss.sim._loops generates into this directory
+            # (else, with NUMBA_CACHE_DIR set, numba's own locator put their cache elsewhere)
+            where = Path(py_file).resolve()
+            if not (where.is_relative_to(_PKG) or where.is_relative_to(Path(root).resolve())):
                 return None
             return super(base_cls, cls).from_function(py_func, py_file)
 

@@ -557,8 +557,8 @@ def run_bench(out: Path, quick: bool = False,
     # each the minimum of several cold runs where they are short (a 20 s run's wall time
     # varies by ±30 % from run to run here), one run from 2000 s on
     rows = ([_duration_run(d, 5 if d <= 20.0 else 3 if d <= 200.0 else 1)
-             for d in ((20.0, 60.0) if quick else (20.0, 200.0, 2000.0, 3600.0))]
-            if Path("/proc/self/status").exists() else [])
+             for d in (20.0, 200.0, 2000.0, 3600.0)]
+            if Path("/proc/self/status").exists() and not quick else [])
     for row in rows:
         row["wall_per_simulated_s"] = row["wall_s"] / row["simulated_s"]
         # the time against the shortest run's, and what cost linear in the duration gives
@@ -569,12 +569,14 @@ def run_bench(out: Path, quick: bool = False,
     # identification (docs/identification.md): six parameters from a 20 s record at 1 kHz
     from ._identify_bench import identify_bench
 
-    res.update(identify_bench(5.0 if quick else 20.0))
+    if not quick:  # ~20 s even on a 5 s record
+        res.update(identify_bench(20.0))
     say("identification")
     # the campaign last: after its Dask workers free their memory, page faults in this VM
     # are slower for a while (measured: a 200 s run 2.1 ms/s before, 4.1-4.3 ms/s after), which
     # would charge the runs measured after it
-    res.update(_campaign_rates(4 if quick else 200))
+    if not quick:  # a Dask cluster's start-up alone is ~8 s
+        res.update(_campaign_rates(200))
     say("campaign")
     res["load_average_end"] = list(os.getloadavg())
     if doc is not None:
