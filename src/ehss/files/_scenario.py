@@ -495,20 +495,20 @@ class Scenario:
                             lambda x: x <= DEAD_VOLUME_MAX) + ")")
         a, b = self.stroke
         t_lo, t_hi = STROKE_TIME_LIMITS
-        t_full = (b - a) * min(p.A1, p.A2) / (p.kt * p.u_max * math.sqrt(p.Ps - p.Pr))
+        t_full = (b - a) / p.no_load_velocity()
         if not t_lo <= t_full <= t_hi:
-            v = self.valve
-            rated = key == "plant" and v is not None and v.rated_flow is not None
-            what = (f"valve.rated_flow = {v.rated_flow:g} m³/s" if rated and v is not None
-                    and v.rated_flow is not None else f"{key}.kt = {p.kt:g} m³/(s·V·√Pa)")
-            hint = ""
-            if rated and v is not None and v.rated_flow is not None:
-                def rated_ok(q: float) -> bool:
-                    return t_lo <= t_full * v.rated_flow / q <= t_hi  # type: ignore[operator]
-                hint = _slip(v.rated_flow, "m³/s", (("L/min", 1e-3 / 60.0),
-                                                    ("L/s", 1e-3)), rated_ok)
+            q = self.valve.rated_flow if key == "plant" and self.valve is not None else None
+            if q is not None:  # kt from the valve's rating: name that key, with the slip
+
+                def rated_ok(q_si: float) -> bool:
+                    return t_lo <= t_full * q / q_si <= t_hi
+
+                name, what = "valve.rated_flow", f"valve.rated_flow = {q:g} m³/s"
+                hint = _slip(q, "m³/s", (("L/min", 1e-3 / 60.0), ("L/s", 1e-3)), rated_ok)
+            else:
+                name, what, hint = f"{key}.kt", f"{key}.kt = {p.kt:g} m³/(s·V·√Pa)", ""
             raise ValueError(
-                f"[{'valve.rated_flow' if rated else key + '.kt'}] {what} moves the piston over "
+                f"[{name}] {what} moves the piston over "
                 f"its stroke ({a:g} … {b:g} m) in {t_full:.3g} s at full input, outside the "
                 f"{t_lo:g} s … {t_hi / 3600:g} h of any servo axis (a flow is in m³/s{hint})")
 
@@ -887,7 +887,7 @@ SENSOR_IMPOSSIBLE = 0.1
 BORE_RANGE = (0.008, 1.0)
 #: a bore (from A1) or rod (from A1 − A2) outside this range, m, is refused: no cylinder has it
 DIAMETER_LIMITS = (0.005, 1.0)
-#: a full stroke at the no-load speed (ehss.sim._faults.no_load_velocity's bound) faster or
+#: a full stroke at the no-load speed (PlantParameters.no_load_velocity's bound) faster or
 #: slower than this, s, is refused: the valve's flow rating (kt) is a unit slip
 STROKE_TIME_LIMITS = (1e-3, 3600.0)
 #: a dead volume above this, m³, is refused (1000 L: no servo axis keeps that much oil)

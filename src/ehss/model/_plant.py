@@ -91,6 +91,16 @@ class PlantParameters:
         """Chamber volumes ``(V1, V2)`` in m³ at position ``y`` (m), equation (3)."""
         return volumes(y, self.pack())
 
+    def no_load_velocity(self) -> float:
+        """An upper bound of the piston's speed at full input ±u_max with no load, m/s.
+
+        The flow (7), (8) through a fully open valve is at most kt·u_max·√(Ps − Pr) (the whole
+        supply-to-return drop across one metering edge); divided by the smaller area
+        min(A1, A2) it bounds the speed of either direction from above (the true no-load speed
+        shares the drop between the two edges, so it is lower).
+        """
+        return self.kt * self.u_max * math.sqrt(self.Ps - self.Pr) / min(self.A1, self.A2)
+
     def stroke_limits(self) -> tuple[float, float]:
         """The open interval of positions (m) where both chamber volumes are positive."""
         return -self.V01 / self.A1, self.V02 / self.A2

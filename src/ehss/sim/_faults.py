@@ -36,7 +36,6 @@ __all__ = [
     "guarded_step_at_source",
     "guarded_step_source",
     "measurement_fault",
-    "no_load_velocity",
     "measurement_limits",
     "scenario_measurement_limits",
 ]
@@ -67,17 +66,6 @@ POSITION_MARGIN_FRACTION = 0.05
 PRESSURE_MARGIN_FRACTION = 0.10
 
 
-def no_load_velocity(plant: PlantParameters) -> float:
-    """An upper bound of the piston's speed at full input ±u_max with no load, m/s.
-
-    The flow (7), (8) through a fully open valve is at most kt·u_max·√(Ps − Pr) (the whole
-    supply-to-return drop across one metering edge); divided by the smaller area min(A1, A2)
-    it bounds the speed of either direction from above (the true no-load speed shares the
-    drop between the two edges, so it is lower).
-    """
-    return plant.kt * plant.u_max * math.sqrt(plant.Ps - plant.Pr) / min(plant.A1, plant.A2)
-
-
 def measurement_limits(plant: PlantParameters, position_margin: float | None = None,
                        pressure_margin: float | None = None,
                        stroke: tuple[float, float] | None = None) -> npt.NDArray[np.float64]:
@@ -103,7 +91,8 @@ def measurement_limits(plant: PlantParameters, position_margin: float | None = N
     ndarray
         ``[y_lo, y_hi, p_lo, p_hi, v_max]``: a sample is accepted when y_lo ≤ y ≤ y_hi,
         p_lo ≤ P1, P2 ≤ p_hi (m, Pa) and, where the law reads the measured velocity,
-        |v| ≤ v_max (m/s): VELOCITY_LIMIT_FACTOR times :func:`no_load_velocity`.
+        |v| ≤ v_max (m/s): VELOCITY_LIMIT_FACTOR times
+        :meth:`PlantParameters.no_load_velocity`.
     """
     lo, hi = plant.stroke_limits() if stroke is None else stroke
     dy = POSITION_MARGIN_FRACTION * (hi - lo) if position_margin is None else position_margin
@@ -113,7 +102,7 @@ def measurement_limits(plant: PlantParameters, position_margin: float | None = N
         if not (math.isfinite(val) and val >= 0.0):
             raise ValueError(f"{name} = {val!r}: must be finite and ≥ 0")
     p_top = plant.Ps * max(1.0, plant.A1 / plant.A2)
-    v_max = VELOCITY_LIMIT_FACTOR * no_load_velocity(plant)
+    v_max = VELOCITY_LIMIT_FACTOR * plant.no_load_velocity()
     return np.array([lo - dy, hi + dy, plant.Pr - dp, p_top + dp, v_max], dtype=np.float64)
 
 

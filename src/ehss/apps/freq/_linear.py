@@ -327,7 +327,6 @@ def linearise(scenario: Scenario, controller: str, y0: float, settle: float) -> 
             G[:, j] = (F(x0, ref0, dp) - F(x0, ref0, dm)) / (2 * e)
         return A, B, G
 
-    res0 = residual(x0)
     F(x0, ref0, dist0)
     u0 = u_at[-1]
     A, B, G = jacobians(1.0)
@@ -347,7 +346,7 @@ def linearise(scenario: Scenario, controller: str, y0: float, settle: float) -> 
         warnings.append(f"the law is not smooth at the operating point (the prediction moves "
                         f"by {dev:.3g} of itself with a 10× finite-difference step)")
     return LinearModel(A=A, B_ref=B, G_force=G, states=names, Ts=Ts, h=h, u0=u0, smooth=dev,
-                       equilibrium_residual=res0, warnings=tuple(warnings),
+                       equilibrium_residual=res_held, warnings=tuple(warnings),
                        operating_state=x0.copy())
 
 
